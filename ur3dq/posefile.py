@@ -1,0 +1,761 @@
+"""The ur3dq pose file, format version 1: read, validate, append, write.
+
+A pose file is plain UTF-8 text, one pose a line, so a person can read,
+diff and edit it::
+
+    # ur3dq poses v1
+    # robot: UR3
+    # units: m rad
+    # frame: base -> flange
+    # tcp: 0.0 0.0 0.0 0.0 0.0 0.0
+    # name  rw rx ry rz  dw dx dy dz  [j1 j2 j3 j4 j5 j6 as recorded, rad]
+    home  0.0 0.0 0.7071067811865475 -0.7071067811865476  0.3140968322030644 -0.17674133995757757 0.0 0.0  0.0 -1.5707963267948966 0.0 -1.5707963267948966 0.0 0.0
+
+Units and frames
+----------------
+Metres and radians (``units: m rad``, the only units this build reads).
+Each pose is the unit dual quaternion ``σ = r + ε d`` (``d = ½ t ⊗ r``) of
+the flange in the base frame (``frame: base -> flange``), or of the TCP
+when the ``tcp`` header (``x y z rx ry rz``, m and rad, as on the pendant)
+is non-zero (then the frame is written ``base -> tcp``).  The optional six
+joint angles are the robot's joints when the pose was recorded (rad, base
+to wrist 3), the IK reference on replay.
+
+Rules
+-----
+* Line 1 is the magic ``# ur3dq poses v1``; other versions are refused.
+* ``#`` starts a comment.  ``# key: value`` lines before the first pose are
+  headers (``robot``, ``units``, ``frame``, ``tcp``); other keys are plain
+  comments.  ``robot`` is required; ``units``, ``frame`` and ``tcp`` default
+  to ``m rad``, ``base -> flange`` and zero.
+* A pose line is a name (``[A-Za-z_][A-Za-z0-9_.-]*``, unique in the file)
+  and 8 or 14 numbers.
+* Reading checks everything and reports *every* problem as
+  ``FILE:LINE: what is wrong`` in one :class:`ur3dq.errors.PoseFileError`;
+  a file with any problem is rejected whole.  Either sign of a dual
+  quaternion is accepted (``σ`` and ``−σ`` are the same pose).
+* Writing uses the sign with ``rw ≥ 0`` and ``repr`` floats (lossless), and
+  appending flushes and fsyncs every line and never rewrites earlier ones.
+
+Example
+-------
+>>> pf = parse('''# ur3dq poses v1
+... # robot: UR3
+... a  1 0 0 0  0 0.05 0 0
+... ''', path="demo.ur3dq")
+>>> pf.robot.name, pf.names(), pf.poses[0].line
+('UR3', ['a'], 3)
+>>> pf.poses[0].pose.translation.tolist()
+[0.1, 0.0, 0.0]
+>>> try:
+...     parse("# ur3dq poses v1\\n# robot: UR3\\nb 1 0 0 nan 0 0 0 0\\n", path="bad.ur3dq")
+... except PoseFileError as e:
+...     print(e.problems)
+['bad.ur3dq:3: value 4 of the pose is nan; every number must be finite']
+"""
+
+from __future__ import annotations
+
+import errno
+import math
+import os
+import re
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ur3dq.dualquat import DualQuaternion
+from ur3dq.errors import PoseFileError, UR3DQError, UsageError
+from ur3dq.robots import ROBOTS, Robot, get_robot
+
+__all__ = [
+    "MAGIC",
+    "VERSION",
+    "UNITS",
+    "FRAMES",
+    "Pose",
+    "PoseFile",
+    "PoseFileWriteError",
+    "read",
+    "parse",
+    "append",
+    "write",
+    "format_pose_line",
+    "header_lines",
+    "canonical_sign",
+    "NAME_PATTERN",
+]
+
+VERSION = 1
+MAGIC = f"# ur3dq poses v{VERSION}"
+UNITS = "m rad"
+FRAME_FLANGE = "base -> flange"
+FRAME_TCP = "base -> tcp"
+FRAMES = (FRAME_FLANGE, FRAME_TCP)
+NAME_PATTERN = r"[A-Za-z_][A-Za-z0-9_.-]*"
+COLUMNS = "# name  rw rx ry rz  dw dx dy dz  [j1 j2 j3 j4 j5 j6 as recorded, rad]"
+
+#: tolerance of the unit (|r| = 1) and rigidity (r·d = 0) checks.
+TOLERANCE = 1e-6
+#: at most this many problems are listed; the rest are counted.
+MAX_PROBLEMS = 100
+
+_NAME_RE = re.compile(rf"^{NAME_PATTERN}$")
+_MAGIC_RE = re.compile(r"^#\s*ur3dq\s+poses\s+v(\S*)\s*$", re.IGNORECASE)
+_HEADER_RE = re.compile(r"^#\s*([A-Za-z][A-Za-z0-9_-]*)\s*:\s*(.*?)\s*$")
+_NUMBER_RE = re.compile(r"^[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?$")
+_NONFINITE_RE = re.compile(r"^[+-]?(nan|inf|infinity)$", re.IGNORECASE)
+_HEADER_KEYS = ("robot", "units", "frame", "tcp")
+_CONTROL_RE = re.compile(r"[\x00-\x08\x0b-\x1f\x7f]")
+_DEFAULT_NAME_RE = re.compile(r"^p(\d+)$")
+
+
+class PoseFileWriteError(UR3DQError):
+    """A pose file could not be written (read-only, disk full...; exit code 1).
+
+    Raised by :func:`append` and :func:`write`; whatever the file held
+    before the call is left as it was.
+    """
+
+
+@dataclass
+class Pose:
+    """One pose of a pose file.
+
+    Attributes
+    ----------
+    name : str
+        Unique name, ``[A-Za-z_][A-Za-z0-9_.-]*``.
+    pose : DualQuaternion
+        Flange (or TCP) pose in the base frame, coefficients exactly as read.
+    joints : ndarray, shape (6,), or None
+        Joint angles recorded with the pose (rad), the IK reference.
+    line : int
+        1-based line number in the file (0 when not from a file).
+    """
+
+    name: str
+    pose: DualQuaternion
+    joints: np.ndarray | None = None
+    line: int = 0
+
+    @property
+    def coefficients(self) -> np.ndarray:
+        """``rw rx ry rz dw dx dy dz``, ndarray shape (8,)."""
+        return np.asarray(self.pose.coefficients, dtype=float)
+
+
+@dataclass
+class PoseFile:
+    """A validated pose file.
+
+    Attributes
+    ----------
+    path : str
+        Where it was read from (``"<string>"`` for :func:`parse`).
+    robot : Robot
+        The model named by the ``robot`` header.
+    tcp : ndarray, shape (6,)
+        TCP offset ``x y z rx ry rz`` (m, rad); zero for flange poses.
+    units : str
+        Always ``"m rad"`` in version 1.
+    frame : str
+        ``"base -> flange"`` or ``"base -> tcp"``.
+    poses : list of Pose
+        In file order.
+    """
+
+    path: str
+    robot: Robot
+    tcp: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    units: str = UNITS
+    frame: str = FRAME_FLANGE
+    poses: list = field(default_factory=list)
+
+    def names(self) -> list:
+        """Pose names in file order."""
+        return [p.name for p in self.poses]
+
+    def index(self, name: str) -> int:
+        """Position of the pose called ``name``.
+
+        Raises
+        ------
+        UsageError
+            (a ValueError) when there is no such pose; the message lists the names.
+        """
+        for i, p in enumerate(self.poses):
+            if p.name == name:
+                return i
+        known = ", ".join(self.names()) or "none"
+        raise UsageError(f"{self.path} has no pose named {name!r} (poses: {known}).")
+
+    def __getitem__(self, name: str) -> Pose:
+        return self.poses[self.index(name)]
+
+    def __len__(self) -> int:
+        return len(self.poses)
+
+    def coefficients(self) -> np.ndarray:
+        """All poses as an ndarray of shape (N, 8)."""
+        return np.array([p.coefficients for p in self.poses], dtype=float).reshape(-1, 8)
+
+
+# --------------------------------------------------------------------------
+# reading
+
+
+def read(path) -> PoseFile:
+    """Read and validate a pose file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+
+    Returns
+    -------
+    PoseFile
+
+    Raises
+    ------
+    PoseFileError
+        With every problem as ``"FILE:LINE: what is wrong"`` (exit code 2),
+        also when the file does not exist or cannot be read.
+    """
+    name = os.fspath(path)
+    try:
+        with open(name, "rb") as f:
+            data = f.read()
+    except FileNotFoundError:
+        raise PoseFileError([f"{name}: no such file"]) from None
+    except IsADirectoryError:
+        raise PoseFileError([f"{name}: is a directory, not a pose file"]) from None
+    except OSError as exc:
+        raise PoseFileError([f"{name}: cannot read it ({exc.strerror or exc})"]) from None
+    return _parse_bytes(data, name)
+
+
+def parse(text, path: str = "<string>") -> PoseFile:
+    """Validate pose-file text (``str`` or ``bytes``) held in memory; see :func:`read`."""
+    data = text.encode("utf-8") if isinstance(text, str) else bytes(text)
+    return _parse_bytes(data, path)
+
+
+class _Problems:
+    """Problems found so far, reported in line order, at most MAX_PROBLEMS listed."""
+
+    def __init__(self, path):
+        self.path = path
+        self.items = []  # (line, message)
+
+    def add(self, line, what):
+        self.items.append((line, f"{self.path}:{line}: {what}"))
+
+    def raise_if_any(self):
+        if self.items:
+            ordered = [m for _, m in sorted(self.items, key=lambda item: item[0])]
+            listed, dropped = ordered[:MAX_PROBLEMS], len(ordered) - MAX_PROBLEMS
+            if dropped > 0:
+                listed.append(f"{self.path}: ... and {dropped} more problem{'s' if dropped > 1 else ''}")
+            raise PoseFileError(listed)
+
+
+def _shorten(text, limit=40):
+    return repr(text if len(text) <= limit else text[:limit] + "...")
+
+
+def _numbers(tokens, what, line, problems):
+    """Parse tokens as finite floats; report each bad one; None if any is bad."""
+    values, ok = [], True
+    for i, tok in enumerate(tokens, 1):
+        if _NONFINITE_RE.match(tok):
+            problems.add(line, f"value {i} of the {what} is {tok}; every number must be finite")
+            ok = False
+        elif not _NUMBER_RE.match(tok):
+            problems.add(line, f"value {i} of the {what} is {_shorten(tok)}, not a number")
+            ok = False
+        else:
+            v = float(tok)
+            if not math.isfinite(v):
+                problems.add(line, f"value {i} of the {what} is {tok}, too large to be a finite number")
+                ok = False
+            values.append(v)
+    return values if ok else None
+
+
+def _parse_bytes(data: bytes, path: str) -> PoseFile:
+    problems = _Problems(path)
+    if not data.strip():
+        problems.add(1, f"empty file (expected the first line {MAGIC!r})")
+        problems.raise_if_any()
+
+    raw_lines = data.split(b"\n")
+    ends_with_newline = raw_lines[-1] == b""
+    if ends_with_newline:
+        raw_lines.pop()
+    last = len(raw_lines)
+
+    header = {}
+    header_line = {}
+    entries = []  # (line, name, numbers, truncated)
+    seen_pose = False
+    magic_ok = False
+
+    for lineno, raw in enumerate(raw_lines, 1):
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            problems.add(
+                lineno,
+                f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at column {exc.start + 1}); is this a binary file?",
+            )
+            continue
+        if lineno == 1:
+            text = text.lstrip("\ufeff")
+        text = text.rstrip("\r")
+        bad = _CONTROL_RE.search(text)
+        if bad:
+            problems.add(
+                lineno,
+                f"control character U+{ord(bad.group()):04X} at column {bad.start() + 1}; is this a binary file?",
+            )
+            continue
+
+        if lineno == 1:
+            m = _MAGIC_RE.match(text.strip())
+            if m is None:
+                problems.add(1, f"not a ur3dq pose file: expected the first line {MAGIC!r}, found {_shorten(text.strip())}")
+            elif m.group(1) != str(VERSION):
+                # the rest of an unknown version's format is unknown too: stop here
+                problems.add(
+                    1, f"unknown pose file version {'v' + m.group(1)!r}; this build of ur3dq reads v{VERSION} only"
+                )
+                problems.raise_if_any()
+            else:
+                magic_ok = True
+                continue
+
+        stripped = text.strip()
+        if stripped.startswith("#"):
+            m = _HEADER_RE.match(stripped)
+            if m and m.group(1).lower() in _HEADER_KEYS:
+                key = m.group(1).lower()
+                if seen_pose:
+                    problems.add(lineno, f"header {key!r} after the first pose; headers must come before the poses")
+                elif key in header:
+                    problems.add(lineno, f"header {key!r} given twice (first on line {header_line[key]})")
+                else:
+                    header[key] = m.group(2)
+                    header_line[key] = lineno
+            continue
+        body = text.split("#", 1)[0].strip()
+        if not body:
+            continue
+        seen_pose = True
+        tokens = body.split()
+        truncated = lineno == last and not ends_with_newline and len(tokens) - 1 not in (8, 14)
+        entries.append((lineno, tokens[0], tokens[1:], truncated))
+
+    if not magic_ok and data.strip() and not problems.items:
+        problems.add(1, f"not a ur3dq pose file: expected the first line {MAGIC!r}")
+
+    # ---- headers
+    robot = None
+    if "robot" not in header:
+        problems.add(1 if not entries else entries[0][0], "missing header '# robot: MODEL' before the first pose")
+    else:
+        value = header["robot"]
+        key = value.strip().upper()
+        match = [r for n, r in ROBOTS.items() if n.upper() == key]
+        if match:
+            robot = match[0]
+        else:
+            problems.add(header_line["robot"], f"unknown robot {_shorten(value)} (known: {', '.join(ROBOTS)})")
+
+    units = UNITS
+    if "units" in header:
+        u = " ".join(header["units"].split())
+        if u != UNITS:
+            problems.add(header_line["units"], f"unsupported units {_shorten(header['units'])}; this build reads {UNITS!r} only")
+        units = u
+
+    tcp = np.zeros(6)
+    if "tcp" in header:
+        toks = header["tcp"].split()
+        if len(toks) != 6:
+            problems.add(
+                header_line["tcp"],
+                f"bad tcp: expected 6 numbers 'x y z rx ry rz' (m, rad), found {len(toks)}",
+            )
+        else:
+            vals = _numbers(toks, "tcp", header_line["tcp"], problems)
+            if vals is not None:
+                tcp = np.array(vals, dtype=float)
+
+    frame = FRAME_FLANGE
+    if "frame" in header:
+        f = re.sub(r"\s*->\s*", " -> ", " ".join(header["frame"].split())).lower()
+        if f not in FRAMES:
+            problems.add(
+                header_line["frame"],
+                f"unsupported frame {_shorten(header['frame'])}; this build reads {FRAME_FLANGE!r} or {FRAME_TCP!r}",
+            )
+        elif f == FRAME_FLANGE and np.any(tcp != 0.0):
+            problems.add(
+                header_line["frame"],
+                f"frame {FRAME_FLANGE!r} contradicts the non-zero tcp; poses with a TCP are {FRAME_TCP!r}",
+            )
+        frame = f
+    elif np.any(tcp != 0.0):
+        frame = FRAME_TCP
+
+    # ---- poses
+    poses = []
+    first_line = {}
+    for lineno, name, toks, truncated in entries:
+        ok = True
+        if not _NAME_RE.match(name):
+            problems.add(
+                lineno,
+                f"bad name {_shorten(name)}: a name starts with a letter or '_' and holds only letters, digits, '_', '.', '-'",
+            )
+            ok = False
+        elif name in first_line:
+            problems.add(lineno, f"duplicate name {name!r} (first used on line {first_line[name]})")
+            ok = False
+        else:
+            first_line[name] = lineno
+        if truncated:
+            problems.add(
+                lineno,
+                f"truncated last line: no newline at the end and {len(toks)} numbers instead of 8 or 14",
+            )
+            continue
+        if len(toks) not in (8, 14):
+            problems.add(
+                lineno,
+                f"wrong field count: expected a name and 8 numbers (or 14 with joints), found {len(toks)} numbers",
+            )
+            continue
+        coeffs = _numbers(toks[:8], "pose", lineno, problems)
+        joints = _numbers(toks[8:], "joints", lineno, problems) if len(toks) == 14 else []
+        if coeffs is None or joints is None:
+            continue
+        c = np.array(coeffs, dtype=float)
+        norm = math.sqrt(float(c[:4] @ c[:4]))
+        if abs(norm - 1.0) > TOLERANCE:
+            problems.add(lineno, f"|r| = {norm!r}, not 1 within {TOLERANCE:g}: the rotation is not a unit quaternion")
+            ok = False
+        dot = float(c[:4] @ c[4:])
+        if abs(dot) > TOLERANCE:
+            problems.add(lineno, f"r·d = {dot!r}, not 0 within {TOLERANCE:g}: not a rigid motion")
+            ok = False
+        q = None
+        if joints:
+            q = np.array(joints, dtype=float)
+            if robot is not None:
+                lim = np.asarray(robot.joint_limits, dtype=float)
+                for i in range(6):
+                    if not lim[i, 0] <= q[i] <= lim[i, 1]:
+                        problems.add(
+                            lineno,
+                            f"joint {i + 1} = {float(q[i])!r} rad is outside the {robot.name} range "
+                            f"[{float(lim[i, 0])!r}, {float(lim[i, 1])!r}]",
+                        )
+                        ok = False
+        if ok:
+            poses.append(Pose(name=name, pose=DualQuaternion.from_coefficients(c), joints=q, line=lineno))
+
+    problems.raise_if_any()
+    return PoseFile(path=path, robot=robot, tcp=tcp, units=units, frame=frame, poses=poses)
+
+
+# --------------------------------------------------------------------------
+# writing
+
+
+def canonical_sign(coefficients) -> np.ndarray:
+    """The sign of a dual quaternion that is written: ``rw ≥ 0``.
+
+    When ``rw`` is zero the first non-zero of ``rx, ry, rz`` is made positive,
+    so every pose has exactly one written form.
+
+    >>> canonical_sign([-1, 0, 0, 0, 0, -0.5, 0, 0]).tolist()
+    [1.0, -0.0, -0.0, -0.0, -0.0, 0.5, -0.0, -0.0]
+    """
+    c = np.array(coefficients, dtype=float).reshape(8)
+    lead = c[0]
+    if lead == 0.0:
+        nz = [x for x in c[1:4] if x != 0.0]
+        lead = nz[0] if nz else 0.0
+    return -c if lead < 0 else c
+
+
+def _coefficients_of(pose) -> np.ndarray:
+    if isinstance(pose, DualQuaternion):
+        c = np.asarray(pose.coefficients, dtype=float)
+    else:
+        c = np.asarray(pose, dtype=float)
+    if c.shape != (8,):
+        raise UsageError(f"a pose is 8 coefficients rw rx ry rz dw dx dy dz, got shape {c.shape}.")
+    if not np.all(np.isfinite(c)):
+        raise UsageError("the pose has a NaN or infinite coefficient.")
+    norm = math.sqrt(float(c[:4] @ c[:4]))
+    if abs(norm - 1.0) > TOLERANCE:
+        raise UsageError(f"the pose is not a unit dual quaternion (|r| = {norm!r}).")
+    dot = float(c[:4] @ c[4:])
+    if abs(dot) > TOLERANCE:
+        raise UsageError(f"the pose is not a rigid motion (r·d = {dot!r}).")
+    return c
+
+
+def _num(x) -> str:
+    return repr(float(x))
+
+
+def format_pose_line(name: str, pose, joints=None) -> str:
+    """One pose line (with its newline), in the written sign, lossless floats.
+
+    >>> format_pose_line("a", [-1, 0, 0, 0, 0, -0.05, 0, 0])
+    'a  1.0 -0.0 -0.0 -0.0  -0.0 0.05 -0.0 -0.0\\n'
+    """
+    c = canonical_sign(_coefficients_of(pose))
+    parts = [name, " ".join(map(_num, c[:4])), " ".join(map(_num, c[4:]))]
+    if joints is not None:
+        parts.append(" ".join(map(_num, np.asarray(joints, dtype=float).reshape(6))))
+    return "  ".join(parts) + "\n"
+
+
+def header_lines(robot="UR3", tcp=None) -> str:
+    """The header of a new pose file (magic, robot, units, frame, tcp, column legend)."""
+    rob = get_robot(robot)
+    t = np.zeros(6) if tcp is None else np.asarray(tcp, dtype=float).reshape(6)
+    frame = FRAME_TCP if np.any(t != 0.0) else FRAME_FLANGE
+    return (
+        f"{MAGIC}\n# robot: {rob.name}\n# units: {UNITS}\n# frame: {frame}\n"
+        f"# tcp: {' '.join(map(_num, t))}\n{COLUMNS}\n"
+    )
+
+
+def _check_tcp(tcp) -> np.ndarray:
+    if tcp is None:
+        return np.zeros(6)
+    if isinstance(tcp, DualQuaternion):
+        tcp = tcp.to_pose_vector()
+    t = np.asarray(tcp, dtype=float)
+    if t.shape != (6,) or not np.all(np.isfinite(t)):
+        raise UsageError("a TCP offset is 6 finite numbers x y z rx ry rz (m, rad).")
+    return t
+
+
+def _check_joints(joints, robot: Robot):
+    if joints is None:
+        return None
+    q = np.asarray(joints, dtype=float)
+    if q.shape != (6,) or not np.all(np.isfinite(q)):
+        raise UsageError("joints are 6 finite angles in rad.")
+    lim = np.asarray(robot.joint_limits, dtype=float)
+    for i in range(6):
+        if not lim[i, 0] <= q[i] <= lim[i, 1]:
+            raise UsageError(
+                f"joint {i + 1} = {float(q[i])!r} rad is outside the {robot.name} range "
+                f"[{float(lim[i, 0])!r}, {float(lim[i, 1])!r}]."
+            )
+    return q
+
+
+def _next_default_name(names) -> str:
+    taken = set(names)
+    numbers = [int(m.group(1)) for n in names if (m := _DEFAULT_NAME_RE.match(n))]
+    k = max(numbers, default=0) + 1
+    while f"p{k}" in taken:
+        k += 1
+    return f"p{k}"
+
+
+def _write_error(path, exc, action="nothing was written") -> PoseFileWriteError:
+    reason = exc.strerror or str(exc)
+    if exc.errno == errno.ENOSPC:
+        reason = "the disk is full"
+    return PoseFileWriteError(f"Cannot write {path}: {reason}; {action}.")
+
+
+def _fsync_dir(path):
+    try:
+        fd = os.open(os.path.dirname(os.path.abspath(path)) or ".", os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _unlink_quietly(path):
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
+
+
+def _lock(fd):
+    try:
+        import fcntl
+
+        fcntl.flock(fd, fcntl.LOCK_EX)
+    except (ImportError, OSError):
+        pass
+
+
+def append(path, pose, name=None, joints=None, robot="UR3", tcp=None) -> str:
+    """Append one pose to a pose file, creating the file (with header) if needed.
+
+    Earlier lines are never rewritten: the line is appended, flushed and
+    fsynced before this returns, so a crash loses at most this pose.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    pose : DualQuaternion or array_like, shape (8,)
+        Unit dual quaternion (flange or TCP pose in the base frame).
+    name : str, optional
+        Defaults to ``p<k>``, continuing the file's ``p1, p2, ...`` numbering.
+    joints : array_like, shape (6,), optional
+        Joint angles the robot had (rad), stored as the IK reference.
+    robot : str or Robot
+        Model; must equal the existing file's ``robot`` header.
+    tcp : array_like, shape (6,), optional
+        TCP offset (m, rad); must equal the existing file's ``tcp`` header
+        (``None`` means zero).
+
+    Returns
+    -------
+    str
+        The name written.
+
+    Raises
+    ------
+    PoseFileError
+        The existing file is not a valid pose file (exit code 2).
+    UsageError
+        Bad pose, name, joints, or a robot/tcp that differs from the file's (exit 2).
+    PoseFileWriteError
+        The file cannot be written (read-only, disk full; exit code 1); the
+        file keeps exactly what it held before.
+    """
+    path = os.fspath(path)
+    rob = get_robot(robot)
+    c = _coefficients_of(pose)
+    q = _check_joints(joints, rob)
+    t = _check_tcp(tcp)
+    if name is not None and not _NAME_RE.match(str(name)):
+        raise UsageError(
+            f"bad pose name {name!r}: a name starts with a letter or '_' and holds only letters, digits, '_', '.', '-'."
+        )
+    created = False
+    existing = b""
+    try:
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_APPEND)
+        except FileNotFoundError:
+            fd = os.open(path, os.O_RDWR | os.O_APPEND | os.O_CREAT | os.O_EXCL, 0o644)
+            created = True
+    except OSError as exc:
+        raise _write_error(path, exc) from None
+    try:
+        _lock(fd)
+        if os.fstat(fd).st_size:
+            with open(path, "rb") as f:
+                existing = f.read()
+        if existing:
+            pf = _parse_bytes(existing, path)
+            if pf.robot.name != rob.name:
+                raise UsageError(f"{path} holds {pf.robot.name} poses; cannot append a {rob.name} pose.")
+            if not np.array_equal(pf.tcp, t):
+                raise UsageError(
+                    f"{path} was recorded with tcp {' '.join(map(_num, pf.tcp))}, not {' '.join(map(_num, t))}."
+                )
+            if name is None:
+                name = _next_default_name(pf.names())
+            elif name in pf.names():
+                raise UsageError(f"{path} already has a pose named {name!r} (line {pf[name].line}).")
+            text = ("" if existing.endswith(b"\n") else "\n") + format_pose_line(name, c, q)
+        else:
+            name = name or "p1"
+            text = header_lines(rob, t) + format_pose_line(name, c, q)
+        data = text.encode("utf-8")
+        try:
+            written = 0
+            while written < len(data):
+                written += os.write(fd, data[written:])
+            os.fsync(fd)
+        except OSError as exc:
+            try:
+                os.ftruncate(fd, len(existing))
+                os.fsync(fd)
+            except OSError:
+                pass
+            if created:
+                _unlink_quietly(path)
+            raise _write_error(path, exc, "the file is unchanged" if existing else "no file was left behind") from None
+    except BaseException:
+        if created and not existing and os.path.exists(path) and os.path.getsize(path) == 0:
+            _unlink_quietly(path)
+        raise
+    finally:
+        os.close(fd)
+    if created:
+        _fsync_dir(path)
+    return name
+
+
+def write(path, posefile: PoseFile) -> None:
+    """Write a whole new pose file; refuses to overwrite an existing one.
+
+    The text goes to a temporary file in the same folder, is fsynced and
+    then linked to ``path`` in one step, so ``path`` never holds half a file.
+
+    Raises
+    ------
+    UsageError
+        ``path`` exists, or a pose is invalid / duplicate.
+    PoseFileWriteError
+        The folder is not writable or the disk is full (exit code 1).
+    """
+    path = os.fspath(path)
+    if os.path.lexists(path):
+        raise UsageError(f"{path} already exists; write() only creates new pose files.")
+    rob = get_robot(posefile.robot)
+    t = _check_tcp(posefile.tcp)
+    seen = set()
+    lines = [header_lines(rob, t)]
+    for p in posefile.poses:
+        if not _NAME_RE.match(p.name) or p.name in seen:
+            raise UsageError(f"bad or duplicate pose name {p.name!r}.")
+        seen.add(p.name)
+        lines.append(format_pose_line(p.name, p.pose, _check_joints(p.joints, rob)))
+    data = "".join(lines).encode("utf-8")
+    folder = os.path.dirname(os.path.abspath(path))
+    tmp = None
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".ur3dq-", suffix=".tmp", dir=folder)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.link(tmp, path)
+    except FileExistsError:
+        raise UsageError(f"{path} already exists; write() only creates new pose files.") from None
+    except OSError as exc:
+        raise _write_error(path, exc) from None
+    finally:
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+    _fsync_dir(path)
