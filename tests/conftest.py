@@ -1,0 +1,84 @@
+"""Shared pytest fixtures: loopback addresses, mock controllers, urx clients.
+
+- ``loopback``: a fresh 127.x.y.z (``tests/loopback.py: next_address()``).
+- ``make_mock(**kwargs)``: start a ``MockController`` on its own address;
+  stopped at teardown (after the urx clients made by ``make_urx``).
+- ``make_urx(mock_or_host, use_rt=False)``: an unmodified ``urx.URRobot``
+  closed at teardown *before* its mock (urx busy-loops on a server EOF).
+- ``recv_until(sock, predicate, timeout)``: read from a socket until
+  ``predicate(buffer)`` holds or the deadline passes.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+import pytest
+
+sys.path.insert(0, os.path.dirname(__file__))
+
+from loopback import next_address  # noqa: E402
+
+
+@pytest.fixture
+def loopback():
+    """A loopback address of this test's own (127.x.y.z)."""
+    return next_address()
+
+
+@pytest.fixture
+def make_mock():
+    from ur3dq.mock import MockController
+
+    mocks = []
+
+    def factory(host=None, **kwargs):
+        mock = MockController(host=host or next_address(), **kwargs)
+        mock.start()
+        mocks.append(mock)
+        return mock
+
+    yield factory
+    for mock in reversed(mocks):
+        mock.stop()
+
+
+@pytest.fixture
+def make_urx(make_mock):
+    import urx
+
+    clients = []
+
+    def factory(target, use_rt=False):
+        host = getattr(target, "host", target)
+        robot = urx.URRobot(host, use_rt=use_rt)
+        clients.append(robot)
+        return robot
+
+    yield factory
+    for robot in reversed(clients):
+        try:
+            robot.close()
+        except Exception:
+            pass
+
+
+def recv_until(sock, predicate, timeout=3.0, bufsize=65536):
+    """Receive into a buffer until ``predicate(buf)`` is true; return the buffer (maybe short)."""
+    deadline = time.monotonic() + timeout
+    buf = b""
+    while not predicate(buf):
+        left = deadline - time.monotonic()
+        if left <= 0:
+            break
+        sock.settimeout(left)
+        try:
+            chunk = sock.recv(bufsize)
+        except (TimeoutError, OSError):
+            break
+        if not chunk:
+            break
+        buf += chunk
+    return buf

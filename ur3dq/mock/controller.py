@@ -1,0 +1,835 @@
+"""MockController: a simulated UR controller on one loopback address.
+
+Usage::
+
+    from ur3dq.mock import MockController
+    with MockController(host="127.0.0.2", robot="UR3", firmware="3.4") as mock:
+        robot = urx.URRobot("127.0.0.2")        # the unmodified urx 0.11.0
+        robot.movej([0, -1.2, 0, -1.5, 0, 0], acc=1, vel=1)
+        assert mock.received_programs[-1].text.startswith("movej(")
+        robot.close()                           # close clients before the mock
+
+It binds the real port numbers (30001, 30002, 30003, 29999) on ``host``
+(loopback only unless ``allow_remote=True``), streams RobotState / RT
+packets (``ur3dq.mock.protocol``) through one I/O thread
+(``ur3dq.mock.server``), answers the dashboard (``ur3dq.mock.dashboard``)
+and hands every received URScript program to the simulated arm
+(``ur3dq.mock.machine.Machine``).  Units: radians, metres, seconds.
+
+State a client sees (:attr:`robot_mode`, :attr:`safety_mode`, :attr:`joints`,
+``program_running``) follows ``docs/ur-controller-protocol.md`` §7.
+
+Faults (Python API; ``ur3dq sim --fault`` maps onto these):
+
+- :meth:`protective_stop` now, or ``after_motion_start`` seconds after the
+  next motion starts; robot mode stays RUNNING, safety mode
+  PROTECTIVE_STOP, the arm stops at once.  Cleared by the dashboard's
+  ``unlock protective stop`` (not before ``protective_unlock_delay``, 5 s)
+  or by :meth:`clear_protective_stop` (tests).
+- :meth:`emergency_stop`: the arm stops, safety mode ROBOT_EMERGENCY_STOP,
+  robot mode POWER_OFF; :meth:`release_emergency_stop` leaves it powered
+  off (``power on`` + ``brake release`` on the dashboard bring it back).
+- :meth:`drop_connections`, :meth:`freeze_stream` (stale repeats or
+  silence) / :meth:`unfreeze_stream`, :meth:`fragment_writes`,
+  :meth:`slow_writes`, and ``power="off"|"idle"`` at construction.
+
+Recording for tests: :attr:`received_programs` (``ReceivedProgram(port,
+text, time, client)``), :attr:`received_dashboard` (request lines),
+:attr:`sent_messages` (``(kind, text)`` robot messages put on 30001),
+:attr:`events`; :meth:`wait_for` polls a condition with a deadline.
+
+Decisions where the protocol document says *[unconfirmed]*:
+
+- Power sequence: ``power on`` from POWER_OFF goes BOOTING → POWER_ON →
+  IDLE over ``power_on_time`` (0.4 s, split evenly); ``brake release``
+  from IDLE reaches RUNNING after ``brake_release_time`` (0.2 s); from
+  POWER_OFF it does both.  Joint modes: 239 (off, booting), 255 (powered,
+  idle), 253 (running).
+- Emergency stop powers the arm off (robot mode POWER_OFF).
+- Robot messages on 30001: KEY ``PROGRAM_XXX_STARTED`` / ``_STOPPED`` with
+  the ``def`` name when a named program starts / stops running (single-line
+  programs have none), TEXT for ``textmsg``, RUNTIME_EXCEPTION for errors,
+  SAFETY_MODE on protective and emergency stops.
+- ``set_joints`` (a test helper, not a controller feature) replaces the
+  simulated arm, so the active TCP and payload go back to zero.
+- Reported TCP rotation vectors are kept continuous: of the two equivalent
+  vectors ``θ·k`` and ``(θ − 2π)·k`` the one nearer to the previous report
+  is sent (so ``getl()`` after a ``movel`` to a ``getl()`` pose matches).
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import re
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+
+from . import protocol as P
+from .dashboard import GREETING, Dashboard
+from .server import DASHBOARD, MAX_LINE, PRIMARY, REALTIME, SECONDARY, Server, is_loopback
+
+DEFAULT_JOINTS = (0.0, -math.pi / 2, 0.0, -math.pi / 2, 0.0, 0.0)
+SYNC_SUBMIT_LIMIT = 64 * 1024   # larger programs are handed to the machine off the I/O thread
+POWER_STATES = ("on", "idle", "off")
+
+
+@dataclass(frozen=True)
+class ReceivedProgram:
+    """One URScript program as the mock framed it."""
+
+    port: int
+    text: str
+    time: float
+    client: int
+
+
+class MockController:
+    """A simulated UR controller; see the module docstring.
+
+    Parameters
+    ----------
+    host : str
+        Address to bind (loopback; give each instance its own 127.x.y.z).
+    robot : str or ur3dq.robots.Robot
+        Model, default ``"UR3"``.
+    joints : sequence of 6 float, optional
+        Initial joint angles [rad]; default ``(0, -π/2, 0, -π/2, 0, 0)``.
+    firmware : {"3.4", "3.15", "5.x"}
+        Emulated software (wire layout, see ``ur3dq.mock.protocol``).
+    power : {"on", "idle", "off"}
+        Initial state: RUNNING, IDLE (powered, brakes on) or POWER_OFF.
+    """
+
+    def __init__(self, host="127.0.0.1", robot="UR3", joints=None, firmware="3.4", power="on", *,
+                 programs=("/programs/default.urp",), power_on_time=0.4, brake_release_time=0.2,
+                 protective_unlock_delay=5.0, allow_remote=False, on_event=None, clock=time.monotonic):
+        from ur3dq.robots import get_robot
+
+        if not allow_remote and not is_loopback(host):
+            raise ValueError(f"the mock controller binds loopback addresses only, not {host!r} "
+                             "(pass allow_remote=True to bind another address)")
+        if power not in POWER_STATES:
+            raise ValueError(f"power must be one of {', '.join(POWER_STATES)}, not {power!r}")
+        self.host = host
+        self.robot = get_robot(robot)
+        self.firmware = P.get_firmware(firmware)
+        self._robot_info = P.RobotInfo.from_robot(self.robot)
+        q = DEFAULT_JOINTS if joints is None else tuple(float(x) for x in joints)
+        if len(q) != 6 or not all(math.isfinite(x) for x in q):
+            raise ValueError(f"joints must be 6 finite numbers, got {joints!r}")
+        self._initial_joints = q
+        self.programs = [str(p) for p in programs]
+        self.power_on_time = float(power_on_time)
+        self.brake_release_time = float(brake_release_time)
+        self.protective_unlock_delay = float(protective_unlock_delay)
+        self.on_event = on_event
+        self._clock = clock
+        self._lock = threading.RLock()
+
+        # modes
+        self._robot_mode = {"on": P.MODE_RUNNING, "idle": P.MODE_IDLE, "off": P.MODE_POWER_OFF}[power]
+        self._safety_mode = P.SAFETY_NORMAL
+        self._estop = False
+        self._pstop = False
+        self._pstop_time = None
+        self._steps: list = []           # scheduled (time, robot_mode) transitions
+        self._armed_pstop = None         # seconds after the next motion start
+        self._armed_motion_t = None
+        self._speed_fraction = 1.0
+        self.loaded_program = None
+        self._urp_state = "STOPPED"
+
+        # streams
+        self._t0 = None
+        self._frozen = None              # None, or {"state": bytes, "rt": bytes}
+        self._rt_time = 0.0
+        self._pose_cache = None
+        self._rotvec_prev = None
+        self._was_running = False
+        self._program_name = None
+        self._started_name = None
+
+        # recording
+        self.received_programs: list[ReceivedProgram] = []
+        self.received_dashboard: list[str] = []
+        self.sent_messages: list[tuple[str, str]] = []
+        self.dashboard_log: list[str] = []
+        self.events: deque = deque(maxlen=2000)
+
+        self._machine = None
+        self._server = None
+        self._dashboard = Dashboard(self)
+        self._jobs: queue.SimpleQueue | None = None
+        self._executor = None
+        self._pending_jobs = 0
+
+    # ------------------------------------------------------------------
+    # life cycle
+    def start(self):
+        """Bind the four ports and start streaming. Raises OSError if a port is taken."""
+        if self._server is not None:
+            return self
+        self._t0 = self._clock()
+        self._machine = self._new_machine(self._initial_joints)
+        self._jobs = queue.SimpleQueue()
+        self._executor = threading.Thread(target=self._run_jobs, name=f"ur3dq-mock-exec-{self.host}",
+                                          daemon=True)
+        self._executor.start()
+        server = Server(self.host, self, rt_period=self.firmware.rt_period)
+        try:
+            server.start()
+        except OSError:
+            self._shutdown_workers(1.0)
+            raise
+        self._server = server
+        self._emit("listening", host=self.host, firmware=self.firmware.name, robot=self.robot.name)
+        return self
+
+    def stop(self, timeout: float = 1.0):
+        """Close every socket and stop every thread (within ``timeout`` seconds)."""
+        deadline = time.monotonic() + timeout
+        server, self._server = self._server, None
+        if server is not None:
+            server.stop(max(0.05, deadline - time.monotonic()))
+        self._shutdown_workers(max(0.05, deadline - time.monotonic()))
+        if server is not None:
+            self._emit("stopped")
+
+    def _shutdown_workers(self, timeout):
+        deadline = time.monotonic() + timeout
+        if self._jobs is not None:
+            self._jobs.put(None)
+        if self._executor is not None:
+            self._executor.join(max(0.0, deadline - time.monotonic()))
+            self._executor = None
+        machine, self._machine = self._machine, None
+        if machine is not None:
+            self._initial_joints = tuple(machine.sample().q_actual)
+            machine.close()
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()
+
+    @property
+    def running(self) -> bool:
+        """True between start() and stop()."""
+        return self._server is not None
+
+    def _new_machine(self, joints):
+        from .machine import Machine
+
+        return Machine(self.robot, joints, clock=self._clock, on_message=self._on_machine_message,
+                       can_move=self._can_move)
+
+    # ------------------------------------------------------------------
+    # state seen by clients
+    @property
+    def robot_mode(self) -> int:
+        """RobotModeData.robotMode (7 RUNNING, 5 IDLE, 3 POWER_OFF, ...)."""
+        return self._robot_mode
+
+    @property
+    def robot_mode_name(self) -> str:
+        return P.ROBOT_MODES.get(self._robot_mode, str(self._robot_mode))
+
+    @property
+    def safety_mode(self) -> int:
+        """MasterboardData.safetyMode (1 NORMAL, 3 PROTECTIVE_STOP, 7 ROBOT_EMERGENCY_STOP, ...)."""
+        return self._safety_mode
+
+    @property
+    def safety_mode_name(self) -> str:
+        return P.SAFETY_MODES.get(self._safety_mode, str(self._safety_mode))
+
+    @property
+    def is_protective_stopped(self) -> bool:
+        return self._pstop
+
+    @property
+    def is_emergency_stopped(self) -> bool:
+        return self._estop
+
+    @property
+    def power_on(self) -> bool:
+        return self._robot_mode in (P.MODE_POWER_ON, P.MODE_IDLE, P.MODE_RUNNING)
+
+    def sample(self):
+        """The simulated arm's current ``MachineSample`` (None when stopped)."""
+        m = self._machine
+        return m.sample() if m is not None else None
+
+    @property
+    def joints(self) -> tuple:
+        """Current actual joint angles [rad] (6-tuple)."""
+        s = self.sample()
+        return tuple(s.q_actual) if s is not None else self._initial_joints
+
+    @property
+    def program_running(self) -> bool:
+        """What RobotModeData.isProgramRunning reports now."""
+        return self._any_program_running()
+
+    def state(self) -> dict:
+        """A plain summary (for people and the ``sim`` command)."""
+        s = self.sample()
+        return {
+            "robot_mode": self.robot_mode_name, "safety_mode": self.safety_mode_name,
+            "program_running": self.program_running,
+            "joints": self.joints, "tcp": tuple(s.tcp) if s is not None else P.ZERO6,
+            "speed_fraction": self._speed_fraction,
+        }
+
+    def _can_move(self) -> bool:
+        return (self._robot_mode == P.MODE_RUNNING and self._safety_mode in (1, 2)
+                and not self._estop and not self._pstop)
+
+    def _any_program_running(self) -> bool:
+        s = self.sample()
+        return bool(s is not None and s.program_running) or self._urp_state == "PLAYING"
+
+    # ------------------------------------------------------------------
+    # test and demo helpers
+    def wait_for(self, predicate, timeout: float = 5.0, interval: float = 0.01):
+        """Poll ``predicate()`` until it is truthy or ``timeout`` passes; return its last value."""
+        deadline = time.monotonic() + timeout
+        while True:
+            value = predicate()
+            if value or time.monotonic() >= deadline:
+                return value
+            time.sleep(interval)
+
+    def programs_on(self, port=None) -> list[str]:
+        """Texts of the received programs (on one port, or all)."""
+        return [p.text for p in list(self.received_programs) if port is None or p.port == port]
+
+    def set_joints(self, joints):
+        """Put the (standing) arm at ``joints`` [rad]; refuses while a program runs."""
+        q = tuple(float(x) for x in joints)
+        if len(q) != 6 or not all(math.isfinite(x) for x in q):
+            raise ValueError(f"joints must be 6 finite numbers, got {joints!r}")
+        if self._machine is None:
+            self._initial_joints = q
+            return
+        if self._any_program_running():
+            raise RuntimeError("cannot set the joints while a program is running")
+        old = self._machine
+        self._machine = self._new_machine(q)
+        self._machine.set_speed_fraction(self._speed_fraction)
+        old.close()
+        self._emit("joints", joints=q)
+
+    def set_speed_slider(self, fraction: float):
+        """The pendant's speed slider, 0..1 (targetSpeedFraction)."""
+        f = min(1.0, max(0.0, float(fraction)))
+        self._speed_fraction = f
+        if self._machine is not None:
+            self._machine.set_speed_fraction(f)
+
+    def set_power(self, state: str):
+        """Force ``"on"`` (RUNNING), ``"idle"`` or ``"off"`` at once (no sequence)."""
+        if state not in POWER_STATES:
+            raise ValueError(f"power must be one of {', '.join(POWER_STATES)}")
+        with self._lock:
+            self._steps = []
+            if state != "on" and self._machine is not None:
+                self._machine.halt()
+            self._set_mode({"on": P.MODE_RUNNING, "idle": P.MODE_IDLE, "off": P.MODE_POWER_OFF}[state])
+
+    # ------------------------------------------------------------------
+    # faults
+    def protective_stop(self, after_motion_start=None):
+        """Trigger a protective stop now, or ``after_motion_start`` s after the next motion starts."""
+        with self._lock:
+            if after_motion_start is not None:
+                self._armed_pstop = float(after_motion_start)
+                self._armed_motion_t = None
+                self._emit("fault", fault="protective stop armed", after=self._armed_pstop)
+                return
+            self._armed_pstop = None
+            if self._machine is not None:
+                self._machine.halt()
+            self._pstop = True
+            self._pstop_time = self._clock()
+            self._set_safety(P.SAFETY_PROTECTIVE_STOP)
+            self._urp_state = "STOPPED" if self._urp_state == "PLAYING" else self._urp_state
+        self._send_robot_message("safety_mode", "PROTECTIVE_STOP",
+                                 P.safety_mode_message(P.SAFETY_PROTECTIVE_STOP, 209, 0, self._now()))
+        self._emit("fault", fault="protective stop")
+
+    def clear_protective_stop(self):
+        """Release a protective stop at once (tests; the dashboard enforces the 5 s rule)."""
+        with self._lock:
+            if self._pstop:
+                self._pstop = False
+                self._pstop_time = None
+                if not self._estop:
+                    self._set_safety(P.SAFETY_NORMAL)
+
+    def emergency_stop(self):
+        """Press the emergency stop: the arm stops and powers off."""
+        with self._lock:
+            self._armed_pstop = None
+            if self._machine is not None:
+                self._machine.halt()
+            self._estop = True
+            self._steps = []
+            self._urp_state = "STOPPED"
+            self._set_safety(P.SAFETY_ROBOT_EMERGENCY_STOP)
+            self._set_mode(P.MODE_POWER_OFF)
+        self._send_robot_message("safety_mode", "ROBOT_EMERGENCY_STOP",
+                                 P.safety_mode_message(P.SAFETY_ROBOT_EMERGENCY_STOP, 0, 0, self._now()))
+        self._emit("fault", fault="emergency stop")
+
+    def release_emergency_stop(self):
+        """Release the emergency-stop button: safety NORMAL, the arm stays powered off."""
+        with self._lock:
+            self._estop = False
+            if not self._pstop:
+                self._set_safety(P.SAFETY_NORMAL)
+
+    def drop_connections(self, ports=None):
+        """Reset every client connection on ``ports`` (default: all four); listening continues."""
+        if self._server is not None:
+            self._server.drop(ports)
+        self._emit("fault", fault="drop connections", ports=ports)
+
+    def freeze_stream(self, silent: bool = False):
+        """Stale data: repeat the last RobotState/RT packet unchanged (``silent``: send nothing)."""
+        with self._lock:
+            if silent:
+                if self._server is not None:
+                    self._server.silent = True
+            else:
+                self._frozen = {"state": self._encode_state(), "rt": self._encode_rt(advance=False)}
+        self._emit("fault", fault="freeze stream", silent=silent)
+
+    def unfreeze_stream(self):
+        with self._lock:
+            self._frozen = None
+            if self._server is not None:
+                self._server.silent = False
+        self._emit("fault", fault="unfreeze stream")
+
+    def fragment_writes(self, size: int = 16):
+        """Send every message in ``size``-byte pieces (0 turns it off)."""
+        if self._server is not None:
+            self._server.fragment = max(0, int(size))
+
+    def slow_writes(self, delay: float = 0.005):
+        """Hold each 100-byte piece ``delay`` s after the previous one (0 turns it off)."""
+        if self._server is not None:
+            self._server.slow_delay = max(0.0, float(delay))
+
+    # ------------------------------------------------------------------
+    # internal: modes
+    def _now(self) -> float:
+        return (self._clock() - self._t0) if self._t0 is not None else 0.0
+
+    def _set_mode(self, mode):
+        if mode != self._robot_mode:
+            old = self._robot_mode
+            self._robot_mode = mode
+            if mode != P.MODE_RUNNING and self._machine is not None:
+                self._machine.halt()
+            self._emit("robot_mode", old=P.ROBOT_MODES.get(old), new=P.ROBOT_MODES.get(mode))
+
+    def _set_safety(self, mode):
+        if mode != self._safety_mode:
+            old = self._safety_mode
+            self._safety_mode = mode
+            self._emit("safety_mode", old=P.SAFETY_MODES.get(old), new=P.SAFETY_MODES.get(mode))
+
+    def _schedule(self, steps):
+        t = self._clock()
+        self._steps = [(t + dt, mode) for dt, mode in steps]
+
+    def _dashboard_power_on(self):
+        with self._lock:
+            if self._robot_mode == P.MODE_POWER_OFF and not self._estop:
+                half = self.power_on_time / 2
+                self._set_mode(P.MODE_BOOTING)
+                self._schedule([(half, P.MODE_POWER_ON), (2 * half, P.MODE_IDLE)])
+
+    def _dashboard_power_off(self):
+        with self._lock:
+            self._steps = []
+            self._urp_state = "STOPPED"
+            self._set_mode(P.MODE_POWER_OFF)
+
+    def _dashboard_brake_release(self):
+        with self._lock:
+            if self._estop:
+                return
+            if self._robot_mode == P.MODE_IDLE:
+                self._schedule([(self.brake_release_time, P.MODE_RUNNING)])
+            elif self._robot_mode == P.MODE_POWER_OFF:
+                half = self.power_on_time / 2
+                self._set_mode(P.MODE_BOOTING)
+                self._schedule([(half, P.MODE_POWER_ON), (2 * half, P.MODE_IDLE),
+                                (2 * half + self.brake_release_time, P.MODE_RUNNING)])
+            elif self._robot_mode in (P.MODE_BOOTING, P.MODE_POWER_ON):
+                end = self._steps[-1][0] if self._steps else self._clock()
+                self._steps.append((end + self.brake_release_time, P.MODE_RUNNING))
+
+    def _dashboard_play(self) -> bool:
+        with self._lock:
+            if self.loaded_program is None or not self._can_move():
+                return False
+            if self._urp_state != "PLAYING":
+                self._urp_state = "PLAYING"
+                self._emit("program_state", state="PLAYING", program=self.loaded_program)
+            return True
+
+    def _dashboard_stop(self, deceleration) -> bool:
+        with self._lock:
+            s = self.sample()
+            script = bool(s is not None and s.program_running)
+            had = script or self._urp_state != "STOPPED" or self.loaded_program is not None
+            if script:
+                self._machine.stopj(deceleration)
+            if self._urp_state != "STOPPED":
+                self._urp_state = "STOPPED"
+                self._emit("program_state", state="STOPPED", program=self.loaded_program)
+            return had
+
+    def _dashboard_pause(self) -> bool:
+        with self._lock:
+            if self._urp_state != "PLAYING":
+                return False
+            self._urp_state = "PAUSED"
+            self._emit("program_state", state="PAUSED", program=self.loaded_program)
+            return True
+
+    def _dashboard_load(self, path):
+        with self._lock:
+            for known in self.programs:
+                if path == known or path == known.rsplit("/", 1)[-1]:
+                    self._urp_state = "STOPPED"
+                    self.loaded_program = known
+                    return known
+            return None
+
+    def _dashboard_unlock_protective_stop(self) -> bool:
+        with self._lock:
+            if not self._pstop:
+                return True
+            if self._clock() - self._pstop_time < self.protective_unlock_delay:
+                return False
+            self.clear_protective_stop()
+            return True
+
+    def _dashboard_restart_safety(self):
+        with self._lock:
+            self._pstop = False
+            self._pstop_time = None
+            if not self._estop:
+                self._set_safety(P.SAFETY_NORMAL)
+            self._steps = []
+            self._urp_state = "STOPPED"
+            self._set_mode(P.MODE_POWER_OFF)
+
+    def _program_state(self):
+        name = self.loaded_program.rsplit("/", 1)[-1] if self.loaded_program else "<unnamed>"
+        state = self._urp_state
+        if state == "STOPPED":
+            s = self.sample()
+            if s is not None and s.program_running:
+                state = "PLAYING"
+        return state, name
+
+    def _log(self, text):
+        self.dashboard_log.append(text)
+
+    # ------------------------------------------------------------------
+    # housekeeping (I/O thread, every 20 ms)
+    def housekeeping(self, now_monotonic=None):
+        now = self._clock()
+        s = self.sample()
+        with self._lock:
+            while self._steps and self._steps[0][0] <= now:
+                _, mode = self._steps.pop(0)
+                self._set_mode(mode)
+            if self._armed_pstop is not None and s is not None:
+                if self._armed_motion_t is None:
+                    if any(abs(v) > 1e-9 for v in s.qd_actual):
+                        self._armed_motion_t = now
+                elif now - self._armed_motion_t >= self._armed_pstop:
+                    self.protective_stop()
+        running = bool(s is not None and s.program_running)
+        if running and not self._was_running:
+            self._started_name = self._program_name
+            if self._started_name:
+                self._send_robot_message("key", f"PROGRAM_XXX_STARTED {self._started_name}",
+                                         P.key_message("PROGRAM_XXX_STARTED", self._started_name,
+                                                       time_s=self._now()))
+            self._emit("program_running", running=True)
+        elif not running and self._was_running:
+            if self._started_name:
+                self._send_robot_message("key", f"PROGRAM_XXX_STOPPED {self._started_name}",
+                                         P.key_message("PROGRAM_XXX_STOPPED", self._started_name,
+                                                       time_s=self._now()))
+            self._emit("program_running", running=False)
+        self._was_running = running
+
+    # ------------------------------------------------------------------
+    # encoding
+    def _pose(self, q, tcp):
+        from ur3dq.kinematics import forward_kinematics
+
+        return tuple(float(x) for x in forward_kinematics(q, self.robot, tcp=tcp).to_pose_vector())
+
+    def _continuous(self, pose):
+        """Of the rotation vectors θ·k and (θ−2π)·k pick the one nearer to the previous report."""
+        rv = pose[3:]
+        theta = math.sqrt(sum(x * x for x in rv))
+        prev = self._rotvec_prev
+        if prev is not None and theta > 1e-9:
+            alt = tuple(x * (theta - 2 * math.pi) / theta for x in rv)
+            if sum((a - b) ** 2 for a, b in zip(alt, prev)) < sum((a - b) ** 2 for a, b in zip(rv, prev)):
+                rv = alt
+        self._rotvec_prev = rv
+        return tuple(pose[:3]) + tuple(rv)
+
+    def _frame(self, rt: bool = False) -> P.StateFrame:
+        s = self.sample()
+        if s is None:
+            q = qt = self._initial_joints
+            qd = tcp = P.ZERO6
+            running = False
+            dout, scaling = 0, 1.0
+        else:
+            q, qt, qd, tcp = tuple(s.q_actual), tuple(s.q_target), tuple(s.qd_actual), tuple(s.tcp)
+            running, dout, scaling = bool(s.program_running), int(s.digital_out), float(s.speed_scaling)
+        key = (q, qt, qd, tcp)
+        cache = self._pose_cache
+        if cache is None or cache[0] != key:
+            pose = self._continuous(self._pose(q, tcp))
+            pose_t = self._pose(qt, tcp) if qt != q else pose
+            cache = [key, pose, pose_t, None]
+            self._pose_cache = cache
+        pose, pose_t = cache[1], cache[2]
+        extras = {}
+        if rt:
+            if cache[3] is None:
+                cache[3] = self._rt_extras(q, qd, tcp, pose)
+            extras = cache[3]
+        mode = self._robot_mode
+        joint_mode = {P.MODE_RUNNING: P.JOINT_RUNNING, P.MODE_IDLE: P.JOINT_IDLE,
+                      P.MODE_POWER_ON: P.JOINT_IDLE}.get(mode, P.JOINT_POWER_OFF)
+        urp = self._urp_state
+        return P.StateFrame(
+            time=self._now(), robot_mode=mode, safety_mode=self._safety_mode,
+            power_on=mode in (P.MODE_POWER_ON, P.MODE_IDLE, P.MODE_RUNNING),
+            emergency_stopped=self._estop, protective_stopped=self._pstop,
+            program_running=running or urp == "PLAYING", program_paused=urp == "PAUSED",
+            target_speed_fraction=self._speed_fraction, speed_scaling=scaling,
+            q_actual=q, q_target=qt, qd_actual=qd, qd_target=qd, joint_mode=joint_mode,
+            tool_mode=P.TOOL_RUNNING if mode == P.MODE_RUNNING else P.TOOL_IDLE,
+            tool_pose=pose, tool_pose_target=pose_t, tcp_offset=tcp, digital_out=dout,
+            program_state=2 if (running or urp == "PLAYING") else (4 if urp == "PAUSED" else 1),
+            robot=self._robot_info, **extras)
+
+    def _rt_extras(self, q, qd, tcp, pose):
+        """TCP speed and elbow position/velocity by a 1 ms finite difference along qd."""
+        h = 1e-3
+        out = {"elbow_position": self._elbow(q)}
+        if any(qd):
+            q2 = tuple(a + b * h for a, b in zip(q, qd))
+            p2 = self._pose(q2, tcp)
+            lin = tuple((b - a) / h for a, b in zip(pose[:3], p2[:3]))
+            ang = _angular_velocity(pose[3:], p2[3:], h)
+            e2 = self._elbow(q2)
+            out.update(tcp_speed=lin + ang, tcp_speed_target=lin + ang,
+                       elbow_velocity=tuple((b - a) / h for a, b in zip(out["elbow_position"], e2)))
+        return out
+
+    def _elbow(self, q):
+        try:
+            from ur3dq.kinematics import joint_positions
+
+            return tuple(float(x) for x in joint_positions(q, self.robot)[2])
+        except (ImportError, AttributeError):
+            return (0.0, 0.0, 0.0)
+
+    def _encode_state(self) -> bytes:
+        return P.robot_state(self._frame(), self.firmware)
+
+    def _encode_rt(self, advance: bool = True) -> bytes:
+        frame = self._frame(rt=True)
+        if advance:
+            self._rt_time += self.firmware.rt_period
+        return P.rt_packet(_replace_time(frame, self._rt_time), self.firmware)
+
+    # handler interface used by the Server (I/O thread) ------------------
+    def state_message(self) -> bytes:
+        frozen = self._frozen
+        if frozen is not None:
+            return frozen["state"]
+        return self._encode_state()
+
+    def rt_message(self, advance: bool = True) -> bytes:
+        frozen = self._frozen
+        if frozen is not None:
+            return frozen["rt"]
+        return self._encode_rt(advance)
+
+    def on_connect(self, client):
+        self._emit("connect", port=client.port, peer=f"{client.peer[0]}:{client.peer[1]}", client=client.id)
+        if client.port == DASHBOARD:
+            return [(GREETING + "\n").encode()]
+        from .script import Framer
+
+        client.framer = Framer()
+        if client.port == REALTIME:
+            return [self.rt_message(advance=False)] if self._server is None or not self._server.silent else []
+        out = [P.version_message(self.firmware, self._now())]
+        if self._server is None or not self._server.silent:
+            out.append(self.state_message())
+        return out
+
+    def on_disconnect(self, client):
+        self._emit("disconnect", port=client.port, peer=f"{client.peer[0]}:{client.peer[1]}", client=client.id)
+
+    def on_data(self, client, data: bytes):
+        if client.port == DASHBOARD:
+            self._dashboard_data(client, data)
+            return
+        from .script import ScriptError
+
+        try:
+            programs = client.framer.feed(data)
+        except ScriptError as exc:
+            self._runtime_exception(str(exc))
+            return
+        for text in programs:
+            self.received_programs.append(ReceivedProgram(client.port, text, self._now(), client.id))
+            self._emit("program", port=client.port, text=text, client=client.id)
+            self._submit(text)
+
+    def _dashboard_data(self, client, data):
+        client.inbuf += data
+        while b"\n" in client.inbuf:
+            raw, client.inbuf = client.inbuf.split(b"\n", 1)
+            line = raw.decode("utf-8", "replace").strip()
+            self.received_dashboard.append(line)
+            reply, close = self._dashboard.handle(line)
+            self._emit("dashboard", command=line, reply=reply, client=client.id)
+            self._server._queue_to(client.id, (reply + "\n").encode("utf-8", "replace"), False)
+            if close:
+                client.inbuf = b""
+                self._server.close_after_flush(client.id)
+                return
+        if len(client.inbuf) > MAX_LINE:
+            line = client.inbuf[:80].decode("utf-8", "replace")
+            client.inbuf = b""
+            self.received_dashboard.append(line)
+            self._server._queue_to(client.id, f"could not understand: '{line}'\n".encode(), False)
+
+    # ------------------------------------------------------------------
+    # programs
+    def _submit(self, text: str):
+        name = _def_name(text)
+        if not text.lstrip().startswith("sec "):
+            self._program_name = name
+        if len(text) <= SYNC_SUBMIT_LIMIT and self._pending_jobs == 0:
+            self._do_submit(text)
+        else:
+            self._pending_jobs += 1
+            self._jobs.put(text)
+
+    def _do_submit(self, text):
+        m = self._machine
+        if m is None:
+            return
+        try:
+            m.submit(text)
+        except Exception as exc:  # the machine promises not to raise; be safe anyway
+            self._runtime_exception(f"internal error: {exc}")
+
+    def _run_jobs(self):
+        while True:
+            text = self._jobs.get()
+            if text is None:
+                return
+            try:
+                self._do_submit(text)
+            finally:
+                self._pending_jobs -= 1
+
+    def _on_machine_message(self, kind, text):
+        if kind == "runtime_exception":
+            self._runtime_exception(text)
+        elif kind == "popup":
+            self._send_robot_message("popup", text, P.popup_message("Popup", text, time_s=self._now()))
+        else:
+            self._send_robot_message("text", text, P.text_message(text, self._now()))
+
+    def _runtime_exception(self, text):
+        line, column = _line_column(text)
+        self._send_robot_message("runtime_exception", text,
+                                 P.runtime_exception_message(text, line, column, self._now()))
+
+    def _send_robot_message(self, kind, text, data):
+        self.sent_messages.append((kind, text))
+        self._emit("message", kind=kind, text=text)
+        server = self._server
+        if server is not None:
+            server.broadcast((PRIMARY,), data)
+
+    def _emit(self, kind, **info):
+        event = (time.time(), kind, info)
+        self.events.append(event)
+        cb = self.on_event
+        if cb is not None:
+            try:
+                cb(kind, info)
+            except Exception:
+                pass
+
+
+def _replace_time(frame, t):
+    from dataclasses import replace
+
+    return replace(frame, time=t)
+
+
+def _angular_velocity(rv1, rv2, h):
+    """ω ≈ rotvec(R2·R1ᵀ)/h for two rotation vectors (base frame)."""
+    from ur3dq.dualquat import quat_conjugate, quat_from_rotation_vector, quat_multiply, rotation_vector_from_quat
+
+    q1 = quat_from_rotation_vector(rv1)
+    q2 = quat_from_rotation_vector(rv2)
+    w = rotation_vector_from_quat(quat_multiply(q2, quat_conjugate(q1)))
+    return tuple(float(x) / h for x in w)
+
+
+_DEF = re.compile(r"^\s*def\s+([A-Za-z_][A-Za-z0-9_]*)\s*\(")
+_LINECOL = re.compile(r"^\s*(?:line\s*)?(\d+)(?::(\d+))?\s*:")
+
+
+def _def_name(text: str):
+    """Name of a ``def`` program, None for single lines and ``sec``.
+
+    >>> _def_name("def myProg():\\nmovej([0,0,0,0,0,0])\\nend\\n"), _def_name("movej([0]*6)")
+    ('myProg', None)
+    """
+    m = _DEF.match(text)
+    return m.group(1) if m else None
+
+
+def _line_column(text: str):
+    """Line and column from a message like ``"2:3: ..."`` or ``"2: ..."`` (0, 0 if absent).
+
+    >>> _line_column("2:3: compile_error"), _line_column("3: bad"), _line_column("oops")
+    ((2, 3), (3, 0), (0, 0))
+    """
+    m = _LINECOL.match(text)
+    if not m:
+        return 0, 0
+    return int(m.group(1)), int(m.group(2) or 0)
