@@ -12,9 +12,9 @@ Conventions (see ``docs/kinematics.md`` §1):
   ``(q, p)`` composes as ``(q1, p1)(q2, p2) = (q1 q2, q1 p2 q1* + p1)``, the
   same algebra.
 * Rotation vectors (axis × angle, rad) are UR's ``p[x, y, z, rx, ry, rz]``
-  orientation.  The angle returned is always in ``[0, π]``; at exactly
-  ``π`` (where ``v`` and ``−v`` describe the same rotation) the vector
-  whose first non-zero component is positive is returned.
+  orientation.  The angle returned is in ``[0, π]``; at π (where ``v`` and
+  ``−v`` describe the same rotation, within 1e-12) the vector with
+  ``z > 0`` is returned (if ``z = 0``: ``y > 0``, then ``x > 0``).
 
 Two layers:
 
@@ -68,6 +68,9 @@ __all__ = [
 
 #: Tolerance of the validators: ``| |r| - 1 |`` and ``|r·d|`` above it are errors.
 UNIT_TOLERANCE = 1e-6
+
+#: Within this of ``w = 0`` (angle π) the rotation vector's sign follows the axis (see :func:`rotation_vector_from_quat`).
+PI_TIE = 1e-12
 
 
 # ---------------------------------------------------------------------------
@@ -308,23 +311,29 @@ def quat_from_rotation_vector(rv):
 
 
 def rotation_vector_from_quat(q):
-    """Rotation vectors ``(..., 3)`` of unit quaternions ``(..., 4)``, angle in ``[0, π]``.
+    """Rotation vectors ``(..., 3)`` of unit quaternions ``(..., 4)``.
 
-    ``angle = 2·atan2(|v|, |w|)`` is accurate near 0 and near π (no ``acos``).
-    ``q`` and ``−q`` give the same vector.  At exactly π (``w == 0``) the
-    vector whose first non-zero component is positive is returned.
+    ``angle = 2·atan2(|v|, w)`` is accurate near 0 and near π (no ``acos``).
+    ``q`` and ``−q`` give the same vector, with angle in ``[0, π]``, except
+    within :data:`PI_TIE` of π (``|w| <= PI_TIE``), where the two vectors
+    ``±π·n`` describe (almost) the same rotation: there the sign is fixed
+    by the axis, ``z > 0``, else (``|z| <= PI_TIE``) ``y > 0``, else
+    ``x > 0``, and the angle may exceed π by up to ``2·PI_TIE`` so that the
+    vector still represents the rotation exactly.
 
     >>> rotation_vector_from_quat([np.cos(0.25), 0, np.sin(0.25), 0])
     array([0. , 0.5, 0. ])
     >>> rotation_vector_from_quat([0, 0, -1, 0])   # 180° about -y == 180° about +y
     array([0.        , 3.14159265, 0.        ])
+    >>> rotation_vector_from_quat([0, 0, 0.7071067811865476, -0.7071067811865476])
+    array([ 0.        , -2.22144147,  2.22144147])
     """
     q = np.array(q, dtype=float)
-    # canonical sign: w > 0, or at w == 0 the first non-zero of x, y, z positive
     w = q[..., 0]
     x, y, z = q[..., 1], q[..., 2], q[..., 3]
-    lead = np.where(x != 0, x, np.where(y != 0, y, z))
-    flip = (w < 0) | ((w == 0) & (lead < 0))
+    tie = np.abs(w) <= PI_TIE
+    lead = np.where(np.abs(z) > PI_TIE, z, np.where(np.abs(y) > PI_TIE, y, x))
+    flip = np.where(tie, lead < 0, w < 0)
     q = np.where(flip[..., None], -q, q)
     w = q[..., 0]
     v = q[..., 1:]

@@ -1,0 +1,1047 @@
+"""Forward and inverse kinematics of UR arms with unit dual quaternions.
+
+The mathematical contract is ``docs/kinematics.md``; this module follows
+it step by step.  Conventions:
+
+* Units: metres and radians.  Joint vectors are ``(base, shoulder, elbow,
+  wrist 1, wrist 2, wrist 3)``.
+* Poses are unit dual quaternions ``rw rx ry rz dw dx dy dz`` of the
+  **flange** (UR's ``tool0``) in the robot's **base** frame (the frame of
+  ``get_actual_tcp_pose()``), or of the TCP when a TCP offset is given:
+  ``σ_tcp = σ_flange ⊗ σ_offset``.
+* A TCP offset (``tcp=``) is a :class:`~ur3dq.dualquat.DualQuaternion`, 8
+  coefficients, or UR's 6-vector ``x y z rx ry rz`` (m, rad) as on the
+  pendant.
+
+Forward kinematics
+    :func:`forward_kinematics` (method ``"aa"``: the thesis's axis–angle
+    chain; ``"dh"``: the DH matrices turned into dual quaternions) and
+    :func:`fk_batch` (a vectorised closed form of the same product).
+
+Inverse kinematics
+    :func:`solve` (all solutions with singularity flags, or the reason why
+    there is none), :func:`inverse_kinematics` (just the solutions),
+    :func:`ik_batch` (vectorised over poses), :func:`choose` (one joint
+    vector near a reference, 2π-shift aware) and :func:`configuration`
+    (the shoulder/elbow/wrist branch of a joint vector).
+
+Solution layout of the 8 IK branches (``ik_batch`` columns): index
+``4·i1 + 2·i5 + i3`` where ``i1`` picks θ1 (0: ``φ + asin(d4/ρ)``, the
+wrist-2 point on the ``+x`` side of the arm plane, 1: ``φ + π − asin``),
+``i5`` picks the sign of θ5 (0: θ5 ∈ [0, π], 1: θ5 ∈ [−π, 0]) and ``i3``
+the sign of θ3 (0: θ3 ≥ 0, 1: θ3 ≤ 0).
+
+Singularities (kinematics.md §4) are handled with tolerances scaled to the
+robot, never by snapping: the shoulder (wrist-2 point at distance d4 from
+the base axis) and the elbow (arm stretched or folded) domain checks
+accept ``DOMAIN_TOLERANCE · reach`` metres of rounding and clamp; at the
+wrist singularity (``|sin(θ5/2)|`` or ``|cos(θ5/2)|`` below
+:data:`WRIST_SINGULAR`) θ6 is taken from the reference joints when the
+remaining 3R arm can reach with it, else the nearest θ6 for which it can
+(the feasible arcs are computed in closed form), and the solution is
+flagged singular.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ur3dq.dualquat import (
+    DualQuaternion,
+    check_dual_quaternion,
+    check_vector,
+    dq_from_pose_vector,
+    dq_from_rotation_translation,
+    dq_multiply,
+    dq_normalize,
+    dq_conjugate,
+    quat_from_matrix,
+    quat_rotate,
+)
+from ur3dq.errors import UnreachableError, UsageError
+from ur3dq.robots import get_robot
+
+__all__ = [
+    "DOMAIN_TOLERANCE",
+    "IKResult",
+    "WRIST_SINGULAR",
+    "choose",
+    "configuration",
+    "fk_batch",
+    "forward_kinematics",
+    "ik_batch",
+    "inverse_kinematics",
+    "joint_positions",
+    "pose_error",
+    "solve",
+    "wrap_angle",
+]
+
+PI = math.pi
+TWO_PI = 2.0 * math.pi
+_H = math.sqrt(0.5)
+
+#: Rotation of the flange at the zero pose: +90° about x, ``(cos 45°, sin 45°, 0, 0)``.
+M_ROTATION = (_H, _H, 0.0, 0.0)
+
+#: Domain checks (shoulder cylinder, elbow reach) accept this much rounding, × reach (m).
+DOMAIN_TOLERANCE = 1e-9
+
+#: ``|sin(θ5/2)|`` (or ``|cos(θ5/2)|``) at or below this is the wrist singularity.
+WRIST_SINGULAR = 1e-13
+
+#: Near-singular solutions rebuilt from the feasible arc are kept only if FK reproduces the pose this well.
+FALLBACK_TOLERANCE = 1e-9
+
+#: A candidate within this (rad, every joint) of the reference *is* the reference (see :func:`choose`).
+CHOOSE_SNAP = 1e-9
+
+
+# ---------------------------------------------------------------------------
+# small helpers
+# ---------------------------------------------------------------------------
+
+def wrap_angle(x):
+    """Angles wrapped to ``[−π, π)`` (arrays or floats).
+
+    >>> float(wrap_angle(3 * np.pi / 2))
+    -1.5707963267948966
+    """
+    return (np.asarray(x, dtype=float) + PI) % TWO_PI - PI
+
+
+def _wrap(x):
+    return (x + PI) % TWO_PI - PI
+
+
+def _joints(q, name="joints"):
+    q = check_vector(q, 6, name, "joint angles (rad)")
+    return q
+
+
+def _tcp_dq(tcp):
+    """The TCP offset as 8 coefficients, or None for no offset."""
+    if tcp is None:
+        return None
+    if isinstance(tcp, DualQuaternion):
+        return tcp.coefficients
+    arr = np.asarray(tcp, dtype=float)
+    if arr.shape == (6,):
+        arr = check_vector(arr, 6, "tcp", "numbers (x y z rx ry rz)")
+        if not np.any(arr):
+            return None
+        return dq_from_pose_vector(arr)
+    if arr.shape == (8,):
+        return check_dual_quaternion(arr, name="tcp")
+    raise UsageError(f"tcp: expected a DualQuaternion, 8 coefficients or 6 numbers (x y z rx ry rz), got shape {arr.shape}")
+
+
+def _pose_coefficients(pose, name="pose"):
+    if isinstance(pose, DualQuaternion):
+        return pose.coefficients
+    return check_dual_quaternion(pose, name=name)
+
+
+def pose_error(a, b):
+    """Position error (m) and rotation error (rad) between poses ``(..., 8)`` (sign-insensitive).
+
+    The rotation error is the angle of ``r_a* ⊗ r_b`` (accurate for small
+    angles); the position error the distance of the translations.
+
+    >>> dp, da = pose_error(forward_kinematics([0, 0, 0, 0, 0, 0]), forward_kinematics([0, 0, 0, 0, 0, 1e-9]))
+    >>> bool(dp < 1e-15), round(da, 18)
+    (True, 1e-09)
+    """
+    from ur3dq.dualquat import dq_translation, quat_conjugate, quat_multiply
+
+    a = a.coefficients if isinstance(a, DualQuaternion) else np.asarray(a, dtype=float)
+    b = b.coefficients if isinstance(b, DualQuaternion) else np.asarray(b, dtype=float)
+    dp = np.linalg.norm(dq_translation(a) - dq_translation(b), axis=-1)
+    rel = quat_multiply(quat_conjugate(a[..., :4]), b[..., :4])
+    ang = 2.0 * np.arctan2(np.linalg.norm(rel[..., 1:], axis=-1), np.abs(rel[..., 0]))
+    if np.ndim(dp) == 0:
+        return float(dp), float(ang)
+    return dp, ang
+
+
+# ---------------------------------------------------------------------------
+# forward kinematics
+# ---------------------------------------------------------------------------
+
+def _aa_table(robot):
+    """(ω_i, o_i) of kinematics.md §3, rows of the 6 joints."""
+    d1, a2, a3, d4, d5, d6 = robot.d1, robot.a2, robot.a3, robot.d4, robot.d5, robot.d6
+    omega = np.array([[0, 0, 1], [0, -1, 0], [0, -1, 0], [0, -1, 0], [0, 0, -1], [0, -1, 0]], dtype=float)
+    link = np.array([[0, 0, d1], [a2, 0, 0], [a3, -d4, 0], [0, 0, -d5], [0, -d6, 0], [0, 0, 0]], dtype=float)
+    return omega, link
+
+
+def _fk_aa(q, robot):
+    """Method "aa": ``Q1 ⊗ … ⊗ Q6 ⊗ M`` with ``Q_i = (q_i, q_i o_i q_i*)`` (pair form)."""
+    omega, link = _aa_table(robot)
+    half = 0.5 * q
+    out = None
+    for i in range(6):
+        qi = np.empty(q.shape[:-1] + (4,))
+        qi[..., 0] = np.cos(half[..., i])
+        qi[..., 1:] = np.sin(half[..., i])[..., None] * omega[i]
+        Qi = dq_from_rotation_translation(qi, quat_rotate(qi, link[i]))
+        out = Qi if out is None else dq_multiply(out, Qi)
+    # The link form already carries the zero-pose translation (Σ o_i equals
+    # M's translation in kinematics.md), so only M's rotation is applied.
+    return dq_multiply(out, np.array(M_ROTATION + (0.0, 0.0, 0.0, 0.0)))
+
+
+def _dh_matrices(q, robot):
+    """The six DH matrices ``Rz(θ)·Tz(d)·Tx(a)·Rx(α)``, shape (..., 6, 4, 4)."""
+    d = np.array(robot.d)
+    a = np.array(robot.a)
+    al = np.array(robot.alpha)
+    ct, st = np.cos(q), np.sin(q)
+    ca, sa = np.cos(al), np.sin(al)
+    m = np.zeros(q.shape + (4, 4))
+    m[..., 0, 0] = ct
+    m[..., 0, 1] = -st * ca
+    m[..., 0, 2] = st * sa
+    m[..., 0, 3] = a * ct
+    m[..., 1, 0] = st
+    m[..., 1, 1] = ct * ca
+    m[..., 1, 2] = -ct * sa
+    m[..., 1, 3] = a * st
+    m[..., 2, 1] = sa
+    m[..., 2, 2] = ca
+    m[..., 2, 3] = d
+    m[..., 3, 3] = 1.0
+    return m
+
+
+def _fk_dh(q, robot):
+    """Method "dh": each DH matrix → unit dual quaternion (Shepperd), multiplied in order."""
+    m = _dh_matrices(q, robot)
+    dqs = dq_from_rotation_translation(quat_from_matrix(m[..., :3, :3]), m[..., :3, 3])
+    out = dqs[..., 0, :]
+    for i in range(1, 6):
+        out = dq_multiply(out, dqs[..., i, :])
+    return out
+
+
+def forward_kinematics(q, robot="UR3", method="aa", tcp=None):
+    """The flange (or TCP) pose of joint angles ``q``.
+
+    Parameters
+    ----------
+    q : array_like (6,)
+        Joint angles, rad.
+    robot : str or Robot, default "UR3"
+    method : {"aa", "dh"}
+        ``"aa"``: product of the joints' axis–angle dual quaternions
+        (thesis §4.2); ``"dh"``: product of the DH matrices converted to dual
+        quaternions.  They agree to ~1e-15.
+    tcp : DualQuaternion, 8 coefficients or 6-vector ``x y z rx ry rz``, optional
+        TCP offset in the flange frame; the result is ``σ_flange ⊗ σ_offset``.
+
+    Returns
+    -------
+    DualQuaternion
+
+    Examples
+    --------
+    The thesis's pose (everything up, wrist turned):
+
+    >>> pose = forward_kinematics([0, -np.pi / 2, 0, -np.pi / 2, 0, 0])
+    >>> np.round(pose.translation, 9) + 0.0
+    array([ 0.     , -0.19425,  0.69415])
+    >>> np.round(pose.rotation_vector(), 9) + 0.0
+    array([ 0.        , -2.22144147,  2.22144147])
+    >>> tool = forward_kinematics([0, -np.pi / 2, 0, -np.pi / 2, 0, 0], tcp=[0, 0, 0.2, 0, 0, 0])
+    >>> np.round(tool.translation, 9) + 0.0
+    array([ 0.     , -0.39425,  0.69415])
+    """
+    rob = get_robot(robot)
+    qa = _joints(q)
+    if qa.shape != (6,):
+        raise UsageError(f"joints: expected 6 joint angles (rad), got shape {qa.shape}; use fk_batch for many")
+    if method == "aa":
+        c = _fk_aa(qa, rob)
+    elif method == "dh":
+        c = _fk_dh(qa, rob)
+    else:
+        raise UsageError(f"unknown forward-kinematics method {method!r}; known methods: aa, dh")
+    off = _tcp_dq(tcp)
+    if off is not None:
+        c = dq_multiply(c, off)
+    return DualQuaternion._from_array(c)
+
+
+def fk_batch(q, robot="UR3", tcp=None):
+    """Forward kinematics of many joint vectors at once (vectorised closed form).
+
+    Parameters
+    ----------
+    q : array_like (N, 6)
+        Joint angles, rad (any leading shape ``(..., 6)`` works).
+    robot : str or Robot, default "UR3"
+    tcp : optional TCP offset, as in :func:`forward_kinematics`.
+
+    Returns
+    -------
+    ndarray (N, 8)
+        Dual-quaternion coefficients ``rw rx ry rz dw dx dy dz``, equal (to
+        ~1e-15, same sign) to ``forward_kinematics(q[i]).coefficients``.
+
+    Notes
+    -----
+    Joints 2–4 are parallel, so ``q2 q3 q4`` is one rotation about ``−y``
+    by ``θ234``; with ``A = θ234/2``, ``B = θ5/2``, ``C = θ6/2`` the rotation is
+    ``q1 ⊗ (cB cos(A+C), sB sin(A−C), −cB sin(A+C), −sB cos(A−C)) ⊗ M``,
+    and the translation is the planar arm rotated by θ1 (12 trigonometric
+    evaluations per pose instead of 36, no 4×4 products).
+
+    Examples
+    --------
+    >>> [round(float(v), 9) for v in fk_batch([[0.5, -1.2, 1.1, -0.7, 0.9, 0.3]])[0]]
+    [0.857347369, 0.467875283, 0.011426061, -0.214284047, 0.108500771, -0.08531634, -0.084268806, 0.243333947]
+    """
+    rob = get_robot(robot)
+    q = np.asarray(q, dtype=float)
+    if q.shape[-1:] != (6,):
+        raise UsageError(f"joints: expected an array of shape (N, 6), got shape {q.shape}")
+    d1, a2, a3, d4, d5, d6 = rob.d1, rob.a2, rob.a3, rob.d4, rob.d5, rob.d6
+    t1, t2, t3, t4, t5, t6 = (q[..., i] for i in range(6))
+    t23 = t2 + t3
+    t234 = t23 + t4
+    h1 = 0.5 * t1
+    P = 0.5 * (t234 + t6)  # A + C
+    Mm = 0.5 * (t234 - t6)  # A - C
+    B = 0.5 * t5
+    c1h, s1h = np.cos(h1), np.sin(h1)
+    cP, sP = np.cos(P), np.sin(P)
+    cM, sM = np.cos(Mm), np.sin(Mm)
+    cB, sB = np.cos(B), np.sin(B)
+    c2, s2 = np.cos(t2), np.sin(t2)
+    c23, s23 = np.cos(t23), np.sin(t23)
+    # u = q2 q3 q4 q5 q6
+    uw = cB * cP
+    ux = sB * sM
+    uy = -cB * sP
+    uz = -sB * cM
+    # q = q1 ⊗ u, q1 = (c1h, 0, 0, s1h)
+    qw = c1h * uw - s1h * uz
+    qx = c1h * ux - s1h * uy
+    qy = c1h * uy + s1h * ux
+    qz = c1h * uz + s1h * uw
+    # r = q ⊗ M, M = (h, h, 0, 0)
+    rw = _H * (qw - qx)
+    rx = _H * (qw + qx)
+    ry = _H * (qy + qz)
+    rz = _H * (qz - qy)
+    # translation: wrist-2 point in the arm plane, rotated by θ1, minus d6 along R(q)·y
+    c1 = c1h * c1h - s1h * s1h
+    s1 = 2.0 * s1h * c1h
+    c234 = cP * cM - sP * sM
+    s234 = sP * cM + cP * sM
+    c5 = cB * cB - sB * sB
+    s5 = 2.0 * sB * cB
+    vx = a2 * c2 + a3 * c23 + d5 * s234
+    vz = a2 * s2 + a3 * s23 - d5 * c234
+    wx = s5 * c234  # R(u)·y before θ1
+    wy = c5
+    wz = s5 * s234
+    ax = vx - d6 * wx
+    ay = -d4 - d6 * wy
+    tx = c1 * ax - s1 * ay
+    ty = s1 * ax + c1 * ay
+    tz = d1 + vz - d6 * wz
+    out = np.empty(q.shape[:-1] + (8,))
+    out[..., 0] = rw
+    out[..., 1] = rx
+    out[..., 2] = ry
+    out[..., 3] = rz
+    # d = ½ (0, t) ⊗ r
+    out[..., 4] = -0.5 * (tx * rx + ty * ry + tz * rz)
+    out[..., 5] = 0.5 * (tx * rw + ty * rz - tz * ry)
+    out[..., 6] = 0.5 * (-tx * rz + ty * rw + tz * rx)
+    out[..., 7] = 0.5 * (tx * ry - ty * rx + tz * rw)
+    off = _tcp_dq(tcp)
+    if off is not None:
+        out = dq_multiply(out, off)
+    return out
+
+
+def joint_positions(q, robot="UR3"):
+    """Points of the arm for drawing it: the base origin and the DH frame origins.
+
+    Row 0 is the base origin ``(0, 0, 0)``; row ``i`` (1…6) the origin of DH
+    frame ``i`` (after ``A_1 ⋯ A_i``): 1 the shoulder centre (base axis ∩
+    shoulder axis, height d1), 2 on the elbow axis, 3 on the wrist-1 axis
+    (in the plane of the upper arm), 4 the wrist-2 point (wrist-1 axis ∩
+    wrist-2 axis), 5 the wrist-3 point (wrist-2 axis ∩ wrist-3 axis), 6 the
+    flange origin.  Base frame, metres, shape (7, 3).
+
+    >>> joint_positions([0, -np.pi / 2, 0, -np.pi / 2, 0, 0]).round(5) + 0.0
+    array([[ 0.     ,  0.     ,  0.     ],
+           [ 0.     ,  0.     ,  0.1519 ],
+           [ 0.     ,  0.     ,  0.39555],
+           [ 0.     ,  0.     ,  0.6088 ],
+           [ 0.     , -0.11235,  0.6088 ],
+           [ 0.     , -0.11235,  0.69415],
+           [ 0.     , -0.19425,  0.69415]])
+    """
+    rob = get_robot(robot)
+    qa = _joints(q)
+    m = _dh_matrices(qa, rob)
+    pts = np.zeros((7, 3))
+    acc = np.eye(4)
+    for i in range(6):
+        acc = acc @ m[i]
+        pts[i + 1] = acc[:3, 3]
+    return pts
+
+
+# ---------------------------------------------------------------------------
+# inverse kinematics: scalar core (one pose, math module)
+# ---------------------------------------------------------------------------
+
+class _Geometry:
+    """Per-robot constants of the IK, precomputed once."""
+
+    __slots__ = ("d1", "a2", "a3", "d4", "d5", "d6", "S", "D", "S2", "D2", "a2a3_2", "a22a32", "tol", "limits", "robot")
+
+    def __init__(self, rob):
+        self.robot = rob
+        self.d1, self.a2, self.a3, self.d4, self.d5, self.d6 = rob.d1, rob.a2, rob.a3, rob.d4, rob.d5, rob.d6
+        self.S = abs(self.a2) + abs(self.a3)
+        self.D = abs(abs(self.a2) - abs(self.a3))
+        self.S2 = self.S * self.S
+        self.D2 = self.D * self.D
+        self.a2a3_2 = 2.0 * self.a2 * self.a3
+        self.a22a32 = self.a2 * self.a2 + self.a3 * self.a3
+        self.tol = DOMAIN_TOLERANCE * rob.reach
+        self.limits = rob.joint_limits
+
+
+_GEOMETRY = {}
+
+
+def _geometry(robot):
+    rob = get_robot(robot)
+    g = _GEOMETRY.get(rob)
+    if g is None:
+        g = _GEOMETRY[rob] = _Geometry(rob)
+    return g
+
+
+def _flange_coefficients(pose, tcp):
+    c = _pose_coefficients(pose)
+    if c.shape != (8,):
+        raise UsageError(f"pose: expected 8 coefficients, got shape {c.shape}; use ik_batch for many")
+    off = _tcp_dq(tcp)
+    if off is not None:
+        c = dq_multiply(c, dq_conjugate(dq_normalize(off)))
+    return c
+
+
+def _nearest_on_arcs(x, arcs):
+    """The point of the union of arcs (pairs lo ≤ hi, radians) nearest to ``x`` modulo 2π."""
+    best = None
+    best_d = math.inf
+    for lo, hi in arcs:
+        # shift x into [lo, lo + 2π)
+        y = lo + (x - lo) % TWO_PI
+        if y <= hi:
+            return x  # inside: x itself (no change)
+        d_hi = y - hi
+        d_lo = lo + TWO_PI - y
+        if d_hi < best_d:
+            best_d, best = d_hi, x - d_hi
+        if d_lo < best_d:
+            best_d, best = d_lo, x + d_lo
+    return best
+
+
+def _feasible_arcs(g, vx, vz):
+    """Arcs of θ234 for which the planar 3R arm reaches the wrist-2 point ``(vx, vz)``.
+
+    ``x4² + z4² = R² + d5² − 2 d5 R sin(θ234 − ψ)`` must lie in
+    ``[D², S²]`` (with the domain tolerance).  Returns (arcs, violation):
+    ``arcs`` a list of ``(lo, hi)`` in θ234, or ``[]`` and the smallest
+    violation ``(kind, metres)`` with kind ``"far"`` or ``"near"``.
+    """
+    R = math.hypot(vx, vz)
+    d5 = g.d5
+    lmin = abs(R - d5)  # smallest / largest wrist-1 distance over θ234
+    lmax = R + d5
+    if lmin > g.S + g.tol:
+        return [], ("far", lmin - g.S)
+    if lmax < g.D - g.tol:
+        return [], ("near", g.D - lmax)
+    if R == 0.0:
+        return [(-PI, PI)], None
+    psi = math.atan2(vz, vx)
+    k = 2.0 * d5 * R
+    s_lo = (R * R + d5 * d5 - g.S2) / k
+    s_hi = (R * R + d5 * d5 - g.D2) / k
+    lo = math.asin(max(-1.0, min(1.0, s_lo)))
+    hi = math.asin(max(-1.0, min(1.0, s_hi)))
+    if s_hi >= 1.0:
+        arcs = [(lo, PI - lo)]
+    elif s_lo <= -1.0:
+        arcs = [(PI - hi, TWO_PI + hi)]
+    else:
+        arcs = [(lo, hi), (PI - hi, PI - lo)]
+    return [(a + psi, b + psi) for a, b in arcs], None
+
+
+def _planar(g, vx, vz, t234):
+    """θ2, θ3 (two branches) reaching the wrist-1 point for the given θ234.
+
+    Returns (c3, s3, x4, z4) with s3 ≥ 0, or (None, violation) when out of
+    the elbow's range.
+    """
+    s234 = math.sin(t234)
+    c234 = math.cos(t234)
+    x4 = vx - g.d5 * s234
+    z4 = vz + g.d5 * c234
+    L2 = x4 * x4 + z4 * z4
+    # 1 − c3 = (S² − L²)/(2 a2 a3), 1 + c3 = (L² − D²)/(2 a2 a3): no cancellation in c3 itself
+    one_minus = (g.S2 - L2) / g.a2a3_2
+    one_plus = (L2 - g.D2) / g.a2a3_2
+    if one_minus < 0.0 or one_plus < 0.0:
+        L = math.sqrt(L2)
+        if L > g.S:
+            if L - g.S > g.tol:
+                return None, ("far", L - g.S)
+            one_minus = 0.0
+        else:
+            if g.D - L > g.tol:
+                return None, ("near", g.D - L)
+            one_plus = 0.0
+    c3 = (one_plus - one_minus) * 0.5
+    s3 = math.sqrt(one_minus * one_plus)
+    return (c3, s3, x4, z4), None
+
+
+def _ik_core(g, c, ref):
+    """All 8 IK branches of one flange pose (8 floats).  See the module docstring for the layout.
+
+    Returns (solutions, singular, violations, rho): ``solutions`` a list of 8
+    tuples or None, ``singular`` a list of 8 bools, ``violations`` the
+    reasons of infeasible branches.
+    """
+    rw, rx, ry, rz, dw, dx, dy, dz = c
+    n = math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
+    if n != 1.0:
+        rw, rx, ry, rz, dw, dx, dy, dz = (v / n for v in c)
+    # translation t = 2 d ⊗ r* (vector part)
+    tx = 2.0 * (-dw * rx + dx * rw - dy * rz + dz * ry)
+    ty = 2.0 * (-dw * ry + dx * rz + dy * rw - dz * rx)
+    tz = 2.0 * (-dw * rz - dx * ry + dy * rx + dz * rw)
+    # q = r ⊗ M⁻¹, M⁻¹ = (h, −h, 0, 0)
+    qw = _H * (rw + rx)
+    qx = _H * (rx - rw)
+    qy = _H * (ry - rz)
+    qz = _H * (ry + rz)
+    # step 1: wrist-2 point p5 = t + d6 · R(q)·y
+    d6 = g.d6
+    p5x = tx + d6 * 2.0 * (qx * qy - qw * qz)
+    p5y = ty + d6 * (1.0 - 2.0 * (qx * qx + qz * qz))
+    p5z = tz + d6 * 2.0 * (qy * qz + qw * qx)
+    sols = [None] * 8
+    sing = [False] * 8
+    viol = []
+    # step 2: θ1
+    d4 = g.d4
+    rho2 = p5x * p5x + p5y * p5y
+    rho = math.sqrt(rho2)
+    if rho < d4 - g.tol:
+        return sols, sing, [("cylinder", rho)], rho
+    w2 = (rho - d4) * (rho + d4)
+    w = math.sqrt(w2) if w2 > 0.0 else 0.0
+    vz = p5z - g.d1
+    ref6 = None if ref is None else ref[5]
+    for i1 in range(2):
+        sw = w if i1 == 0 else -w
+        # θ1 = φ + atan2(d4, sw): c1, s1 without trigonometry
+        c1 = (p5x * sw - p5y * d4) / rho2 if rho2 > 0 else 1.0
+        s1 = (p5y * sw + p5x * d4) / rho2 if rho2 > 0 else 0.0
+        t1 = math.atan2(s1, c1)
+        vx = sw  # = c1 p5x + s1 p5y by construction
+        # step 3: u = q1⁻¹ ⊗ q
+        ch = math.cos(0.5 * t1)
+        sh = math.sin(0.5 * t1)
+        uw = ch * qw + sh * qz
+        ux = ch * qx + sh * qy
+        uy = ch * qy - sh * qx
+        uz = ch * qz - sh * qw
+        # step 4/5: θ5, θ234, θ6
+        sB = math.hypot(ux, uz)
+        cB = math.hypot(uw, uy)
+        un = math.hypot(sB, cB)
+        B = math.atan2(sB, cB)
+        P = math.atan2(-uy, uw)  # A + C
+        Mm = math.atan2(ux, -uz)  # A − C (θ5 ≥ 0 branch)
+        near_zero = sB <= WRIST_SINGULAR * un
+        near_pi = cB <= WRIST_SINGULAR * un
+        for i5 in range(2):
+            t5 = 2.0 * B if i5 == 0 else -2.0 * B
+            Mi = Mm if i5 == 0 else Mm + PI
+            base = 4 * i1 + 2 * i5
+            singular = near_zero or near_pi
+            if not singular:
+                t234 = P + Mi
+                t6 = P - Mi
+                res, v = _planar(g, vx, vz, t234)
+                if res is None and min(sB, cB) < 1e-6 * un:
+                    # near-singular: rounding in A − C may push θ234 just outside the feasible arc
+                    arcs, v2 = _feasible_arcs(g, vx, vz)
+                    if arcs:
+                        t234n = _nearest_on_arcs(t234, arcs)
+                        shift = t234n - t234
+                        t234 = t234n
+                        t6 = t6 - shift if sB < cB else t6 + shift
+                        res, v = _planar(g, vx, vz, t234)
+                        if res is not None:
+                            singular = True
+            else:
+                arcs, v = _feasible_arcs(g, vx, vz)
+                res = None
+                if arcs:
+                    t6r = 0.0 if ref6 is None else ref6
+                    if near_zero:  # θ234 + θ6 = 2(A + C)
+                        want = 2.0 * P - t6r
+                        t234 = _nearest_on_arcs(want, arcs)
+                        t6 = t6r - (t234 - want)
+                    else:  # θ5 ≈ ±π: θ234 − θ6 = 2(A − C)
+                        want = 2.0 * Mi + t6r
+                        t234 = _nearest_on_arcs(want, arcs)
+                        t6 = t6r + (t234 - want)
+                    res, v = _planar(g, vx, vz, t234)
+            if res is None:
+                viol.append(v)
+                continue
+            c3, s3, x4, z4 = res
+            phi4 = math.atan2(z4, x4)
+            for i3 in range(2):
+                s3i = s3 if i3 == 0 else -s3
+                t3 = math.atan2(s3i, c3)
+                t2 = phi4 - math.atan2(g.a3 * s3i, g.a2 + g.a3 * c3)
+                t4 = t234 - t2 - t3
+                sols[base + i3] = (t1, _wrap(t2), t3, _wrap(t4), t5, t6 if ref6 is not None and singular else _wrap(t6))
+                sing[base + i3] = singular
+    return sols, sing, viol, rho
+
+
+def _reason(g, viol, rho):
+    """One phrase saying why a pose has no solution."""
+    for kind, value in viol:
+        if kind == "cylinder":
+            return (f"the wrist point is {value:.3f} m from the base axis, "
+                    f"inside the {g.d4:.3f} m cylinder around it")
+    far = [m for kind, m in viol if kind == "far"]
+    near = [m for kind, m in viol if kind == "near"]
+    if far and (not near or min(far) <= min(near)):
+        return f"beyond reach by {min(far):.3f} m"
+    if near:
+        return f"the wrist is {min(near):.3f} m too close to the shoulder (the elbow cannot fold that far)"
+    return "no branch of the inverse kinematics reproduces the pose"
+
+
+def _fk_scalar_check(g, sol, c):
+    """Pose error of one solution (used only for rebuilt near-singular branches)."""
+    f = fk_batch(np.array(sol), g.robot)
+    dp, da = pose_error(f, np.asarray(c))
+    return max(dp, da)
+
+
+# ---------------------------------------------------------------------------
+# inverse kinematics: public, one pose
+# ---------------------------------------------------------------------------
+
+@dataclass
+class IKResult:
+    """Every inverse-kinematics solution of one pose.
+
+    Attributes
+    ----------
+    solutions : ndarray (k, 6)
+        The joint vectors (rad), k ≤ 8; each reproduces the pose.
+    singular : ndarray (k,) of bool
+        True where the solution lies at a wrist singularity (θ6 taken from
+        the reference, or the nearest feasible value).
+    reason : str or None
+        Why there is no solution, when k == 0.
+    """
+
+    solutions: np.ndarray
+    singular: np.ndarray
+    reason: str | None = None
+
+    def __len__(self):
+        return len(self.solutions)
+
+
+def solve(pose, robot="UR3", reference=None, tcp=None):
+    """All IK solutions of a pose, with singularity flags, or the reason there are none.
+
+    Parameters
+    ----------
+    pose : DualQuaternion or array_like (8,)
+        TCP pose in the base frame (the flange pose when ``tcp`` is None).
+    robot : str or Robot, default "UR3"
+    reference : array_like (6,), optional
+        Reference joints (rad): at a wrist singularity θ6 is taken from
+        them when feasible; the solutions are sorted by distance to them
+        (each solution shifted by multiples of 2π within the joint limits
+        to be nearest).  Without a reference, angles are wrapped to
+        ``[−π, π)`` and a singular θ6 is the feasible value nearest 0.
+    tcp : optional TCP offset (see :func:`forward_kinematics`).
+
+    Returns
+    -------
+    IKResult
+
+    Examples
+    --------
+    >>> q = [0.5, -1.2, 1.1, -0.7, 0.9, 0.3]
+    >>> res = solve(forward_kinematics(q))
+    >>> len(res.solutions), bool(res.singular.any()), res.reason
+    (8, False, None)
+    >>> bool(np.any(np.all(np.abs(res.solutions - q) < 1e-12, axis=1)))
+    True
+    >>> solve(DualQuaternion.from_pose_vector([0.05, 0, 0.3, np.pi / 2, 0, 0])).reason
+    'the wrist point is 0.096 m from the base axis, inside the 0.112 m cylinder around it'
+    >>> solve(DualQuaternion.from_pose_vector([1.0, 0, 0.3, 0, 0, 0])).reason
+    'beyond reach by 0.355 m'
+    """
+    g = _geometry(robot)
+    c = _flange_coefficients(pose, tcp)
+    ref = None if reference is None else _joints(reference, "reference")
+    return _solve_core(g, c, ref)
+
+
+def _solve_core(g, c, ref):
+    sols, sing, viol, rho = _ik_core(g, tuple(float(v) for v in c), None if ref is None else tuple(ref))
+    rows = []
+    flags = []
+    seen = set()
+    for s, f in zip(sols, sing):
+        if s is None:
+            continue
+        if f and _fk_scalar_check(g, s, c) > FALLBACK_TOLERANCE:
+            continue
+        key = tuple(round(v, 12) for v in s)
+        if key in seen:
+            continue
+        seen.add(key)
+        rows.append(s)
+        flags.append(f)
+    if not rows:
+        return IKResult(np.zeros((0, 6)), np.zeros(0, dtype=bool), _reason(g, viol, rho))
+    sol = np.array(rows)
+    flg = np.array(flags, dtype=bool)
+    if ref is not None:
+        sol = _shift_near(sol, ref, g.limits)
+        order = np.argsort(np.linalg.norm(sol - ref, axis=1), kind="stable")
+        sol, flg = sol[order], flg[order]
+    return IKResult(sol, flg, None)
+
+
+def _shift_near(sol, ref, limits):
+    """Each joint shifted by a multiple of 2π to be nearest ``ref`` while staying inside ``limits`` (when possible)."""
+    k = np.round((ref - sol) / TWO_PI)
+    out = sol + k * TWO_PI
+    lo, hi = limits[:, 0], limits[:, 1]
+    out = np.where(out > hi, out - TWO_PI, out)
+    out = np.where(out < lo, out + TWO_PI, out)
+    bad = (out < lo) | (out > hi)
+    return np.where(bad, sol, out)
+
+
+def inverse_kinematics(pose, robot="UR3", near=None, tcp=None):
+    """Every joint vector reaching a pose: ndarray (k, 6), k ≤ 8 (k = 0 when unreachable).
+
+    Parameters
+    ----------
+    pose : DualQuaternion or array_like (8,)
+    robot : str or Robot, default "UR3"
+    near : array_like (6,), optional
+        Reference joints: solutions are sorted by distance to them, shifted
+        by 2π multiples to be nearest, and a singular θ6 is taken from them
+        (see :func:`solve`).
+    tcp : optional TCP offset.
+
+    Examples
+    --------
+    >>> q = np.array([0.5, -1.2, 1.1, -0.7, 0.9, 0.3])
+    >>> sols = inverse_kinematics(forward_kinematics(q), near=q)
+    >>> sols.shape, bool(np.abs(sols[0] - q).max() < 1e-12)
+    ((8, 6), True)
+    """
+    return solve(pose, robot, reference=near, tcp=tcp).solutions
+
+
+# ---------------------------------------------------------------------------
+# inverse kinematics: batch (numpy)
+# ---------------------------------------------------------------------------
+
+def ik_batch(poses, robot="UR3", tcp=None, reference=None):
+    """Inverse kinematics of many poses at once (vectorised numpy).
+
+    Parameters
+    ----------
+    poses : array_like (N, 8)
+        Dual-quaternion coefficients (flange poses, or TCP poses with ``tcp``).
+    robot : str or Robot, default "UR3"
+    tcp : optional TCP offset.
+    reference : array_like (6,) or (N, 6), optional
+        Reference joints for wrist-singular poses (θ6 taken from them).
+
+    Returns
+    -------
+    solutions : ndarray (N, 8, 6)
+        The 8 branches (layout in the module docstring), angles in
+        ``[−π, π)``; rows where ``valid`` is False hold NaN.
+    valid : ndarray (N, 8) of bool
+
+    Notes
+    -----
+    The regular case is computed for all poses with array operations; poses
+    at or near a wrist singularity (and only those) are re-solved one by one
+    with the scalar solver, which handles the singular family.
+
+    Examples
+    --------
+    >>> q = np.array([[0.5, -1.2, 1.1, -0.7, 0.9, 0.3], [0.1, -2.0, 1.5, 0.3, -0.4, 2.0]])
+    >>> sols, valid = ik_batch(fk_batch(q))
+    >>> valid.sum(axis=1)
+    array([8, 8])
+    >>> bool(np.abs(fk_batch(sols[valid]) * np.sign(fk_batch(sols[valid])[:, :1]) - np.repeat(fk_batch(q) * np.sign(fk_batch(q)[:, :1]), 8, axis=0)).max() < 1e-12)
+    True
+    """
+    g = _geometry(robot)
+    c = np.asarray(poses, dtype=float)
+    if c.ndim != 2 or c.shape[1] != 8:
+        raise UsageError(f"poses: expected an array of shape (N, 8), got shape {c.shape}")
+    off = _tcp_dq(tcp)
+    if off is not None:
+        c = dq_multiply(c, dq_conjugate(dq_normalize(off)))
+    N = c.shape[0]
+    d1, a2, a3, d4, d5, d6 = g.d1, g.a2, g.a3, g.d4, g.d5, g.d6
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = np.sqrt(np.einsum("ij,ij->i", c[:, :4], c[:, :4]))
+        cn = c / n[:, None]
+        rw, rx, ry, rz, dw, dx, dy, dz = cn.T
+        tx = 2.0 * (-dw * rx + dx * rw - dy * rz + dz * ry)
+        ty = 2.0 * (-dw * ry + dx * rz + dy * rw - dz * rx)
+        tz = 2.0 * (-dw * rz - dx * ry + dy * rx + dz * rw)
+        qw = _H * (rw + rx)
+        qx = _H * (rx - rw)
+        qy = _H * (ry - rz)
+        qz = _H * (ry + rz)
+        p5x = tx + (2.0 * d6) * (qx * qy - qw * qz)
+        p5y = ty + d6 * (1.0 - 2.0 * (qx * qx + qz * qz))
+        p5z = tz + (2.0 * d6) * (qy * qz + qw * qx)
+        rho2 = p5x * p5x + p5y * p5y
+        rho = np.sqrt(rho2)
+        ok_rho = rho >= d4 - g.tol
+        w = np.sqrt(np.maximum((rho - d4) * (rho + d4), 0.0))
+        vz = p5z - d1
+        # two θ1 branches stacked: shape (2, N)
+        sw = np.stack([w, -w])
+        c1 = (p5x * sw - p5y * d4) / rho2
+        s1 = (p5y * sw + p5x * d4) / rho2
+        t1 = np.arctan2(s1, c1)
+        h = 0.5 * t1
+        ch, sh = np.cos(h), np.sin(h)
+        uw = ch * qw + sh * qz
+        ux = ch * qx + sh * qy
+        uy = ch * qy - sh * qx
+        uz = ch * qz - sh * qw
+        sB = np.hypot(ux, uz)
+        cB = np.hypot(uw, uy)
+        un = np.hypot(sB, cB)
+        B = np.arctan2(sB, cB)
+        P = np.arctan2(-uy, uw)
+        Mm = np.arctan2(ux, -uz)
+        singular = (sB <= WRIST_SINGULAR * un) | (cB <= WRIST_SINGULAR * un)
+        nearsing = np.minimum(sB, cB) < 1e-6 * un
+        t234 = P + Mm  # θ5 ≥ 0 branch; the other branch adds π
+        t6 = P - Mm
+        s234, c234 = np.sin(t234), np.cos(t234)
+        # planar part for both θ5 branches: (2, 2, N) = (i1, i5, N)
+        sgn = np.array([1.0, -1.0])[None, :, None]
+        x4 = sw[:, None, :] - d5 * (sgn * s234[:, None, :])
+        z4 = vz + d5 * (sgn * c234[:, None, :])
+        L2 = x4 * x4 + z4 * z4
+        one_minus = (g.S2 - L2) / g.a2a3_2
+        one_plus = (L2 - g.D2) / g.a2a3_2
+        L = np.sqrt(L2)
+        ok3 = (L <= g.S + g.tol) & (L >= g.D - g.tol)
+        one_minus = np.maximum(one_minus, 0.0)
+        one_plus = np.maximum(one_plus, 0.0)
+        c3 = 0.5 * (one_plus - one_minus)
+        s3 = np.sqrt(one_minus * one_plus)
+        t3 = np.arctan2(s3, c3)
+        phi4 = np.arctan2(z4, x4)
+        beta = np.arctan2(a3 * s3, a2 + a3 * c3)
+        t2p = phi4 - beta
+        t2m = phi4 + beta  # s3 → −s3 flips beta's sign
+        t234b = t234[:, None, :] + np.array([0.0, PI])[None, :, None]
+        t6b = t6[:, None, :] - np.array([0.0, PI])[None, :, None]
+        t5b = 2.0 * B[:, None, :] * sgn
+        out = np.empty((2, 2, 2, N, 6))
+        out[..., 0] = t1[:, None, None, :]
+        out[:, :, 0, :, 1] = t2p
+        out[:, :, 1, :, 1] = t2m
+        out[:, :, 0, :, 2] = t3
+        out[:, :, 1, :, 2] = -t3
+        out[:, :, 0, :, 3] = t234b - t2p - t3
+        out[:, :, 1, :, 3] = t234b - t2m + t3
+        out[..., 4] = t5b[:, :, None, :]
+        out[..., 5] = t6b[:, :, None, :]
+        for j in (1, 3, 5):
+            out[..., j] = (out[..., j] + PI) % TWO_PI - PI
+        valid = np.broadcast_to((ok3 & ok_rho & ~singular[:, None, :])[:, :, None, :], (2, 2, 2, N))
+        sols = out.transpose(3, 0, 1, 2, 4).reshape(N, 8, 6)
+        valid = valid.transpose(3, 0, 1, 2).reshape(N, 8).copy()
+    # the few poses needing the scalar treatment: singular, or near-singular with a lost branch
+    redo = np.any(singular, axis=0) | (np.any(nearsing, axis=0) & ok_rho & ~np.all(valid, axis=1))
+    redo |= ~np.isfinite(n)
+    if np.any(redo):
+        ref = None if reference is None else np.broadcast_to(np.asarray(reference, dtype=float), (N, 6))
+        for i in np.flatnonzero(redo):
+            ci = cn[i]
+            if not np.all(np.isfinite(ci)):
+                valid[i] = False
+                continue
+            r_i = None if ref is None else tuple(ref[i])
+            ss, ff, _, _ = _ik_core(g, tuple(ci), r_i)
+            for k in range(8):
+                if ss[k] is not None and (not ff[k] or _fk_scalar_check(g, ss[k], ci) <= FALLBACK_TOLERANCE):
+                    sols[i, k] = ss[k]
+                    valid[i, k] = True
+                else:
+                    valid[i, k] = False
+    sols[~valid] = np.nan
+    return sols, valid
+
+
+# ---------------------------------------------------------------------------
+# choosing one solution, configurations
+# ---------------------------------------------------------------------------
+
+def choose(solutions, reference, limits=None, snap=CHOOSE_SNAP):
+    """The joint vector closest to ``reference`` among the solutions and their 2π-shifted equivalents within the limits.
+
+    Parameters
+    ----------
+    solutions : array_like (k, 6)
+    reference : array_like (6,)
+        E.g. the joints recorded with the pose, or the previous pose's joints.
+    limits : array_like (6, 2), Robot or model name, optional
+        Joint limits ``[lower, upper]`` (rad); default ±2π.
+    snap : float
+        If the best candidate is within ``snap`` rad (every joint) of the
+        reference, the reference itself is returned, so that a pose recorded
+        and replayed unchanged comes back to exactly the recorded joints.
+
+    Returns
+    -------
+    ndarray (6,)
+
+    Raises
+    ------
+    UnreachableError
+        With reason ``"outside the joint limits"`` when no candidate fits.
+
+    Examples
+    --------
+    >>> choose([[3.0, 0, 0, 0, 0, 0], [0.1, 0, 0, 0, 0, 0]], [-6.0, 0, 0, 0, 0, 0]).round(6) + 0.0
+    array([-6.183185,  0.      ,  0.      ,  0.      ,  0.      ,  0.      ])
+    >>> choose([[0.1, 0, 0, 0, 0, 0]], [0, 0, 0, 0, 0, 0], limits=[[-0.05, 0.05]] * 6)
+    Traceback (most recent call last):
+    ...
+    ur3dq.errors.UnreachableError: no inverse-kinematics solution lies within the joint limits
+    """
+    sol = np.asarray(solutions, dtype=float).reshape(-1, 6)
+    ref = _joints(reference, "reference")
+    if limits is None:
+        lim = np.array([[-TWO_PI, TWO_PI]] * 6)
+    elif isinstance(limits, str) or hasattr(limits, "joint_limits"):
+        lim = get_robot(limits).joint_limits
+    else:
+        lim = np.asarray(limits, dtype=float).reshape(6, 2)
+    lo, hi = lim[:, 0], lim[:, 1]
+    eps = 1e-12
+    best = None
+    best_d = math.inf
+    for s in sol:
+        if not np.all(np.isfinite(s)):
+            continue
+        # per joint: the shift nearest to the reference that lies within the limits (separable)
+        k = np.round((ref - s) / TWO_PI)
+        cands = s + (k[None, :] + np.array([-1.0, 0.0, 1.0])[:, None]) * TWO_PI  # (3, 6)
+        inside = (cands >= lo - eps) & (cands <= hi + eps)
+        dist = np.where(inside, np.abs(cands - ref), np.inf)
+        j = np.argmin(dist, axis=0)
+        dj = dist[j, np.arange(6)]
+        if not np.all(np.isfinite(dj)):
+            # the nearest shifts were outside; try any shift that fits
+            m_lo = np.ceil((lo - eps - s) / TWO_PI)
+            m_hi = np.floor((hi + eps - s) / TWO_PI)
+            if np.any(m_lo > m_hi):
+                continue
+            cand = s + np.clip(k, m_lo, m_hi) * TWO_PI
+        else:
+            cand = cands[j, np.arange(6)]
+        cand = np.clip(cand, lo, hi)
+        d = float(np.linalg.norm(cand - ref))
+        if d < best_d:
+            best_d, best = d, cand
+    if best is None:
+        raise UnreachableError("no inverse-kinematics solution lies within the joint limits",
+                               reason="outside the joint limits")
+    if np.max(np.abs(best - ref)) <= snap:
+        return ref.copy()
+    return best
+
+
+def configuration(q, robot="UR3"):
+    """The IK branch of a joint vector: shoulder, elbow and wrist.
+
+    Definitions (see the module docstring for the branch layout):
+
+    * shoulder ``"left"`` when the wrist-2 point lies on the ``−x`` side of
+      the arm plane (``v_x < 0``, branch i1 = 1, as at the zero pose, where
+      the d4 offset is on the left looking from the base along the arm),
+      ``"right"`` otherwise;
+    * elbow ``"up"`` when θ3 and ``v_x`` have opposite signs (the elbow
+      above the shoulder–wrist line for the usual left shoulder, θ3 > 0),
+      ``"down"`` otherwise (θ3 = 0 counts as up);
+    * wrist ``"not flipped"`` for θ5 ∈ [0, π] (mod 2π, branch i5 = 0),
+      ``"flipped"`` otherwise.
+
+    >>> configuration([0.5, -1.2, 1.1, -0.7, 0.9, 0.3])
+    {'shoulder': 'left', 'elbow': 'up', 'wrist': 'not flipped'}
+    """
+    rob = get_robot(robot)
+    qa = _joints(q)
+    c = fk_batch(qa, rob)
+    g = _geometry(rob)
+    r = c[:4]
+    # wrist-2 point, then v_x = c1 p5x + s1 p5y
+    from ur3dq.dualquat import dq_translation
+
+    t = dq_translation(c)
+    qrot = np.array([_H * (r[0] + r[1]), _H * (r[1] - r[0]), _H * (r[2] - r[3]), _H * (r[2] + r[3])])
+    p5 = t + g.d6 * quat_rotate(qrot, [0.0, 1.0, 0.0])
+    vx = math.cos(qa[0]) * p5[0] + math.sin(qa[0]) * p5[1]
+    t3 = float(wrap_angle(qa[2]))
+    t5 = float(wrap_angle(qa[4]))
+    shoulder = "left" if vx < 0 else "right"
+    elbow = "up" if (t3 == 0 or (t3 > 0) == (vx < 0)) else "down"
+    wrist = "not flipped" if t5 >= 0 or t5 == -PI else "flipped"
+    return {"shoulder": shoulder, "elbow": elbow, "wrist": wrist}
