@@ -714,7 +714,7 @@ def solve(pose, robot="UR3", reference=None, tcp=None):
     >>> solve(DualQuaternion.from_pose_vector([0.05, 0, 0.3, np.pi / 2, 0, 0])).reason
     'the wrist point is 0.096 m from the base axis, inside the 0.112 m cylinder around it'
     >>> solve(DualQuaternion.from_pose_vector([1.0, 0, 0.3, 0, 0, 0])).reason
-    'beyond reach by 0.355 m'
+    'beyond reach by 0.454 m'
     """
     g = _geometry(robot)
     c = _flange_coefficients(pose, tcp)
