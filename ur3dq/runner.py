@@ -1,0 +1,659 @@
+"""Plan and execute a pose file: the behaviour behind ``ur3dq run``.
+
+Nothing here prints or parses options; the command line renders what these
+functions return, and a script can call them the same way::
+
+    from ur3dq import runner
+    from ur3dq.link import Link
+    with Link.connect("192.168.1.10") as link:
+        plan = runner.plan("poses/pick_and_place.ur3dq", reference=link.joints())
+        results = runner.execute(plan, link)
+
+Units and frames
+----------------
+Joints in rad, joint speeds in rad/s and accelerations in rad/s² of the
+*leading axis* (the joint with the largest change, as URScript's ``movej``
+defines them), positions in m, durations in s.  Poses are unit dual
+quaternions of the TCP (flange when the TCP offset is zero) in the robot's
+base frame, as stored in the pose file (``ur3dq.posefile``).
+
+Safety rules implemented here
+-----------------------------
+* :func:`plan` reads and validates the whole file, solves inverse kinematics
+  for *every* pose of the file (also those ``start_at`` skips) and chooses one
+  solution per executed pose before anything moves.  Choice reference
+  (kinematics.md §5): the joints recorded with the pose, else the previous
+  pose's chosen joints, else the robot's current joints (``reference``),
+  else (planning offline) the UR home position :data:`HOME`.  Recorded
+  joints that reproduce their (unedited) pose exactly are used bit for bit,
+  so a file recorded and replayed unchanged returns to exactly the recorded
+  joints.
+* Every chosen target is re-checked: inside the model's joint limits and its
+  forward kinematics reproduces the stored pose (≤ 1e-9 m, 1e-9 rad).
+* A move whose largest joint change exceeds ``max_joint_move`` (default π)
+  is refused with :class:`MoveTooLarge`, a usage error (exit code 2): the
+  pose is reachable, the *path* is what the operator must change (add an
+  intermediate pose) or explicitly allow (``--max-joint-move``).  With
+  ``loop > 1`` the move from the last pose back to the first is checked too.
+* Speeds and accelerations must be positive and not above the model's
+  slowest joint limit (UR3: π rad/s, 40 rad/s²); otherwise
+  :class:`ur3dq.errors.UsageError` - never silently clipped.
+* :func:`execute` checks the controller state before every move (the link
+  does it again while waiting), verifies each arrival (joints within
+  :data:`JOINT_TOLERANCE` of the target *and* the forward kinematics of the
+  actual joints within :data:`POSITION_TOLERANCE` / :data:`ROTATION_TOLERANCE`
+  of the stored pose), and sends ``stopj`` on *every* failure or abort path:
+  robot not ready (exit 4), connection lost or stale (exit 1), arrival not
+  verified (exit 1), Ctrl-C (:class:`ur3dq.errors.Interrupted`, exit 130),
+  or any other exception.  Errors name the pose being moved to and the last
+  pose reached (``last_pose``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from ur3dq import kinematics
+from ur3dq.errors import (
+    ConnectionFailure,
+    Interrupted,
+    RobotNotReady,
+    UnreachableError,
+    UR3DQError,
+    UsageError,
+)
+
+#: Position [m] and rotation [rad] difference of two poses (sign-insensitive);
+#: ``ur3dq.kinematics.pose_error``.
+pose_error = kinematics.pose_error
+
+#: Default leading-axis joint speed of ``run`` [rad/s]: about half the
+#: pendant's 60 °/s, a conservative first-run value.
+DEFAULT_SPEED = 0.5
+#: Default leading-axis joint acceleration of ``run`` [rad/s²] (pendant: 80 °/s²).
+DEFAULT_ACC = 1.0
+#: The teach pendant's MoveJ defaults (60 °/s, 80 °/s²) [rad/s, rad/s²].
+PENDANT_SPEED = math.radians(60)
+PENDANT_ACC = math.radians(80)
+#: Largest joint change allowed in one move by default [rad].
+DEFAULT_MAX_JOINT_MOVE = math.pi
+#: Arrival tolerances: joints [rad], TCP position [m], TCP rotation [rad].
+JOINT_TOLERANCE = 1e-3
+POSITION_TOLERANCE = 1e-4
+ROTATION_TOLERANCE = 1e-3
+#: How closely a chosen IK solution must reproduce its pose before it is sent.
+IK_CHECK_TOLERANCE = 1e-9
+#: The UR "home" position, the choice reference when planning without a robot.
+HOME = (0.0, -math.pi / 2, 0.0, -math.pi / 2, 0.0, 0.0)
+
+JOINT_NAMES = ("base", "shoulder", "elbow", "wrist 1", "wrist 2", "wrist 3")
+
+
+class MoveTooLarge(UsageError):
+    """A planned move turns a joint by more than ``max_joint_move`` (exit code 2)."""
+
+
+class NotArrived(ConnectionFailure):
+    """The controller reported the move done but the arm is not at the target (exit code 1)."""
+
+
+@dataclass(frozen=True)
+class PlanStep:
+    """One ``movej`` of a plan.
+
+    Attributes
+    ----------
+    index : int
+        Position in the executed sequence (0-based, counts every loop pass).
+    name, line : str, int
+        The pose's name and its line in the pose file.
+    pose : DualQuaternion
+        The stored pose (TCP pose for the plan's TCP offset).
+    start, target : ndarray, shape (6,)
+        Joints before the move (previous target, or the reference the plan
+        assumed for the first move) and the chosen IK solution [rad].
+    largest_move : float
+        ``max |target - start|`` [rad]; ``leading_joint`` is its index.
+    duration : float
+        Trapezoid estimate of the move's duration [s].
+    singular : bool
+        The chosen solution is at a wrist singularity (θ6 taken from the
+        reference).
+    configuration : dict
+        Shoulder/elbow/wrist branch names (``ur3dq.kinematics.configuration``).
+    reference : str
+        Where the choice reference came from: ``"recorded"``, ``"previous"``,
+        ``"current"`` (robot joints) or ``"home"``.
+    pass_number : int
+        1 … ``loop``.
+    """
+
+    index: int
+    name: str
+    line: int
+    pose: object
+    start: np.ndarray
+    target: np.ndarray
+    largest_move: float
+    leading_joint: int
+    duration: float
+    singular: bool
+    configuration: dict
+    reference: str
+    pass_number: int = 1
+
+    def to_dict(self):
+        return {
+            "index": self.index,
+            "name": self.name,
+            "line": self.line,
+            "pass": self.pass_number,
+            "target_rad": [float(x) for x in self.target],
+            "largest_move_rad": float(self.largest_move),
+            "leading_joint": JOINT_NAMES[self.leading_joint],
+            "estimated_time_s": float(self.duration),
+            "singular": bool(self.singular),
+            "configuration": dict(self.configuration),
+            "reference": self.reference,
+        }
+
+
+@dataclass
+class Plan:
+    """Everything :func:`execute` needs, solved and checked before anything moves."""
+
+    path: str
+    robot: object
+    tcp: np.ndarray
+    speed: float
+    acc: float
+    max_joint_move: float
+    start_joints: np.ndarray | None
+    steps: list = field(default_factory=list)
+    loop: int = 1
+    start_at: str | None = None
+
+    @property
+    def total_duration(self) -> float:
+        """Sum of the estimated move durations [s]."""
+        return float(sum(step.duration for step in self.steps))
+
+    @property
+    def first_pass(self) -> list:
+        """The steps of the first pass (one per executed pose)."""
+        return [step for step in self.steps if step.pass_number == 1]
+
+    def to_dict(self):
+        return {
+            "file": self.path,
+            "robot": self.robot.name,
+            "tcp": [float(x) for x in self.tcp],
+            "speed_rad_s": self.speed,
+            "acc_rad_s2": self.acc,
+            "max_joint_move_rad": self.max_joint_move,
+            "loop": self.loop,
+            "start_at": self.start_at,
+            "start_joints_rad": None if self.start_joints is None else [float(x) for x in self.start_joints],
+            "estimated_time_s": self.total_duration,
+            "steps": [step.to_dict() for step in self.steps],
+        }
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """How one step ended.
+
+    ``actual`` (6,) are the joints read after the move [rad]; errors are the
+    largest joint error [rad], the TCP position error [m] and rotation error
+    [rad] of FK(actual) against the stored pose.
+    """
+
+    step: PlanStep
+    actual: np.ndarray
+    joint_error: float
+    position_error: float
+    rotation_error: float
+    reached: bool
+    elapsed: float
+
+    @property
+    def position_error_mm(self) -> float:
+        return self.position_error * 1000.0
+
+    def to_dict(self):
+        return {
+            "index": self.step.index,
+            "name": self.step.name,
+            "line": self.step.line,
+            "pass": self.step.pass_number,
+            "reached": bool(self.reached),
+            "actual_rad": [float(x) for x in self.actual],
+            "joint_error_rad": float(self.joint_error),
+            "position_error_mm": float(self.position_error_mm),
+            "rotation_error_rad": float(self.rotation_error),
+            "elapsed_s": float(self.elapsed),
+        }
+
+
+@dataclass(frozen=True)
+class Progress:
+    """What :func:`execute` reports to ``on_progress``.
+
+    ``kind`` is ``"start"`` (about to send the move), ``"moving"`` (joints
+    while moving; ``fraction`` 0…1 of the largest joint change done) or
+    ``"arrived"`` (``result`` set).  ``total`` is the number of steps.
+    """
+
+    kind: str
+    step: PlanStep
+    total: int
+    fraction: float = 0.0
+    joints: np.ndarray | None = None
+    result: StepResult | None = None
+
+
+# --------------------------------------------------------------------------
+# helpers
+
+
+def move_duration(distance, speed, acc):
+    """Duration of a URScript ``movej`` trapezoid [s].
+
+    Parameters
+    ----------
+    distance : float
+        Largest joint change D [rad].
+    speed, acc : float
+        Leading-axis speed v [rad/s] and acceleration a [rad/s²].
+
+    Returns
+    -------
+    float
+        ``D/v + v/a`` when the cruise speed is reached (D ≥ v²/a), else the
+        triangular ``2·√(D/a)``.
+
+    Examples
+    --------
+    >>> move_duration(1.0, 0.5, 1.0)          # 1/0.5 + 0.5/1
+    2.5
+    >>> round(move_duration(0.04, 1.0, 1.0), 12)   # 2·√0.04
+    0.4
+    >>> move_duration(0.0, 1.0, 1.0)
+    0.0
+    """
+    distance = abs(float(distance))
+    if distance == 0.0:
+        return 0.0
+    if distance >= speed * speed / acc:
+        return distance / speed + speed / acc
+    return 2.0 * math.sqrt(distance / acc)
+
+
+def _wrap(angles):
+    """Angles wrapped to (-π, π]."""
+    return np.remainder(np.asarray(angles, dtype=float) + math.pi, 2 * math.pi) - math.pi
+
+
+def _check_speed(speed, acc, robot):
+    max_speed = float(np.min(robot.max_joint_speed))
+    max_acc = float(np.min(robot.max_joint_acc))
+    for label, value, limit, unit in (("speed", speed, max_speed, "rad/s"), ("acceleration", acc, max_acc, "rad/s²")):
+        if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+            raise UsageError(f"The joint {label} must be a positive number of {unit}, not {value!r}.")
+        if value > limit:
+            raise UsageError(
+                f"The joint {label} {value:g} {unit} is above the {robot.name}'s limit of {limit:g} {unit}; "
+                f"choose a value up to {limit:g}."
+            )
+
+
+def _degrees(rad):
+    return f"{math.degrees(rad):.1f}°"
+
+
+def _where(path, pose):
+    return f"{path}:{pose.line}: pose '{pose.name}'"
+
+
+def _exact_solution(joints, pose, robot, tcp):
+    """True when ``joints`` lie within the limits and reproduce ``pose`` (≤ IK_CHECK_TOLERANCE)."""
+    joints = np.asarray(joints, dtype=float)
+    limits = np.asarray(robot.joint_limits, dtype=float)
+    if np.any(joints < limits[:, 0]) or np.any(joints > limits[:, 1]):
+        return False
+    dp, dr = pose_error(kinematics.forward_kinematics(joints, robot=robot, tcp=tcp), pose)
+    return dp <= IK_CHECK_TOLERANCE and dr <= IK_CHECK_TOLERANCE
+
+
+def _solve_one(pose, path, robot, tcp, reference, recorded=None):
+    """Solve one pose and choose the solution nearest ``reference``.
+
+    ``recorded`` (the joints stored with the pose) are used as they are
+    when they reproduce the pose exactly.  Returns (target (6,), singular,
+    configuration).
+    """
+    result = kinematics.solve(pose.pose, robot=robot, reference=reference, tcp=tcp)
+    solutions = np.asarray(result.solutions, dtype=float).reshape(-1, 6)
+    if len(solutions) == 0:
+        reason = result.reason or "no inverse-kinematics solution"
+        raise UnreachableError(f"{_where(path, pose)} is out of reach: {reason}.", pose_name=pose.name, reason=reason)
+    try:
+        target = np.asarray(kinematics.choose(solutions, reference, robot.joint_limits), dtype=float)
+        if recorded is not None and _exact_solution(recorded, pose.pose, robot, tcp):
+            # The recorded joints are themselves a solution (the pose was not
+            # edited): replay them bit for bit.  The analytic IK agrees with
+            # them to ~1e-15 rad except where the pose is insensitive to a
+            # joint (elbow stretched: only ~1e-8 rad), which this avoids.
+            target = np.asarray(recorded, dtype=float).copy()
+    except UnreachableError as exc:
+        reason = exc.reason or "outside the joint limits"
+        raise UnreachableError(
+            f"{_where(path, pose)} is out of reach: every solution is {reason}.", pose_name=pose.name, reason=reason
+        ) from None
+    limits = np.asarray(robot.joint_limits, dtype=float)
+    if np.any(target < limits[:, 0]) or np.any(target > limits[:, 1]):
+        raise UnreachableError(
+            f"{_where(path, pose)} is out of reach: the chosen solution is outside the joint limits.",
+            pose_name=pose.name, reason="outside the joint limits",
+        )
+    achieved = kinematics.forward_kinematics(target, robot=robot, tcp=tcp)
+    dp, dr = pose_error(achieved, pose.pose)
+    if dp > IK_CHECK_TOLERANCE or dr > IK_CHECK_TOLERANCE:
+        reason = f"the solution misses the pose by {dp:.3g} m and {dr:.3g} rad"
+        raise UnreachableError(f"{_where(path, pose)} is out of reach: {reason}.", pose_name=pose.name, reason=reason)
+    # which analytic solution was chosen (choose may have shifted it by 2π)
+    which = int(np.argmin(np.max(np.abs(_wrap(solutions - target)), axis=1)))
+    singular_flags = np.asarray(result.singular, dtype=bool).reshape(-1)
+    singular = bool(singular_flags[which]) if len(singular_flags) else False
+    try:
+        configuration = dict(kinematics.configuration(target, robot))
+    except Exception:  # a description only; never block a run on it
+        configuration = {}
+    return target, singular, configuration
+
+
+def _load(posefile_or_path):
+    from ur3dq import posefile
+
+    if isinstance(posefile_or_path, (str, Path)):
+        return posefile.read(posefile_or_path)
+    return posefile_or_path
+
+
+# --------------------------------------------------------------------------
+# plan
+
+
+def plan(posefile_or_path, robot=None, reference=None, speed=DEFAULT_SPEED, acc=DEFAULT_ACC, tcp=None,
+         max_joint_move=DEFAULT_MAX_JOINT_MOVE, start_at=None, loop=1) -> Plan:
+    """Read, validate and solve a whole pose file into a checked :class:`Plan`.
+
+    Parameters
+    ----------
+    posefile_or_path : str, Path or ur3dq.posefile.PoseFile
+        The file (read and validated whole here) or an already read one.
+    robot : str or Robot, optional
+        Must match the file's ``robot`` header when given; default: the file's.
+    reference : array_like, shape (6,), optional
+        The robot's current joints [rad]: where the first move starts and the
+        choice reference of a first pose without recorded joints.  ``None``
+        plans offline (first move measured from :data:`HOME`).
+    speed, acc : float
+        Leading-axis joint speed [rad/s] and acceleration [rad/s²].
+    tcp : array_like, shape (6,), optional
+        TCP offset ``x y z rx ry rz`` [m, rad] the stored poses are for;
+        default: the file's ``tcp`` header.
+    max_joint_move : float
+        Largest joint change allowed in one move [rad].
+    start_at : str, optional
+        Name of the first pose to move to; earlier poses are skipped (but
+        still solved).
+    loop : int
+        Number of passes over the selected poses (≥ 1).
+
+    Returns
+    -------
+    Plan
+
+    Raises
+    ------
+    PoseFileError
+        Invalid file (every problem listed), exit code 2.
+    UsageError
+        Bad option values (speed, acc, loop, start_at, robot mismatch); its
+        subclass :class:`MoveTooLarge` for a move above ``max_joint_move``.
+    UnreachableError
+        A pose without an IK solution within the joint limits, named with
+        its file line and the reason (exit code 3).
+
+    Examples
+    --------
+    >>> from ur3dq import posefile
+    >>> from ur3dq.kinematics import forward_kinematics
+    >>> q = [0.1, -1.4, 1.2, -1.3, -1.5, 0.2]
+    >>> pf = posefile.parse("# ur3dq poses v1\\n# robot: UR3\\n", path="demo")
+    >>> import dataclasses
+    >>> pf = dataclasses.replace(pf, poses=[posefile.Pose("a", forward_kinematics(q), np.array(q), 3)])
+    >>> p = plan(pf, reference=q, speed=1.0, acc=2.0)
+    >>> p.steps[0].target.tolist() == q, p.steps[0].largest_move
+    (True, 0.0)
+    """
+    pf = _load(posefile_or_path)
+    path = str(pf.path)
+    from ur3dq.robots import get_robot
+
+    file_robot = get_robot(pf.robot)
+    if robot is not None and get_robot(robot).name != file_robot.name:
+        raise UsageError(
+            f"{path} was recorded for a {file_robot.name}, not a {get_robot(robot).name}; "
+            f"its poses cannot be replayed on another model."
+        )
+    robot = file_robot
+    _check_speed(speed, acc, robot)
+    if not (isinstance(max_joint_move, (int, float)) and math.isfinite(max_joint_move) and max_joint_move > 0):
+        raise UsageError(f"--max-joint-move must be a positive angle in rad, not {max_joint_move!r}.")
+    if not isinstance(loop, int) or loop < 1:
+        raise UsageError(f"--loop must be a whole number of passes of at least 1, not {loop!r}.")
+    tcp = np.zeros(6) if tcp is None and pf.tcp is None else np.asarray(pf.tcp if tcp is None else tcp, dtype=float)
+    if tcp.shape != (6,) or not np.all(np.isfinite(tcp)):
+        raise UsageError("The TCP offset must be six finite numbers: x y z [m] rx ry rz [rad].")
+    poses = list(pf.poses)
+    if not poses:
+        raise UsageError(f"{path} contains no poses; record some with 'ur3dq record {path}'.")
+    names = [p.name for p in poses]
+    first = 0
+    if start_at is not None:
+        if start_at not in names:
+            shown = ", ".join(names[:8]) + (", …" if len(names) > 8 else "")
+            raise UsageError(f"--start-at {start_at!r}: {path} has no pose of that name (it has {shown}).")
+        first = names.index(start_at)
+    current = None if reference is None else np.asarray(reference, dtype=float).reshape(6)
+    if current is not None and not np.all(np.isfinite(current)):
+        raise UsageError("The reference joints must be six finite numbers [rad].")
+
+    # Solve every pose (the skipped ones only to prove they are reachable).
+    for pose in poses[:first]:
+        ref = pose.joints if pose.joints is not None else (current if current is not None else np.array(HOME))
+        _solve_one(pose, path, robot, tcp, np.asarray(ref, dtype=float))
+    chosen = []
+    previous = current
+    for k, pose in enumerate(poses[first:]):
+        if pose.joints is not None:
+            ref, source = np.asarray(pose.joints, dtype=float), "recorded"
+        elif previous is not None:
+            ref, source = previous, ("current" if k == 0 else "previous")
+        else:
+            ref, source = np.array(HOME), "home"
+        target, singular, configuration = _solve_one(pose, path, robot, tcp, ref, recorded=pose.joints)
+        chosen.append((pose, target, singular, configuration, source))
+        previous = target
+
+    start = current if current is not None else np.array(HOME)
+    steps = []
+    for pass_number in range(1, loop + 1):
+        for pose, target, singular, configuration, source in chosen:
+            delta = np.abs(target - start)
+            leading = int(np.argmax(delta))
+            largest = float(delta[leading])
+            if largest > max_joint_move:
+                origin = "the robot's current joints" if not steps and current is not None else (
+                    "the home position" if not steps else f"pose '{steps[-1].name}'")
+                raise MoveTooLarge(
+                    f"{_where(path, pose)}: the move from {origin} turns the {JOINT_NAMES[leading]} joint by "
+                    f"{_degrees(largest)}, more than the {_degrees(max_joint_move)} allowed; add an intermediate "
+                    f"pose or raise --max-joint-move."
+                )
+            steps.append(PlanStep(
+                index=len(steps), name=pose.name, line=pose.line, pose=pose.pose, start=start.copy(),
+                target=target.copy(), largest_move=largest, leading_joint=leading,
+                duration=move_duration(largest, speed, acc), singular=singular,
+                configuration=configuration, reference=source, pass_number=pass_number,
+            ))
+            start = target
+    return Plan(path=path, robot=robot, tcp=tcp, speed=float(speed), acc=float(acc),
+                max_joint_move=float(max_joint_move), start_joints=current, steps=steps, loop=loop,
+                start_at=start_at)
+
+
+# --------------------------------------------------------------------------
+# execute
+
+
+def _last(results):
+    return results[-1].step.name if results else None
+
+
+def _context(step, results):
+    last = _last(results)
+    reached = f"the last pose reached was '{last}'" if last else "no pose was reached yet"
+    return f"during the move to pose '{step.name}' (line {step.line}); {reached}"
+
+
+def _sentence(exc):
+    return str(exc).strip().rstrip(".")
+
+
+def verify_arrival(step, actual, robot, tcp, joint_tolerance=JOINT_TOLERANCE,
+                   position_tolerance=POSITION_TOLERANCE, rotation_tolerance=ROTATION_TOLERANCE):
+    """Compare the joints read after a move with the step's target and stored pose.
+
+    Returns (joint_error rad, position_error m, rotation_error rad, reached).
+    """
+    actual = np.asarray(actual, dtype=float).reshape(6)
+    joint_error = float(np.max(np.abs(actual - step.target)))
+    position_error, rotation_error = pose_error(kinematics.forward_kinematics(actual, robot=robot, tcp=tcp), step.pose)
+    reached = (joint_error <= joint_tolerance and position_error <= position_tolerance
+               and rotation_error <= rotation_tolerance)
+    return joint_error, position_error, rotation_error, reached
+
+
+def execute(plan: Plan, link, on_progress: Callable[[Progress], None] | None = None,
+            joint_tolerance=JOINT_TOLERANCE, position_tolerance=POSITION_TOLERANCE,
+            rotation_tolerance=ROTATION_TOLERANCE, timeout=None) -> list:
+    """Move through a plan pose by pose, verifying each arrival.
+
+    Parameters
+    ----------
+    plan : Plan
+        From :func:`plan`.
+    link : ur3dq.link.Link
+        A connected link (``check_ready``, ``joints``, ``movej``, ``stopj``).
+    on_progress : callable, optional
+        Called with a :class:`Progress` at each step's start, while moving
+        and on arrival.  An exception raised by it aborts the run (with
+        ``stopj``).
+    joint_tolerance, position_tolerance, rotation_tolerance : float
+        Arrival tolerances [rad, m, rad].
+    timeout : float, optional
+        Per-move timeout [s] handed to ``link.movej`` (default: the link
+        derives one from the trapezoid duration).
+
+    Returns
+    -------
+    list of StepResult
+        One per step, all ``reached``.
+
+    Raises
+    ------
+    MoveTooLarge
+        The robot is no longer where the plan assumed and the first move
+        would exceed ``plan.max_joint_move`` (nothing moved).
+    RobotNotReady, ConnectionFailure, NotArrived, Interrupted
+        After ``stopj``; ``last_pose`` names the last pose reached.
+    """
+    total = len(plan.steps)
+    results: list = []
+    notify = on_progress or (lambda event: None)
+    step = plan.steps[0] if plan.steps else None
+    try:
+        link.check_ready()
+        current = np.asarray(link.joints(), dtype=float).reshape(6)
+        if step is not None:
+            delta = np.abs(step.target - current)
+            if float(np.max(delta)) > plan.max_joint_move:
+                leading = int(np.argmax(delta))
+                raise MoveTooLarge(
+                    f"{plan.path}:{step.line}: pose '{step.name}': the move from the robot's current joints turns "
+                    f"the {JOINT_NAMES[leading]} joint by {_degrees(float(delta[leading]))}, more than the "
+                    f"{_degrees(plan.max_joint_move)} allowed; move the robot nearer the first pose or raise "
+                    f"--max-joint-move."
+                )
+        for step in plan.steps:
+            notify(Progress("start", step, total, 0.0, current))
+            link.check_ready()
+            began = time.monotonic()
+
+            def _moving(fraction, joints, _step=step):
+                notify(Progress("moving", _step, total, float(fraction), np.asarray(joints, dtype=float)))
+
+            link.movej(step.target, acc=plan.acc, vel=plan.speed, timeout=timeout, on_progress=_moving)
+            actual = np.asarray(link.joints(), dtype=float).reshape(6)
+            joint_error, position_error, rotation_error, reached = verify_arrival(
+                step, actual, plan.robot, plan.tcp, joint_tolerance, position_tolerance, rotation_tolerance)
+            if not reached:
+                raise NotArrived(
+                    f"Pose '{step.name}' (line {step.line}) was not reached: the arm stopped "
+                    f"{math.degrees(joint_error):.3f}° (joints) and {position_error * 1000:.3f} mm from it; "
+                    + (f"the last pose reached was '{_last(results)}'." if results else "no pose was reached yet."),
+                    last_pose=_last(results),
+                )
+            result = StepResult(step, actual, joint_error, position_error, rotation_error, True,
+                                time.monotonic() - began)
+            results.append(result)
+            current = actual
+            notify(Progress("arrived", step, total, 1.0, actual, result))
+    except KeyboardInterrupt:
+        link.stopj()
+        where = _context(step, results) if step is not None else "before the first move"
+        error = Interrupted(f"Interrupted {where}; stopj was sent.")
+        error.last_pose = _last(results)
+        raise error from None
+    except (NotArrived, MoveTooLarge):
+        link.stopj()
+        raise
+    except RobotNotReady as exc:
+        link.stopj()
+        raise RobotNotReady(f"{_sentence(exc)} {_context(step, results)}; stopj was sent.",
+                            state=exc.state, last_pose=_last(results)) from exc
+    except ConnectionFailure as exc:
+        link.stopj()
+        raise ConnectionFailure(f"{_sentence(exc)} {_context(step, results)}.",
+                                last_pose=_last(results)) from exc
+    except BaseException:
+        link.stopj()
+        raise
+    return results
+
+
+__all__ = [
+    "DEFAULT_SPEED", "DEFAULT_ACC", "PENDANT_SPEED", "PENDANT_ACC", "DEFAULT_MAX_JOINT_MOVE",
+    "JOINT_TOLERANCE", "POSITION_TOLERANCE", "ROTATION_TOLERANCE", "HOME", "JOINT_NAMES",
+    "MoveTooLarge", "NotArrived", "PlanStep", "Plan", "StepResult", "Progress",
+    "move_duration", "pose_error", "verify_arrival", "plan", "execute",
+]
