@@ -1,0 +1,1298 @@
+"""The simulated arm of the mock controller: runs URScript programs in (virtual) time.
+
+:class:`Machine` holds the arm's joints, the running program and the
+controller settings a program can change (TCP, payload, digital outputs).
+It is thread-safe and never raises to callers of :meth:`Machine.submit`.
+
+Time and exactness
+    Motion is a closed-form function of the clock (``ur3dq.mock.motion``):
+    nothing is integrated, so :meth:`Machine.sample` is exact at any
+    instant and a finished move reports its target tuple itself.  Programs
+    run as coroutines in *virtual* time: a statement that waits (a move,
+    ``sleep``) yields the time it ends; the program resumes at exactly that
+    virtual time, however late the machine gets to it, so the start of every
+    move is exact too.  Every call to :meth:`sample`/:meth:`submit` first
+    "catches up" the program to ``clock()``; a background thread does the
+    same at least every 50 ms so that messages (``textmsg``) and program ends
+    happen on time without observers.  With a fake clock the machine
+    therefore behaves exactly as with the real one, only faster.
+
+Programs (protocol reference §13.1)
+    A new ``def`` or single-line program aborts the running one: the arm
+    decelerates along its current joint velocity (a linear ramp) with the
+    running move's own acceleration - ``stopj`` style (leading joint) for
+    ``movej``, ``stopl`` style (TCP speed) for ``movel``/``movec`` - then the
+    new program starts; if the new program *begins* with ``stopj(a)`` or
+    ``stopl(a)`` that deceleration is used instead (so urx's ``stopj()``
+    stops at its own 1.5 rad/s²).  A program that fails to parse also aborts
+    the running one **[unconfirmed; chosen as the safe side]** and is reported
+    as ``on_message("runtime_exception", "<line>: <what>")``; nothing of it
+    runs.  ``sec`` programs run at once, beside the main program, and may not
+    move, sleep or wait (runtime exception, main program unaffected).
+    ``program_running`` is true from the return of ``submit`` for a program
+    that moves or waits until the arm has stopped and the program ended.
+    Runtime errors stop the program where they happen (moves already made
+    stay made) and are reported the same way.  ``can_move()`` false (not
+    RUNNING, safety stop) makes every move a runtime exception, and if it
+    turns false during a move the machine halts by itself within 50 ms.
+
+Supported built-ins (anything else is an "unknown function" before the
+program runs)
+    ``movej(q, a=1.4, v=1.05, t=0, r=0)`` - joints or a pose ``p[...]``
+    (pose: ``ur3dq.kinematics`` IK, the solution closest to the current
+    joints, with the active TCP); synchronised trapezoid in one path
+    parameter (leading joint ``D = max|Δq|``); ``t > 0`` stretches the same
+    shape to last exactly ``t`` (``v/k``, ``a/k²``) **[unconfirmed]**.
+    ``movel(pose, a=1.2, v=0.25, t=0, r=0)`` and ``movep`` (treated as
+    ``movel``) - straight TCP line, rotation by slerp; the trapezoid runs on
+    the leading one of the line length (m) and the rotation angle (rad, the
+    same numbers taken as rad/s, rad/s²); joints from IK along the path near
+    the previous point, tabulated at ≤ 1 mm / ≤ 0.01 rad steps; refused if a
+    joint would have to exceed its maximum speed on the way (singularity) or
+    a joint target is reached only with another configuration.
+    ``movec(via, to, a=1.2, v=0.25, r=0, mode=0)`` - arc through ``via``
+    (mode 0: orientation slerped to ``to``'s; 1: turned with the arc).
+    Blends: ``r > 0`` blends a move with the *next statement* if that is a
+    move of the same family (``movej``, or ``movel``/``movep``) in the same
+    block; the arguments of the whole blended run are evaluated when it
+    starts.  The moves overlap in time by ``min(deceleration of the first,
+    acceleration of the second, time to cover the last r metres of TCP path
+    of the first)``; the arm never stops at the via point and stays inside
+    the convex hull of the points (hence inside the joint limits).
+    ``speedj(qd, a, t)`` (``t_min`` accepted): accelerate to ``qd`` (leading
+    joint at ``a``), hold until ``t`` (at least until at speed), return, then
+    the arm decelerates at ``a``; refused if it would leave the joint limits.
+    ``stopj(a)``, ``stopl(a)``; ``sleep(t)``; ``sync()`` (8 ms);
+    ``textmsg(s1, s2="")`` → ``on_message("text", ...)``; ``popup(s, ...)`` →
+    ``on_message("popup", s)``; ``set_tcp(p)``; ``set_payload(m, cog)`` (also
+    urx's ``set_payload(m, (x,y,z))`` and ``set_payload(m)``),
+    ``set_payload_mass``, ``set_payload_cog``; ``set_standard_digital_out(n,
+    b)`` (bits 0-7), ``set_configurable_digital_out(n, b)`` (bits 8-15),
+    ``set_tool_digital_out(n, b)`` (bits 16-17), ``set_digital_out(n, b)``
+    and the legacy ``digital_out[n] = b`` (0-7 standard, 8-9 the tool
+    outputs, as on the CB2) **[unconfirmed for a real 3.4]**;
+    ``get_actual_joint_positions()``, ``get_target_joint_positions()``,
+    ``get_actual_joint_speeds()``, ``get_actual_tcp_pose()``,
+    ``get_target_tcp_pose()``, ``get_forward_kin(q, tcp)``,
+    ``get_inverse_kin(x, qnear, maxPositionError, maxOrientationError, tcp)``,
+    ``get_standard_digital_out(n)``, ``is_steady()``, ``pose_trans``,
+    ``pose_inv``, math (``sqrt sin cos tan asin acos atan atan2 floor ceil pow
+    norm d2r r2d``); accepted without effect: ``set_gravity``,
+    ``set_analog_out``, ``set_standard_analog_out``, ``set_tool_voltage``,
+    ``freedrive_mode``, ``end_freedrive_mode``, ``teach_mode``,
+    ``end_teach_mode`` and urx's ``set sim``/``set real`` lines.
+
+Limits (decided from protocol reference §13.2 and the issue)
+    A joint target outside ``robot.joint_limits`` (inclusive), a commanded
+    speed or acceleration that would make some joint exceed
+    ``robot.max_joint_speed``/``max_joint_acc`` (joint ``i`` moves at
+    ``v·|Δq_i|/D``), non-finite numbers, ``a <= 0``, ``v <= 0``, ``t < 0``:
+    no motion, runtime exception naming the joint and the limit.  The speed
+    slider (:meth:`set_speed_fraction`, ``f`` in ``[0.01, 1]``) slows moves
+    planned after it is set by time scaling (``v·f``, ``a·f²``); the limit
+    checks apply to the commanded values before scaling **[unconfirmed]**.
+
+Stops
+    ``stopj(a)``/:meth:`Machine.stopj`: linear joint-velocity ramp, leading
+    (fastest) joint at ``a`` rad/s²; ``stopl(a)``: the same ramp lasting
+    ``tcp_speed/a``.  :meth:`Machine.halt` (protective or emergency stop):
+    abort the program and ramp down with every joint at its maximum
+    acceleration (40 rad/s², so at most ~0.16 s) - a category-2-like stop;
+    ``program_running`` stays true until the arm is still.  The ramp follows
+    the velocity at the stop instant, so it may run past the aborted move's
+    target when the stop deceleration is smaller than the move's.
+
+State kept across programs: TCP, payload, digital outputs (persist until
+changed, **[unconfirmed]** for ``set_tcp`` on a real controller).
+``q_target`` equals ``q_actual`` (perfect tracking).
+
+Units: rad, rad/s, rad/s², m, m/s, m/s², s, kg.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from ur3dq.robots import get_robot
+
+from .motion import JointChain, JointRamp, Still, TableTrajectory, Trapezoid, ramp_duration
+from .script import Interpreter, OversizedProgram, Pose, ScriptError, format_value, parse
+
+__all__ = ["Machine", "MachineSample", "KNOWN_FUNCTIONS"]
+
+_REQUIRED = object()
+_ZERO6 = (0.0,) * 6
+_TWO_PI = 2.0 * math.pi
+_LIMIT_TOL = 1e-9           # relative tolerance of the speed/acceleration checks
+_CYCLE = 0.008              # one controller cycle (sync()), s
+_POLL = 0.05                # the worker thread's longest sleep while something is going on, s
+_IDLE_POLL = 0.2            # ... and while idle
+_MAX_TABLE = 5000           # most nodes of a Cartesian move's joint table
+_STEP_POS = 1e-3            # table spacing: at most 1 mm of TCP travel ...
+_STEP_ROT = 0.01            # ... and 0.01 rad of TCP rotation between nodes
+_STEP_T = 0.02              # ... and 20 ms
+
+
+@dataclass(frozen=True)
+class MachineSample:
+    """An immutable snapshot of the arm at ``time`` (the machine's clock).
+
+    Attributes
+    ----------
+    time : float
+    q_actual, q_target, qd_actual : tuple of 6 float
+        Joints (rad), target joints (= actual), joint speeds (rad/s).
+    program_running : bool
+    tcp : tuple of 6 float
+        Active TCP offset ``x y z rx ry rz`` (set_tcp).
+    payload_mass : float
+        kg.
+    payload_cog : tuple of 3 float
+        m, in the flange frame.
+    digital_out : int
+        Output bits (0-7 standard, 8-15 configurable, 16-17 tool).
+    speed_scaling : float
+        The speed slider fraction in use.
+    last_error : str or None
+        The last runtime exception reported (``"<line>: <what>"``).
+    moving : bool
+        The arm is not still.
+    pose_hint : tuple of 6 float or None
+        The pose vector a Cartesian target was commanded with, while the arm
+        stands exactly at the joints that reached it (so a client sees its
+        own rotation-vector representation back); else None.
+    """
+
+    time: float
+    q_actual: tuple
+    q_target: tuple
+    qd_actual: tuple
+    program_running: bool
+    tcp: tuple
+    payload_mass: float
+    payload_cog: tuple
+    digital_out: int
+    speed_scaling: float
+    last_error: str | None
+    moving: bool = False
+    pose_hint: tuple | None = None
+
+
+class _Run:
+    __slots__ = ("gen", "wake", "program")
+
+    def __init__(self, gen, wake, program):
+        self.gen = gen
+        self.wake = wake
+        self.program = program
+
+
+def _bind(name, spec, args, kwargs, line, aliases=None):
+    """Match call arguments to ``spec`` ``[(param, default)]``; return a dict."""
+    names = [p for p, _ in spec]
+    if len(args) > len(spec):
+        raise ScriptError(line, f"{name}() takes at most {len(spec)} arguments, got {len(args)}")
+    out = dict(zip(names, args))
+    for key, value in kwargs.items():
+        key = (aliases or {}).get(key, key)
+        if key not in names:
+            raise ScriptError(line, f"{name}() has no argument '{key}'")
+        if key in out:
+            raise ScriptError(line, f"{name}() got argument '{key}' twice")
+        out[key] = value
+    for p, default in spec:
+        if p not in out:
+            if default is _REQUIRED:
+                raise ScriptError(line, f"{name}() needs argument '{p}'")
+            out[p] = default
+    return out
+
+
+def _number(value, what, line):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ScriptError(line, f"{what} must be a finite number, got {format_value(value)}")
+    return float(value)
+
+
+def _vector(value, n, what, line):
+    if not isinstance(value, (list, tuple)) or len(value) != n:
+        raise ScriptError(line, f"{what} must be a list of {n} numbers, got {format_value(value)}")
+    return tuple(_number(v, what, line) for v in value)
+
+
+def _joints_arg(value, what, line):
+    if isinstance(value, Pose):
+        raise ScriptError(line, f"{what} must be joint positions, got a pose")
+    return _vector(value, 6, what, line)
+
+
+def _bool(value, what, line):
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, (int, float)) and value in (0, 1):
+        return bool(value)
+    raise ScriptError(line, f"{what} must be True or False, got {format_value(value)}")
+
+
+def _fmt(values):
+    return "[" + ", ".join(f"{v:.6g}" for v in values) + "]"
+
+
+# ---------------------------------------------------------------------------
+# small quaternion helpers on numpy (thin wrappers over ur3dq.dualquat kernels)
+# ---------------------------------------------------------------------------
+
+def _dq():
+    from ur3dq import dualquat
+
+    return dualquat
+
+
+def _kin():
+    from ur3dq import kinematics
+
+    return kinematics
+
+
+class Machine:
+    """The simulated arm.  See the module docstring for the semantics.
+
+    Parameters
+    ----------
+    robot : ur3dq.robots.Robot or str
+        The model (limits, kinematics).
+    joints : sequence of 6 float
+        Initial joints (rad).
+    clock : callable
+        Seconds, monotonic (default ``time.monotonic``); tests pass a fake.
+    on_message : callable
+        ``on_message(kind, text)`` with kind ``"runtime_exception"``,
+        ``"text"`` or ``"popup"``.  Called without the machine's lock held,
+        in order, from whichever thread caught up with the program.
+    can_move : callable
+        ``can_move() -> bool``; False refuses motion.  Called without the
+        machine's lock held (from ``submit`` and the worker thread): make it
+        cheap and non-blocking.
+
+    Examples
+    --------
+    >>> class Clock:
+    ...     t = 0.0
+    ...     def __call__(self):
+    ...         return self.t
+    >>> clock = Clock()
+    >>> m = Machine("UR3", [0] * 6, clock=clock)
+    >>> m.submit("movej([0.5, 0, 0, 0, 0, 0], a=1, v=0.5)")    # T = D/v + v/a = 1.5 s
+    >>> m.sample().program_running
+    True
+    >>> clock.t = 0.75; m.sample().q_actual[0]
+    0.25
+    >>> clock.t = 1.5; s = m.sample(); s.q_actual, s.program_running
+    ((0.5, 0.0, 0.0, 0.0, 0.0, 0.0), False)
+    >>> m.close()
+    """
+
+    def __init__(self, robot, joints, clock=time.monotonic, on_message=None, can_move=None):
+        self.robot = get_robot(robot)
+        q = tuple(float(v) for v in joints)
+        if len(q) != 6 or not all(math.isfinite(v) for v in q):
+            raise ValueError(f"joints must be 6 finite numbers, got {joints!r}")
+        self._clock = clock
+        self._on_message = on_message or (lambda kind, text: None)
+        self._can_move_fn = can_move or (lambda: True)
+        self._can_move = True
+        self._lock = threading.RLock()
+        self._deliver_lock = threading.RLock()
+        self._wake = threading.Event()
+        self._messages = deque()
+        now = clock()
+        self._motion = Still(q, now)
+        self._stops = [(now, "j", 1.4)]     # (start time, "j"|"l", deceleration) of the current motion's parts
+        self._halt_motion = None
+        self._run = None
+        self._vt = now
+        self._secondary = False
+        self._tcp = _ZERO6
+        self._payload_mass = 0.0
+        self._payload_cog = (0.0, 0.0, 0.0)
+        self._dout = 0
+        self._speed_fraction = 1.0
+        self._last_error = None
+        self._pose_hint = None           # (q_end tuple, pose tuple)
+        self._closed = False
+        self._functions = self._builtins()
+        self._thread = threading.Thread(target=self._worker, name="ur3dq-mock-machine", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------
+    # public API
+    def submit(self, program_text):
+        """Run a program (aborting the running one unless it is a ``sec`` program).  Never raises."""
+        try:
+            text = str(program_text)
+            error = None
+            program = None
+            try:
+                program = parse(program_text if isinstance(program_text, OversizedProgram) else text,
+                                KNOWN_FUNCTIONS)
+            except ScriptError as exc:
+                error = exc
+            except RecursionError:
+                error = ScriptError(1, "program too deeply nested")
+            secondary = program.is_secondary if program is not None else text.lstrip().startswith("sec ")
+            self._refresh_can_move()
+            with self._lock:
+                if self._closed:
+                    return
+                now = self._clock()
+                self._catch_up(now)
+                if secondary:
+                    if error is not None:
+                        self._report(error)
+                    else:
+                        self._run_secondary(program)
+                else:
+                    mode, acc = self._leading_stop(program)
+                    start = self._abort(now, mode, acc)
+                    if error is not None:
+                        self._report(error)
+                    else:
+                        interp = self._interpreter(program)
+                        self._run = _Run(interp.run(), start, program)
+                        self._catch_up(now)
+            self._wake.set()
+        except Exception as exc:  # never raise to the I/O thread
+            self._queue("runtime_exception", f"1: internal error of the mock: {exc!r}")
+        finally:
+            self._flush()
+
+    def sample(self):
+        """The arm's state now (:class:`MachineSample`)."""
+        with self._lock:
+            now = self._clock()
+            self._catch_up(now)
+            s = self._sample_locked(now)
+        self._flush()
+        return s
+
+    def stopj(self, a):
+        """Abort the program and stop, leading joint decelerating at ``a`` rad/s²."""
+        a = float(a)
+        if not (a > 0 and math.isfinite(a)):
+            raise ValueError(f"deceleration must be a positive number, got {a!r}")
+        with self._lock:
+            now = self._clock()
+            self._catch_up(now)
+            self._abort(now, "j", a)
+        self._flush()
+        self._wake.set()
+
+    def halt(self):
+        """Safety stop: abort the program, every joint decelerating at its maximum acceleration."""
+        with self._lock:
+            now = self._clock()
+            self._catch_up(now)
+            self._halt_locked(now)
+        self._flush()
+        self._wake.set()
+
+    def set_speed_fraction(self, f):
+        """Set the speed slider (clamped to [0.01, 1]); applies to moves planned afterwards."""
+        f = float(f)
+        if not math.isfinite(f):
+            raise ValueError(f"speed fraction must be a number, got {f!r}")
+        with self._lock:
+            self._speed_fraction = min(1.0, max(0.01, f))
+
+    @property
+    def speed_fraction(self):
+        return self._speed_fraction
+
+    def close(self):
+        """Stop the worker thread and the program; idempotent.  No thread remains afterwards."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            if self._run is not None:
+                self._run.gen.close()
+                self._run = None
+        self._wake.set()
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # ------------------------------------------------------------------
+    # time line
+    def _catch_up(self, now):
+        run = self._run
+        while run is not None and run.wake <= now:
+            self._vt = run.wake
+            try:
+                wake = next(run.gen)
+            except StopIteration:
+                self._run = None
+            except ScriptError as exc:
+                self._run = None
+                self._report(exc)
+            except RecursionError:
+                self._run = None
+                self._report(ScriptError(1, "program too deeply nested"))
+            except Exception as exc:  # a bug of the mock: report, never raise
+                self._run = None
+                self._report(ScriptError(1, f"internal error of the mock: {exc!r}"))
+            else:
+                run.wake = max(float(wake), self._vt)
+            run = self._run
+
+    def _sample_locked(self, now):
+        q, qd = self._motion.state(now)
+        moving = now < self._motion.t1
+        hint = None
+        if self._pose_hint is not None and not moving and self._pose_hint[0] == q:
+            hint = self._pose_hint[1]
+        return MachineSample(
+            time=now, q_actual=q, q_target=q, qd_actual=qd,
+            program_running=self._run is not None or moving,
+            tcp=self._tcp, payload_mass=self._payload_mass, payload_cog=self._payload_cog,
+            digital_out=self._dout, speed_scaling=self._speed_fraction, last_error=self._last_error,
+            moving=moving, pose_hint=hint)
+
+    def _state(self, t=None):
+        return self._motion.state(self._vt if t is None else t)
+
+    def _set_motion(self, motion, stops):
+        self._motion = motion
+        self._stops = stops
+        self._halt_motion = None
+        self._pose_hint = None
+
+    def _abort(self, now, mode=None, acc=None):
+        """Abort the program; ramp the arm down; return when the arm is still (>= now)."""
+        if self._run is not None:
+            self._run.gen.close()
+            self._run = None
+        motion = self._motion
+        if now >= motion.t1:
+            return now
+        q, qd = motion.state(now)
+        if mode is None:
+            mode, acc = self._stops[0][1], self._stops[0][2]
+            for start, m, a in self._stops:
+                if start <= now:
+                    mode, acc = m, a
+        duration = self._stop_duration(q, qd, mode, acc)
+        if duration <= 0:
+            self._set_motion(Still(q, now), [(now, "j", 1.4)])
+            return now
+        self._set_motion(JointRamp(q, qd, now, duration), [(now, mode, acc)])
+        return self._motion.t1
+
+    def _halt_locked(self, now):
+        if self._run is not None:
+            self._run.gen.close()
+            self._run = None
+        motion = self._motion
+        if now >= motion.t1 or motion is self._halt_motion:
+            return
+        q, qd = motion.state(now)
+        duration = max(abs(v) / a for v, a in zip(qd, self.robot.max_joint_acc))
+        if duration <= 0:
+            self._set_motion(Still(q, now), [(now, "j", 1.4)])
+        else:
+            self._set_motion(JointRamp(q, qd, now, duration), [(now, "j", float(max(self.robot.max_joint_acc)))])
+        self._halt_motion = self._motion
+
+    def _stop_duration(self, q, qd, mode, acc):
+        if not any(qd):
+            return 0.0
+        if mode == "l":
+            lin, ang = self._tool_speed(q, qd)
+            speed = lin if lin > 1e-9 else ang
+            return speed / acc if speed > 0 else ramp_duration(qd, acc)
+        return ramp_duration(qd, acc)
+
+    def _tool_speed(self, q, qd):
+        """TCP linear (m/s) and angular (rad/s) speed at joints q moving at qd."""
+        dq = _dq()
+        h = 1e-4
+        qa = np.asarray(q, dtype=float)
+        qv = np.asarray(qd, dtype=float)
+        c = _kin().fk_batch(np.stack([qa - h * qv, qa + h * qv]), self.robot, tcp=self._tcp_or_none())
+        p = dq.dq_translation(c)
+        lin = float(np.linalg.norm(p[1] - p[0]) / (2 * h))
+        rel = dq.quat_multiply(dq.quat_conjugate(c[0, :4]), c[1, :4])
+        ang = float(np.linalg.norm(dq.rotation_vector_from_quat(rel)) / (2 * h))
+        return lin, ang
+
+    def _leading_stop(self, program):
+        """(mode, acc) if the program starts with stopj(a)/stopl(a) with a constant a, else (None, None)."""
+        from .script import ExprStmt, Num
+
+        if program is None or not program.body:
+            return None, None
+        first = program.body[0]
+        if isinstance(first, ExprStmt) and first.call.name in ("stopj", "stopl"):
+            call = first.call
+            arg = call.args[0] if call.args else call.kwargs.get("a")
+            if isinstance(arg, Num) and not isinstance(arg.value, bool) and arg.value > 0:
+                return ("j" if call.name == "stopj" else "l"), float(arg.value)
+        return None, None
+
+    # ------------------------------------------------------------------
+    # messages and the worker
+    def _queue(self, kind, text):
+        self._messages.append((kind, text))
+
+    def _report(self, error):
+        self._last_error = str(error)
+        self._queue("runtime_exception", str(error))
+
+    def _flush(self):
+        with self._deliver_lock:
+            while True:
+                try:
+                    kind, text = self._messages.popleft()
+                except IndexError:
+                    return
+                try:
+                    self._on_message(kind, text)
+                except Exception:
+                    pass
+
+    def _refresh_can_move(self):
+        try:
+            self._can_move = bool(self._can_move_fn())
+        except Exception:
+            self._can_move = False
+        return self._can_move
+
+    def _worker(self):
+        while True:
+            can = self._refresh_can_move()
+            with self._lock:
+                if self._closed:
+                    return
+                now = self._clock()
+                self._catch_up(now)
+                moving = now < self._motion.t1
+                if moving and not can:
+                    self._halt_locked(now)
+                    moving = now < self._motion.t1
+                if self._run is not None:
+                    wait = self._run.wake - now
+                elif moving:
+                    wait = self._motion.t1 - now
+                else:
+                    wait = _IDLE_POLL
+                wait = min(max(wait, 0.001), _POLL if (self._run is not None or moving) else _IDLE_POLL)
+            self._flush()
+            self._wake.wait(wait)
+            self._wake.clear()
+
+    # ------------------------------------------------------------------
+    # interpreter wiring
+    def _interpreter(self, program):
+        return Interpreter(program, self._functions, index_setters={"digital_out": self._legacy_digital_out},
+                           chain=self._chain, blend_radius=self._blend_radius, blendable=("movej", "movel", "movep"))
+
+    def _run_secondary(self, program):
+        interp = self._interpreter(program)
+        gen = interp.run()
+        self._secondary = True
+        try:
+            next(gen)
+        except StopIteration:
+            return
+        except ScriptError as exc:
+            self._report(exc)
+            return
+        except Exception as exc:
+            self._report(ScriptError(1, f"internal error of the mock: {exc!r}"))
+            return
+        finally:
+            self._secondary = False
+        gen.close()
+        self._report(ScriptError(1, "a secondary program may not wait"))  # pragma: no cover - builtins refuse first
+
+    def _no_secondary(self, name, line):
+        if self._secondary:
+            raise ScriptError(line, f"{name}() is not allowed in a secondary program (it takes time)")
+
+    def _check_can_move(self, name, line):
+        self._no_secondary(name, line)
+        if not self._can_move:
+            raise ScriptError(line, f"{name}(): the robot cannot move (not RUNNING, or stopped by the safety system)")
+
+    def _wait_still(self):
+        """Generator: wait until the arm is still (e.g. after speedj's deceleration)."""
+        if self._vt < self._motion.t1:
+            yield self._motion.t1
+
+    def _builtins(self):
+        f = {
+            "movej": self._fn_movej,
+            "movel": self._fn_movel,
+            "movep": self._fn_movel,
+            "movec": self._fn_movec,
+            "speedj": self._fn_speedj,
+            "stopj": self._fn_stopj,
+            "stopl": self._fn_stopl,
+            "sleep": self._fn_sleep,
+            "sync": self._fn_sync,
+            "textmsg": self._fn_textmsg,
+            "popup": self._fn_popup,
+            "set_tcp": self._fn_set_tcp,
+            "set_payload": self._fn_set_payload,
+            "set_payload_mass": self._fn_set_payload_mass,
+            "set_payload_cog": self._fn_set_payload_cog,
+            "set_standard_digital_out": self._digital_setter("set_standard_digital_out", 0, 8),
+            "set_configurable_digital_out": self._digital_setter("set_configurable_digital_out", 8, 8),
+            "set_tool_digital_out": self._digital_setter("set_tool_digital_out", 16, 2),
+            "set_digital_out": self._fn_set_digital_out,
+            "get_standard_digital_out": self._fn_get_standard_digital_out,
+            "get_actual_joint_positions": self._fn_get_joints,
+            "get_target_joint_positions": self._fn_get_joints,
+            "get_actual_joint_speeds": self._fn_get_joint_speeds,
+            "get_actual_tcp_pose": self._fn_get_tcp_pose,
+            "get_target_tcp_pose": self._fn_get_tcp_pose,
+            "get_forward_kin": self._fn_get_forward_kin,
+            "get_inverse_kin": self._fn_get_inverse_kin,
+            "is_steady": lambda args, kw, line: self._vt >= self._motion.t1,
+            "pose_trans": self._fn_pose_trans,
+            "pose_inv": self._fn_pose_inv,
+        }
+        for name in ("set_gravity", "set_analog_out", "set_standard_analog_out", "set_tool_voltage",
+                     "freedrive_mode", "end_freedrive_mode", "teach_mode", "end_teach_mode"):
+            f[name] = lambda args, kw, line: None
+        for name, fn, n in (("sqrt", math.sqrt, 1), ("sin", math.sin, 1), ("cos", math.cos, 1),
+                            ("tan", math.tan, 1), ("asin", math.asin, 1), ("acos", math.acos, 1),
+                            ("atan", math.atan, 1), ("atan2", math.atan2, 2), ("floor", math.floor, 1),
+                            ("ceil", math.ceil, 1), ("pow", math.pow, 2), ("d2r", math.radians, 1),
+                            ("r2d", math.degrees, 1)):
+            f[name] = self._math(name, fn, n)
+        f["norm"] = self._fn_norm
+        return f
+
+    # ------------------------------------------------------------------
+    # motion built-ins
+    def _blend_radius(self, name, args, kwargs, line):
+        spec = _MOVE_SPECS[name]
+        b = _bind(name, spec, args, kwargs, line)
+        return _number(b["r"], f"{name}(): r", line)
+
+    def _chain(self, calls, line):
+        """Run consecutive moves, blended where r > 0 (generator)."""
+        # split into families: movej with movej, movel/movep together
+        groups = []
+        for call in calls:
+            family = "j" if call[0] == "movej" else "l"
+            if groups and groups[-1][0] == family:
+                groups[-1][1].append(call)
+            else:
+                groups.append((family, [call]))
+        for family, group in groups:
+            if family == "j":
+                yield from self._run_movej(group)
+            else:
+                yield from self._run_movel(group)
+
+    def _fn_movej(self, args, kwargs, line):
+        return self._run_movej([("movej", args, kwargs, line)])
+
+    def _fn_movel(self, args, kwargs, line):
+        return self._run_movel([("movel", args, kwargs, line)])
+
+    def _run_movej(self, calls):
+        yield from self._wait_still()
+        line0 = calls[0][3]
+        self._check_can_move("movej", line0)
+        q0 = self._state()[0]
+        prev = np.array(q0)
+        moves = []
+        stops = []
+        radii = []
+        hint = None
+        for name, args, kwargs, line in calls:
+            b = _bind(name, _MOVE_SPECS["movej"], args, kwargs, line)
+            a = _number(b["a"], "movej(): a", line)
+            v = _number(b["v"], "movej(): v", line)
+            t = _number(b["t"], "movej(): t", line)
+            r = _number(b["r"], "movej(): r", line)
+            if a <= 0 or v <= 0 or t < 0 or r < 0:
+                raise ScriptError(line, f"movej(): need a > 0, v > 0, t >= 0, r >= 0 (got a={a:g}, v={v:g}, t={t:g}, r={r:g})")
+            target = b["q"]
+            if isinstance(target, Pose):
+                pose = tuple(target)
+                target = self._solve(pose, prev, self._tcp, line, "movej")
+                hint = (target, pose)
+            else:
+                target = _joints_arg(target, "movej(): q", line)
+                hint = None
+            self._check_limits(target, "movej", line)
+            profile = self._joint_profile(prev, np.array(target), a, v, t, line, "movej")
+            moves.append([target, profile, 0.0, prev])
+            radii.append(r)
+            prev = np.array(target)
+        # blend overlaps
+        for k in range(1, len(moves)):
+            before, after = moves[k - 1], moves[k]
+            r = radii[k - 1]
+            if r <= 0 or before[1].distance == 0 or after[1].distance == 0:
+                continue
+            remaining = self._remaining_within(before[3], np.array(before[0]), r)
+            t_r = before[1].time_before_end(remaining * before[1].distance)
+            after[2] = min(before[1].ramp_time, after[1].ramp_time, t_r)
+        moves = [m for m in moves]
+        if all(m[1].distance == 0 for m in moves):
+            return None
+        chain = JointChain(q0, self._vt, [(m[0], m[1], m[2]) for m in moves])
+        for start, m in zip(chain.starts, moves):
+            stops.append((start, "j", m[1].acc))
+        self._set_motion(chain, stops)
+        yield chain.t1
+        if hint is not None and self._motion is chain:
+            self._pose_hint = (chain.q_end, hint[1])
+        return None
+
+    def _joint_profile(self, q_from, q_to, a, v, t, line, name):
+        delta = q_to - q_from
+        distance = float(np.max(np.abs(delta)))
+        if distance == 0:
+            return Trapezoid.plan(0.0, a, v)
+        profile = Trapezoid.plan(distance, a, v)
+        if t > 0:
+            profile = profile.stretched(t)
+            v_cmd, a_cmd = profile.peak, profile.acc
+        else:
+            v_cmd, a_cmd = v, a
+        ratio = np.abs(delta) / distance
+        for i in range(6):
+            if ratio[i] == 0:
+                continue
+            vi, ai = v_cmd * ratio[i], a_cmd * ratio[i]
+            vmax, amax = float(self.robot.max_joint_speed[i]), float(self.robot.max_joint_acc[i])
+            if vi > vmax * (1 + _LIMIT_TOL):
+                raise ScriptError(line, f"{name}(): joint {i} would move at {vi:.4g} rad/s, above its limit of {vmax:.4g} rad/s")
+            if ai > amax * (1 + _LIMIT_TOL):
+                raise ScriptError(line, f"{name}(): joint {i} would accelerate at {ai:.4g} rad/s², above its limit of {amax:.4g} rad/s²")
+        f = self._speed_fraction
+        if f < 1.0:
+            profile = profile.stretched(profile.duration / f)
+        return profile
+
+    def _check_limits(self, q, name, line):
+        lim = self.robot.joint_limits
+        for i, v in enumerate(q):
+            lo, hi = float(lim[i, 0]), float(lim[i, 1])
+            if not lo <= v <= hi:
+                raise ScriptError(line, f"{name}(): joint {i} target {v:.6g} rad is outside its limits [{lo:.6g}, {hi:.6g}] rad")
+
+    def _remaining_within(self, q_a, q_b, r):
+        """Fraction of the joint line a→b, counted back from b, whose TCP points lie within r of b's."""
+        kin = _kin()
+        dq = _dq()
+        lam = np.linspace(1.0, 0.0, 65)
+        qs = q_a[None, :] + (q_b - q_a)[None, :] * lam[:, None]
+        p = dq.dq_translation(kin.fk_batch(qs, self.robot, tcp=self._tcp_or_none()))
+        dist = np.linalg.norm(p - p[0], axis=1)
+        outside = np.nonzero(dist >= r)[0]
+        if len(outside) == 0:
+            return 1.0
+        j = int(outside[0])
+        lo, hi = lam[j], lam[j - 1]       # dist(lo) >= r > dist(hi)
+        pb = p[0]
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            qm = q_a + (q_b - q_a) * mid
+            pm = dq.dq_translation(kin.fk_batch(qm[None, :], self.robot, tcp=self._tcp_or_none()))[0]
+            if np.linalg.norm(pm - pb) >= r:
+                lo = mid
+            else:
+                hi = mid
+        return 1.0 - 0.5 * (lo + hi)
+
+    def _tcp_or_none(self):
+        return None if not any(self._tcp) else self._tcp
+
+    def _solve(self, pose, near, tcp, line, name):
+        kin = _kin()
+        dq = _dq()
+        from ur3dq.errors import UnreachableError
+
+        try:
+            sols = kin.inverse_kinematics(dq.DualQuaternion.from_pose_vector(pose), self.robot, near=near,
+                                          tcp=None if not any(tcp) else tcp)
+        except ValueError as exc:
+            raise ScriptError(line, f"{name}(): invalid pose {_fmt(pose)}: {exc}") from None
+        if len(sols) == 0:
+            raise ScriptError(line, f"{name}(): no inverse-kinematics solution for p{_fmt(pose)}")
+        try:
+            q = kin.choose(sols, np.asarray(near, dtype=float), self.robot.joint_limits)
+        except UnreachableError:
+            raise ScriptError(line, f"{name}(): p{_fmt(pose)} is reachable only outside the joint limits") from None
+        return tuple(float(v) for v in q)
+
+    # Cartesian moves ------------------------------------------------------
+    def _tcp_pose_arrays(self, q):
+        """(position (3,), quaternion (4,)) of the TCP at joints q."""
+        dq = _dq()
+        c = _kin().fk_batch(np.asarray(q, dtype=float)[None, :], self.robot, tcp=self._tcp_or_none())[0]
+        return dq.dq_translation(c), c[:4].copy()
+
+    def _target_pose_arrays(self, value, what, line, prev_joints):
+        """A movel target (pose or joints) as (position, quaternion, joint target or None, pose hint)."""
+        dq = _dq()
+        if isinstance(value, Pose):
+            pose = tuple(value)
+            return np.array(pose[:3]), dq.quat_from_rotation_vector(np.array(pose[3:])), None, pose
+        joints = _joints_arg(value, what, line)
+        self._check_limits(joints, what.split("(")[0], line)
+        p, r = self._tcp_pose_arrays(joints)
+        return p, r, joints, None
+
+    def _run_movel(self, calls):
+        yield from self._wait_still()
+        dq = _dq()
+        line0 = calls[0][3]
+        name0 = calls[0][0]
+        self._check_can_move(name0, line0)
+        q0 = self._state()[0]
+        p_prev, r_prev = self._tcp_pose_arrays(q0)
+        p0, r0 = p_prev, r_prev
+        segs = []   # dicts: dp, w, Lp, Lr, profile, r, overlap
+        joint_target = None
+        hint = None
+        for name, args, kwargs, line in calls:
+            b = _bind(name, _MOVE_SPECS[name], args, kwargs, line)
+            a = _number(b["a"], f"{name}(): a", line)
+            v = _number(b["v"], f"{name}(): v", line)
+            t = _number(b.get("t", 0.0), f"{name}(): t", line)
+            r = _number(b["r"], f"{name}(): r", line)
+            if a <= 0 or v <= 0 or t < 0 or r < 0:
+                raise ScriptError(line, f"{name}(): need a > 0, v > 0, t >= 0, r >= 0 (got a={a:g}, v={v:g}, t={t:g}, r={r:g})")
+            p, rq, joint_target, hint = self._target_pose_arrays(b["pose"], f"{name}(): pose", line, q0)
+            dp = p - p_prev
+            rel = dq.quat_multiply(dq.quat_conjugate(r_prev), rq)
+            w = dq.rotation_vector_from_quat(rel)
+            Lp, Lr = float(np.linalg.norm(dp)), float(np.linalg.norm(w))
+            D = max(Lp, Lr)
+            profile = Trapezoid.plan(D, a, v)
+            if D > 0 and t > 0:
+                profile = profile.stretched(t)
+            if D > 0 and self._speed_fraction < 1.0:
+                profile = profile.stretched(profile.duration / self._speed_fraction)
+            segs.append({"dp": dp, "w": w, "Lp": Lp, "Lr": Lr, "profile": profile, "r": r, "overlap": 0.0,
+                         "a": a, "line": line, "name": name})
+            p_prev, r_prev = p, rq
+        for k in range(1, len(segs)):
+            before, after = segs[k - 1], segs[k]
+            if before["r"] <= 0 or before["profile"].distance == 0 or after["profile"].distance == 0:
+                continue
+            if before["Lp"] <= 0:
+                continue
+            remaining = min(1.0, before["r"] / before["Lp"]) * before["profile"].distance
+            t_r = before["profile"].time_before_end(remaining)
+            after["overlap"] = min(before["profile"].ramp_time, after["profile"].ramp_time, t_r)
+        if all(s["profile"].distance == 0 for s in segs):
+            if joint_target is not None and joint_target != q0:
+                raise ScriptError(calls[-1][3], f"{calls[-1][0]}(): the joint target is the current pose in another configuration")
+            return None
+        # time line of the segments
+        start = self._vt
+        end = start
+        for k, s in enumerate(segs):
+            s["start"] = start if k == 0 else end - s["overlap"]
+            end = s["start"] + s["profile"].duration
+        t0, t1 = start, end
+
+        def poses_at(times):
+            n = len(times)
+            pos = np.repeat(p0[None, :], n, axis=0)
+            rot = np.repeat(r0[None, :], n, axis=0)
+            for s in segs:
+                prof = s["profile"]
+                if prof.distance == 0:
+                    continue
+                frac = np.array([prof.position(float(u)) for u in (times - s["start"])]) / prof.distance
+                pos = pos + frac[:, None] * s["dp"][None, :]
+                if s["Lr"] > 0:
+                    rot = dq.quat_multiply(rot, dq.quat_from_rotation_vector(frac[:, None] * s["w"][None, :]))
+            return pos, rot
+
+        max_lin = max((s["profile"].peak * s["Lp"] / s["profile"].distance) for s in segs if s["profile"].distance)
+        max_ang = max((s["profile"].peak * s["Lr"] / s["profile"].distance) for s in segs if s["profile"].distance)
+        table = self._cartesian_table(q0, t0, t1, poses_at, max_lin, max_ang, joint_target, calls[-1])
+        stops = [(s["start"], "l", s["a"]) for s in segs]
+        self._set_motion(table, stops)
+        yield table.t1
+        if hint is not None and self._motion is table:
+            self._pose_hint = (table.q_end, hint)
+        return None
+
+    def _cartesian_table(self, q0, t0, t1, poses_at, max_lin, max_ang, joint_target, last_call):
+        """Follow a TCP path with IK near the previous point; return a TableTrajectory."""
+        dq = _dq()
+        kin = _kin()
+        name, line = last_call[0], last_call[3]
+        duration = t1 - t0
+        dt = _STEP_T
+        if max_lin > 0:
+            dt = min(dt, _STEP_POS / max_lin)
+        if max_ang > 0:
+            dt = min(dt, _STEP_ROT / max_ang)
+        n = int(min(_MAX_TABLE, max(2, math.ceil(duration / dt) + 1)))
+        times = np.linspace(t0, t1, n)
+        pos, rot = poses_at(times)
+        coeffs = dq.dq_from_rotation_translation(rot, pos)
+        sols, valid = kin.ik_batch(coeffs, self.robot, tcp=self._tcp_or_none(), reference=np.asarray(q0, dtype=float))
+        joints = np.empty((n, 6))
+        joints[0] = q0
+        prev = np.asarray(q0, dtype=float)
+        lim = self.robot.joint_limits
+        vmax = self.robot.max_joint_speed
+        for k in range(1, n):
+            cand = sols[k][valid[k]]
+            best = self._nearest(cand, prev)
+            step_t = times[k] - times[k - 1]
+            speed = np.abs(best - prev) / step_t if best is not None else None
+            if best is None or np.any(speed > vmax * (1 + 1e-6)):
+                # the batch takes a singular θ6 from q0; retry this point with the previous joints
+                cand = kin.inverse_kinematics(coeffs[k], self.robot, near=prev, tcp=self._tcp_or_none())
+                best = self._nearest(cand, prev)
+                if best is None:
+                    raise ScriptError(line, f"{name}(): the path leaves the workspace at {_fmt(pos[k])} m")
+                speed = np.abs(best - prev) / step_t
+            over = np.nonzero(speed > vmax * (1 + 1e-6))[0]
+            if len(over):
+                i = int(over[0])
+                raise ScriptError(line, f"{name}(): joint {i} would have to move at {speed[i]:.3g} rad/s near "
+                                  f"{_fmt(pos[k])} m (singularity or configuration change), above its limit of {vmax[i]:.3g} rad/s")
+            if np.any(best < lim[:, 0]) or np.any(best > lim[:, 1]):
+                i = int(np.nonzero((best < lim[:, 0]) | (best > lim[:, 1]))[0][0])
+                raise ScriptError(line, f"{name}(): joint {i} would leave its limits on the way")
+            joints[k] = best
+            prev = best
+        q_end = tuple(float(v) for v in joints[-1])
+        if joint_target is not None:
+            if float(np.max(np.abs(np.array(joint_target) - joints[-1]))) > 1e-6:
+                raise ScriptError(line, f"{name}(): the joint target {_fmt(joint_target)} cannot be reached on a straight line "
+                                  "without a configuration change")
+            q_end = tuple(joint_target)
+        return TableTrajectory(times, joints, q_end)
+
+    @staticmethod
+    def _nearest(cand, prev):
+        """The candidate (2π-shifted towards prev) closest to prev (max-abs), or None."""
+        cand = np.asarray(cand, dtype=float).reshape(-1, 6)
+        if len(cand) == 0:
+            return None
+        cand = cand + _TWO_PI * np.round((prev[None, :] - cand) / _TWO_PI)
+        err = np.max(np.abs(cand - prev[None, :]), axis=1)
+        return cand[int(np.argmin(err))]
+
+    def _fn_movec(self, args, kwargs, line):
+        yield from self._wait_still()
+        dq = _dq()
+        self._check_can_move("movec", line)
+        b = _bind("movec", _MOVEC_SPEC, args, kwargs, line)
+        a = _number(b["a"], "movec(): a", line)
+        v = _number(b["v"], "movec(): v", line)
+        _number(b["r"], "movec(): r", line)
+        mode = _number(b["mode"], "movec(): mode", line)
+        if a <= 0 or v <= 0 or mode not in (0, 1):
+            raise ScriptError(line, "movec(): need a > 0, v > 0, mode 0 or 1")
+        q0 = self._state()[0]
+        p0, r0 = self._tcp_pose_arrays(q0)
+        p1, _, _, _ = self._target_pose_arrays(b["pose_via"], "movec(): pose_via", line, q0)
+        p2, r2, joint_target, hint = self._target_pose_arrays(b["pose_to"], "movec(): pose_to", line, q0)
+        ea, eb = p1 - p0, p2 - p0
+        nrm = np.cross(ea, eb)
+        nn = float(np.dot(nrm, nrm))
+        if nn < 1e-18:
+            raise ScriptError(line, "movec(): the start, via and end points lie on one line (no circle)")
+        centre = p0 + (np.dot(ea, ea) * np.cross(eb, nrm) + np.dot(eb, eb) * np.cross(nrm, ea)) / (2.0 * nn)
+        axis = nrm / math.sqrt(nn)
+        u0, u2 = p0 - centre, p2 - centre
+        radius = float(np.linalg.norm(u0))
+        angle = math.atan2(float(np.dot(np.cross(u0, u2), axis)), float(np.dot(u0, u2)))
+        if angle <= 0:
+            angle += _TWO_PI
+        rel = dq.quat_multiply(dq.quat_conjugate(r0), r2)
+        w = dq.rotation_vector_from_quat(rel)
+        Lp = radius * angle
+        Lr = float(np.linalg.norm(w)) if mode == 0 else angle
+        D = max(Lp, Lr)
+        profile = Trapezoid.plan(D, a, v)
+        if self._speed_fraction < 1.0:
+            profile = profile.stretched(profile.duration / self._speed_fraction)
+        t0 = self._vt
+        t1 = t0 + profile.duration
+
+        def poses_at(times):
+            frac = np.array([profile.position(float(u)) for u in (times - t0)]) / D
+            phi = frac * angle
+            rot_arc = dq.quat_from_rotation_vector(phi[:, None] * axis[None, :])
+            pos = centre[None, :] + dq.quat_rotate(rot_arc, np.repeat(u0[None, :], len(times), axis=0))
+            if mode == 0:
+                rot = dq.quat_multiply(np.repeat(r0[None, :], len(times), axis=0),
+                                       dq.quat_from_rotation_vector(frac[:, None] * w[None, :]))
+            else:
+                rot = dq.quat_multiply(rot_arc, np.repeat(r0[None, :], len(times), axis=0))
+            return pos, rot
+
+        if mode == 1 and joint_target is None:
+            hint = None  # the end orientation follows the arc, not pose_to's
+        table = self._cartesian_table(q0, t0, t1, poses_at, profile.peak * Lp / D, profile.peak * Lr / D,
+                                      joint_target if mode == 0 else None, ("movec", None, None, line))
+        self._set_motion(table, [(t0, "l", a)])
+        yield table.t1
+        if hint is not None and self._motion is table:
+            self._pose_hint = (table.q_end, hint)
+
+    def _fn_speedj(self, args, kwargs, line):
+        yield from self._wait_still()
+        self._check_can_move("speedj", line)
+        b = _bind("speedj", [("qd", _REQUIRED), ("a", _REQUIRED), ("t", 0.0)], args, kwargs, line,
+                  aliases={"t_min": "t"})
+        qd = np.array(_joints_arg(b["qd"], "speedj(): qd", line))
+        a = _number(b["a"], "speedj(): a", line)
+        t = _number(b["t"], "speedj(): t", line)
+        if a <= 0 or t < 0:
+            raise ScriptError(line, f"speedj(): need a > 0 and t >= 0 (got a={a:g}, t={t:g})")
+        lead = float(np.max(np.abs(qd)))
+        if lead == 0:
+            if t > 0:
+                yield self._vt + t
+            return None
+        ratio = np.abs(qd) / lead
+        for i in range(6):
+            if abs(qd[i]) > self.robot.max_joint_speed[i] * (1 + _LIMIT_TOL):
+                raise ScriptError(line, f"speedj(): joint {i} speed {qd[i]:.4g} rad/s is above its limit of {self.robot.max_joint_speed[i]:.4g} rad/s")
+            if a * ratio[i] > self.robot.max_joint_acc[i] * (1 + _LIMIT_TOL):
+                raise ScriptError(line, f"speedj(): joint {i} would accelerate at {a * ratio[i]:.4g} rad/s², above its limit of {self.robot.max_joint_acc[i]:.4g} rad/s²")
+        ramp = lead / a
+        hold = max(0.0, t - ramp)
+        distance = lead * (ramp + hold)
+        profile = Trapezoid(distance, a, lead, 2 * ramp + hold)
+        q0 = self._state()[0]
+        target = tuple((np.array(q0) + qd / lead * distance).tolist())
+        try:
+            self._check_limits(target, "speedj", line)
+        except ScriptError as exc:
+            raise ScriptError(line, f"{exc.what} (where it would stop)") from None
+        chain = JointChain(q0, self._vt, [(target, profile, 0.0)])
+        self._set_motion(chain, [(self._vt, "j", a)])
+        yield self._vt + ramp + hold
+        return None
+
+    def _fn_stopj(self, args, kwargs, line):
+        return self._stop("stopj", "j", args, kwargs, line)
+
+    def _fn_stopl(self, args, kwargs, line):
+        return self._stop("stopl", "l", args, kwargs, line)
+
+    def _stop(self, name, mode, args, kwargs, line):
+        self._no_secondary(name, line)
+        b = _bind(name, [("a", _REQUIRED)], args, kwargs, line)
+        a = _number(b["a"], f"{name}(): a", line)
+        if a <= 0:
+            raise ScriptError(line, f"{name}(): a must be > 0, got {a:g}")
+        if self._vt < self._motion.t1:
+            q, qd = self._state()
+            duration = self._stop_duration(q, qd, mode, a)
+            if duration > 0:
+                self._set_motion(JointRamp(q, qd, self._vt, duration), [(self._vt, mode, a)])
+            else:
+                self._set_motion(Still(q, self._vt), [(self._vt, "j", a)])
+        yield from self._wait_still()
+
+    def _fn_sleep(self, args, kwargs, line):
+        self._no_secondary("sleep", line)
+        b = _bind("sleep", [("t", _REQUIRED)], args, kwargs, line)
+        t = _number(b["t"], "sleep(): t", line)
+        if t < 0:
+            raise ScriptError(line, f"sleep(): t must be >= 0, got {t:g}")
+        yield self._vt + t
+
+    def _fn_sync(self, args, kwargs, line):
+        self._no_secondary("sync", line)
+        _bind("sync", [], args, kwargs, line)
+        yield self._vt + _CYCLE
+
+    # ------------------------------------------------------------------
+    # other built-ins
+    def _fn_textmsg(self, args, kwargs, line):
+        b = _bind("textmsg", [("s1", _REQUIRED), ("s2", "")], args, kwargs, line)
+        self._queue("text", format_value(b["s1"]) + format_value(b["s2"]))
+
+    def _fn_popup(self, args, kwargs, line):
+        b = _bind("popup", [("s", _REQUIRED), ("title", "Popup"), ("warning", False), ("error", False),
+                            ("blocking", False)], args, kwargs, line)
+        self._queue("popup", format_value(b["s"]))
+
+    def _fn_set_tcp(self, args, kwargs, line):
+        b = _bind("set_tcp", [("pose", _REQUIRED)], args, kwargs, line)
+        pose = b["pose"]
+        if not isinstance(pose, Pose):
+            raise ScriptError(line, f"set_tcp(): expected a pose p[x, y, z, rx, ry, rz], got {format_value(pose)}")
+        self._tcp = tuple(pose)
+        self._pose_hint = None
+
+    def _fn_set_payload(self, args, kwargs, line):
+        b = _bind("set_payload", [("m", _REQUIRED), ("cog", None)], args, kwargs, line, aliases={"CoG": "cog"})
+        mass = _number(b["m"], "set_payload(): m", line)
+        if mass < 0:
+            raise ScriptError(line, f"set_payload(): mass must be >= 0 kg, got {mass:g}")
+        self._payload_mass = mass
+        if b["cog"] is not None:
+            self._payload_cog = _vector(b["cog"], 3, "set_payload(): cog", line)
+
+    def _fn_set_payload_mass(self, args, kwargs, line):
+        b = _bind("set_payload_mass", [("m", _REQUIRED)], args, kwargs, line)
+        mass = _number(b["m"], "set_payload_mass(): m", line)
+        if mass < 0:
+            raise ScriptError(line, f"set_payload_mass(): mass must be >= 0 kg, got {mass:g}")
+        self._payload_mass = mass
+
+    def _fn_set_payload_cog(self, args, kwargs, line):
+        b = _bind("set_payload_cog", [("cog", _REQUIRED)], args, kwargs, line, aliases={"CoG": "cog"})
+        self._payload_cog = _vector(b["cog"], 3, "set_payload_cog(): cog", line)
+
+    def _set_bit(self, bit, value):
+        if value:
+            self._dout |= 1 << bit
+        else:
+            self._dout &= ~(1 << bit)
+
+    def _digital_setter(self, name, base, count):
+        def setter(args, kwargs, line):
+            b = _bind(name, [("n", _REQUIRED), ("b", _REQUIRED)], args, kwargs, line)
+            n = _number(b["n"], f"{name}(): n", line)
+            if n != int(n) or not 0 <= n < count:
+                raise ScriptError(line, f"{name}(): n must be an integer 0..{count - 1}, got {format_value(b['n'])}")
+            self._set_bit(base + int(n), _bool(b["b"], f"{name}(): b", line))
+        return setter
+
+    def _legacy_bit(self, n, name, line):
+        n = _number(n, f"{name}: n", line)
+        if n != int(n) or not 0 <= n <= 9:
+            raise ScriptError(line, f"{name}: output number must be an integer 0..9, got {format_value(n)}")
+        n = int(n)
+        return n if n < 8 else 16 + (n - 8)
+
+    def _legacy_digital_out(self, index, value, line):
+        self._set_bit(self._legacy_bit(index, "digital_out[n]", line), _bool(value, "digital_out[n]", line))
+
+    def _fn_set_digital_out(self, args, kwargs, line):
+        b = _bind("set_digital_out", [("n", _REQUIRED), ("b", _REQUIRED)], args, kwargs, line)
+        self._set_bit(self._legacy_bit(b["n"], "set_digital_out()", line), _bool(b["b"], "set_digital_out(): b", line))
+
+    def _fn_get_standard_digital_out(self, args, kwargs, line):
+        b = _bind("get_standard_digital_out", [("n", _REQUIRED)], args, kwargs, line)
+        n = _number(b["n"], "get_standard_digital_out(): n", line)
+        if n != int(n) or not 0 <= n < 8:
+            raise ScriptError(line, f"get_standard_digital_out(): n must be an integer 0..7, got {format_value(b['n'])}")
+        return bool(self._dout >> int(n) & 1)
+
+    def _fn_get_joints(self, args, kwargs, line):
+        _bind("get_actual_joint_positions", [], args, kwargs, line)
+        return list(self._state()[0])
+
+    def _fn_get_joint_speeds(self, args, kwargs, line):
+        _bind("get_actual_joint_speeds", [], args, kwargs, line)
+        return list(self._state()[1])
+
+    def _fk_pose(self, q, tcp):
+        dq = _dq()
+        c = _kin().fk_batch(np.asarray(q, dtype=float)[None, :], self.robot,
+                            tcp=None if not any(tcp) else tcp)[0]
+        return Pose(dq.dq_to_pose_vector(c).tolist())
+
+    def _fn_get_tcp_pose(self, args, kwargs, line):
+        _bind("get_actual_tcp_pose", [], args, kwargs, line)
+        q = self._state()[0]
+        if self._pose_hint is not None and self._pose_hint[0] == q:
+            return Pose(self._pose_hint[1])
+        return self._fk_pose(q, self._tcp)
+
+    def _fn_get_forward_kin(self, args, kwargs, line):
+        b = _bind("get_forward_kin", [("q", None), ("tcp", None)], args, kwargs, line)
+        q = self._state()[0] if b["q"] is None else _joints_arg(b["q"], "get_forward_kin(): q", line)
+        tcp = self._tcp if b["tcp"] is None else _vector(b["tcp"], 6, "get_forward_kin(): tcp", line)
+        return self._fk_pose(q, tcp)
+
+    def _fn_get_inverse_kin(self, args, kwargs, line):
+        b = _bind("get_inverse_kin", [("x", _REQUIRED), ("qnear", None), ("maxPositionError", 1e-10),
+                                      ("maxOrientationError", 1e-10), ("tcp", None)], args, kwargs, line)
+        x = b["x"]
+        if not isinstance(x, Pose):
+            raise ScriptError(line, f"get_inverse_kin(): x must be a pose, got {format_value(x)}")
+        near = self._state()[0] if b["qnear"] is None else _joints_arg(b["qnear"], "get_inverse_kin(): qnear", line)
+        tcp = self._tcp if b["tcp"] is None else _vector(b["tcp"], 6, "get_inverse_kin(): tcp", line)
+        return list(self._solve(tuple(x), near, tcp, line, "get_inverse_kin"))
+
+    def _fn_pose_trans(self, args, kwargs, line):
+        dq = _dq()
+        b = _bind("pose_trans", [("p_from", _REQUIRED), ("p_from_to", _REQUIRED)], args, kwargs, line)
+        a = dq.dq_from_pose_vector(_vector(b["p_from"], 6, "pose_trans(): p_from", line))
+        c = dq.dq_from_pose_vector(_vector(b["p_from_to"], 6, "pose_trans(): p_from_to", line))
+        return Pose(dq.dq_to_pose_vector(dq.dq_multiply(a, c)).tolist())
+
+    def _fn_pose_inv(self, args, kwargs, line):
+        dq = _dq()
+        b = _bind("pose_inv", [("p_from", _REQUIRED)], args, kwargs, line)
+        a = dq.dq_from_pose_vector(_vector(b["p_from"], 6, "pose_inv(): p", line))
+        return Pose(dq.dq_to_pose_vector(dq.dq_conjugate(a)).tolist())
+
+    @staticmethod
+    def _math(name, fn, n):
+        def call(args, kwargs, line):
+            if kwargs or len(args) != n:
+                raise ScriptError(line, f"{name}() takes {n} argument{'s' if n > 1 else ''}")
+            values = [_number(v, f"{name}()", line) for v in args]
+            try:
+                return fn(*values)
+            except (ValueError, OverflowError) as exc:
+                raise ScriptError(line, f"{name}(): {exc}") from None
+        return call
+
+    @staticmethod
+    def _fn_norm(args, kwargs, line):
+        if kwargs or len(args) != 1:
+            raise ScriptError(line, "norm() takes 1 argument")
+        v = args[0]
+        if isinstance(v, (list, tuple)):
+            return math.sqrt(sum(_number(x, "norm()", line) ** 2 for x in v))
+        return abs(_number(v, "norm()", line))
+
+
+_MOVE_SPECS = {
+    "movej": [("q", _REQUIRED), ("a", 1.4), ("v", 1.05), ("t", 0.0), ("r", 0.0)],
+    "movel": [("pose", _REQUIRED), ("a", 1.2), ("v", 0.25), ("t", 0.0), ("r", 0.0)],
+    "movep": [("pose", _REQUIRED), ("a", 1.2), ("v", 0.25), ("r", 0.0)],
+}
+_MOVEC_SPEC = [("pose_via", _REQUIRED), ("pose_to", _REQUIRED), ("a", 1.2), ("v", 0.25), ("r", 0.0), ("mode", 0)]
+
+#: Every function name a program may call (the compiler rejects the others).
+KNOWN_FUNCTIONS = frozenset({
+    "movej", "movel", "movep", "movec", "speedj", "stopj", "stopl", "sleep", "sync", "textmsg", "popup",
+    "set_tcp", "set_payload", "set_payload_mass", "set_payload_cog", "set_standard_digital_out",
+    "set_configurable_digital_out", "set_tool_digital_out", "set_digital_out", "get_standard_digital_out",
+    "get_actual_joint_positions", "get_target_joint_positions", "get_actual_joint_speeds",
+    "get_actual_tcp_pose", "get_target_tcp_pose", "get_forward_kin", "get_inverse_kin", "is_steady",
+    "pose_trans", "pose_inv", "set_gravity", "set_analog_out", "set_standard_analog_out", "set_tool_voltage",
+    "freedrive_mode", "end_freedrive_mode", "teach_mode", "end_teach_mode", "sqrt", "sin", "cos", "tan",
+    "asin", "acos", "atan", "atan2", "floor", "ceil", "pow", "d2r", "r2d", "norm",
+})
