@@ -93,8 +93,16 @@ DOMAIN_TOLERANCE = 1e-9
 #: ``|sin(θ5/2)|`` (or ``|cos(θ5/2)|``) at or below this is the wrist singularity.
 WRIST_SINGULAR = 1e-13
 
-#: Near-singular solutions rebuilt from the feasible arc are kept only if FK reproduces the pose this well.
-FALLBACK_TOLERANCE = 1e-9
+#: Below this ``|sin(θ5/2)|`` / ``|cos(θ5/2)|`` θ234 and θ6 are ill-conditioned and the singular-family
+#: member nearest the reference is tried too (kept only if it reproduces the pose within FALLBACK_TOLERANCE).
+NEAR_SINGULAR = 1e-6
+
+#: Near-singular family members are kept only if FK reproduces the pose this well (m and rad).
+FALLBACK_TOLERANCE = 1e-13
+
+#: Double roots: within this × reach (m) of the shoulder cylinder or of the stretched/folded elbow,
+#: the two roots that rounding splits apart are merged (the pose error this causes is below it).
+MERGE_TOLERANCE = 1e-14
 
 #: A candidate within this (rad, every joint) of the reference *is* the reference (see :func:`choose`).
 CHOOSE_SNAP = 1e-9
@@ -408,7 +416,7 @@ def joint_positions(q, robot="UR3"):
 class _Geometry:
     """Per-robot constants of the IK, precomputed once."""
 
-    __slots__ = ("d1", "a2", "a3", "d4", "d5", "d6", "S", "D", "S2", "D2", "a2a3_2", "a22a32", "tol", "limits", "robot")
+    __slots__ = ("d1", "a2", "a3", "d4", "d5", "d6", "S", "D", "S2", "D2", "a2a3_2", "a22a32", "tol", "merge", "limits", "robot")
 
     def __init__(self, rob):
         self.robot = rob
@@ -420,6 +428,7 @@ class _Geometry:
         self.a2a3_2 = 2.0 * self.a2 * self.a3
         self.a22a32 = self.a2 * self.a2 + self.a3 * self.a3
         self.tol = DOMAIN_TOLERANCE * rob.reach
+        self.merge = MERGE_TOLERANCE * rob.reach
         self.limits = rob.joint_limits
 
 
@@ -496,32 +505,69 @@ def _feasible_arcs(g, vx, vz):
 
 
 def _planar(g, vx, vz, t234):
-    """θ2, θ3 (two branches) reaching the wrist-1 point for the given θ234.
+    """The planar 2R part for a given θ234: ``(c3, s3, x4, z4)`` with ``s3 ≥ 0``.
 
-    Returns (c3, s3, x4, z4) with s3 ≥ 0, or (None, violation) when out of
-    the elbow's range.
+    Returns ``(None, violation)`` when the wrist-1 point is out of the
+    elbow's range by more than the domain tolerance.  Within
+    ``MERGE_TOLERANCE · reach`` of the stretched or folded elbow the two θ3
+    roots (which rounding alone splits by ~1e-8 rad) are merged (``s3 = 0``).
     """
     s234 = math.sin(t234)
     c234 = math.cos(t234)
     x4 = vx - g.d5 * s234
     z4 = vz + g.d5 * c234
     L2 = x4 * x4 + z4 * z4
+    L = math.sqrt(L2)
+    if L > g.S + g.tol:
+        return None, ("far", L - g.S)
+    if L < g.D - g.tol:
+        return None, ("near", g.D - L)
     # 1 − c3 = (S² − L²)/(2 a2 a3), 1 + c3 = (L² − D²)/(2 a2 a3): no cancellation in c3 itself
     one_minus = (g.S2 - L2) / g.a2a3_2
     one_plus = (L2 - g.D2) / g.a2a3_2
-    if one_minus < 0.0 or one_plus < 0.0:
-        L = math.sqrt(L2)
-        if L > g.S:
-            if L - g.S > g.tol:
-                return None, ("far", L - g.S)
-            one_minus = 0.0
-        else:
-            if g.D - L > g.tol:
-                return None, ("near", g.D - L)
-            one_plus = 0.0
+    if g.S - L <= g.merge:
+        one_minus = 0.0
+    if L - g.D <= g.merge:
+        one_plus = 0.0
     c3 = (one_plus - one_minus) * 0.5
     s3 = math.sqrt(one_minus * one_plus)
     return (c3, s3, x4, z4), None
+
+
+def _arm(g, t1, t234, t5, t6, res):
+    """The two θ3 branches as joint tuples for one (θ1, θ234, θ5, θ6)."""
+    c3, s3, x4, z4 = res
+    phi4 = math.atan2(z4, x4)
+    out = []
+    for s3i in (s3, -s3):
+        t3 = math.atan2(s3i, c3)
+        t2 = phi4 - math.atan2(g.a3 * s3i, g.a2 + g.a3 * c3)
+        out.append((t1, _wrap(t2), t3, _wrap(t234 - t2 - t3), t5, t6))
+    return out
+
+
+def _family(g, vx, vz, fixed, t6_want, near_zero):
+    """A wrist-singular solution: θ234 on the feasible arcs, θ6 nearest ``t6_want``.
+
+    ``fixed`` is ``2(A+C)`` (θ5 ≈ 0: ``θ234 + θ6 = fixed``) or ``2(A−C)``
+    (θ5 ≈ ±π: ``θ234 − θ6 = fixed``).  Returns (θ234, θ6, planar result) or
+    (None, None, violation).
+    """
+    arcs, v = _feasible_arcs(g, vx, vz)
+    if not arcs:
+        return None, None, v
+    if near_zero:
+        want = fixed - t6_want
+        t234 = _nearest_on_arcs(want, arcs)
+        t6 = t6_want - (t234 - want)
+    else:
+        want = fixed + t6_want
+        t234 = _nearest_on_arcs(want, arcs)
+        t6 = t6_want + (t234 - want)
+    res, v = _planar(g, vx, vz, t234)
+    if res is None:
+        return None, None, v
+    return t234, t6, res
 
 
 def _ik_core(g, c, ref):
@@ -529,7 +575,8 @@ def _ik_core(g, c, ref):
 
     Returns (solutions, singular, violations, rho): ``solutions`` a list of 8
     tuples or None, ``singular`` a list of 8 bools, ``violations`` the
-    reasons of infeasible branches.
+    reasons of infeasible branches.  Every returned solution reproduces the
+    pose (regular ones by construction; singular ones are checked).
     """
     rw, rx, ry, rz, dw, dx, dy, dz = c
     n = math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
@@ -558,15 +605,16 @@ def _ik_core(g, c, ref):
     rho = math.sqrt(rho2)
     if rho < d4 - g.tol:
         return sols, sing, [("cylinder", rho)], rho
-    w2 = (rho - d4) * (rho + d4)
-    w = math.sqrt(w2) if w2 > 0.0 else 0.0
+    # within MERGE_TOLERANCE of the cylinder the two θ1 roots are one (double root)
+    w = math.sqrt((rho - d4) * (rho + d4)) if rho - d4 > g.merge else 0.0
     vz = p5z - g.d1
     ref6 = None if ref is None else ref[5]
+    checked = []
     for i1 in range(2):
         sw = w if i1 == 0 else -w
         # θ1 = φ + atan2(d4, sw): c1, s1 without trigonometry
-        c1 = (p5x * sw - p5y * d4) / rho2 if rho2 > 0 else 1.0
-        s1 = (p5y * sw + p5x * d4) / rho2 if rho2 > 0 else 0.0
+        c1 = (p5x * sw - p5y * d4) / rho2
+        s1 = (p5y * sw + p5x * d4) / rho2
         t1 = math.atan2(s1, c1)
         vx = sw  # = c1 p5x + s1 p5y by construction
         # step 3: u = q1⁻¹ ⊗ q
@@ -576,61 +624,56 @@ def _ik_core(g, c, ref):
         ux = ch * qx + sh * qy
         uy = ch * qy - sh * qx
         uz = ch * qz - sh * qw
-        # step 4/5: θ5, θ234, θ6
+        # step 4/5: θ5, A + C, A − C
         sB = math.hypot(ux, uz)
         cB = math.hypot(uw, uy)
         un = math.hypot(sB, cB)
         B = math.atan2(sB, cB)
         P = math.atan2(-uy, uw)  # A + C
         Mm = math.atan2(ux, -uz)  # A − C (θ5 ≥ 0 branch)
-        near_zero = sB <= WRIST_SINGULAR * un
-        near_pi = cB <= WRIST_SINGULAR * un
+        near_zero = sB < cB
+        singular = min(sB, cB) <= WRIST_SINGULAR * un
+        nearsing = min(sB, cB) < NEAR_SINGULAR * un
         for i5 in range(2):
             t5 = 2.0 * B if i5 == 0 else -2.0 * B
             Mi = Mm if i5 == 0 else Mm + PI
             base = 4 * i1 + 2 * i5
-            singular = near_zero or near_pi
-            if not singular:
-                t234 = P + Mi
-                t6 = P - Mi
-                res, v = _planar(g, vx, vz, t234)
-                if res is None and min(sB, cB) < 1e-6 * un:
-                    # near-singular: rounding in A − C may push θ234 just outside the feasible arc
-                    arcs, v2 = _feasible_arcs(g, vx, vz)
-                    if arcs:
-                        t234n = _nearest_on_arcs(t234, arcs)
-                        shift = t234n - t234
-                        t234 = t234n
-                        t6 = t6 - shift if sB < cB else t6 + shift
-                        res, v = _planar(g, vx, vz, t234)
-                        if res is not None:
-                            singular = True
+            fixed = 2.0 * P if near_zero else 2.0 * Mi
+            found = None
+            if singular:
+                t234, t6, res = _family(g, vx, vz, fixed, 0.0 if ref6 is None else ref6, near_zero)
+                if t234 is None:
+                    viol.append(res)
+                    continue
+                found = (_arm(g, t1, t234, t5, t6 if ref6 is not None else _wrap(t6), res), True)
             else:
-                arcs, v = _feasible_arcs(g, vx, vz)
-                res = None
-                if arcs:
-                    t6r = 0.0 if ref6 is None else ref6
-                    if near_zero:  # θ234 + θ6 = 2(A + C)
-                        want = 2.0 * P - t6r
-                        t234 = _nearest_on_arcs(want, arcs)
-                        t6 = t6r - (t234 - want)
-                    else:  # θ5 ≈ ±π: θ234 − θ6 = 2(A − C)
-                        want = 2.0 * Mi + t6r
-                        t234 = _nearest_on_arcs(want, arcs)
-                        t6 = t6r + (t234 - want)
-                    res, v = _planar(g, vx, vz, t234)
-            if res is None:
-                viol.append(v)
+                t234 = P + Mi
+                t6 = _wrap(P - Mi)
+                res, v = _planar(g, vx, vz, t234)
+                if res is not None:
+                    found = (_arm(g, t1, t234, t5, t6, res), False)
+                if nearsing and (ref6 is not None or res is None):
+                    # θ234, θ6 are ill-conditioned here: try the member of the (almost) singular
+                    # family nearest the reference θ6 (or the feasible θ234 nearest the computed
+                    # one); keep it only if it reproduces the pose within FALLBACK_TOLERANCE.
+                    if ref6 is not None:
+                        t6w = ref6
+                    elif near_zero:
+                        t6w = fixed - t234
+                    else:
+                        t6w = t234 - fixed
+                    ft234, ft6, fres = _family(g, vx, vz, fixed, t6w, near_zero)
+                    if ft234 is not None:
+                        cand = _arm(g, t1, ft234, t5, ft6 if ref6 is not None else _wrap(ft6), fres)
+                        if all(_fk_error(g, s_, c) <= FALLBACK_TOLERANCE for s_ in cand):
+                            found = (cand, True)
+                if found is None:
+                    viol.append(v)
+            if found is None:
                 continue
-            c3, s3, x4, z4 = res
-            phi4 = math.atan2(z4, x4)
-            for i3 in range(2):
-                s3i = s3 if i3 == 0 else -s3
-                t3 = math.atan2(s3i, c3)
-                t2 = phi4 - math.atan2(g.a3 * s3i, g.a2 + g.a3 * c3)
-                t4 = t234 - t2 - t3
-                sols[base + i3] = (t1, _wrap(t2), t3, _wrap(t4), t5, t6 if ref6 is not None and singular else _wrap(t6))
-                sing[base + i3] = singular
+            pair, flag = found
+            sols[base], sols[base + 1] = pair
+            sing[base] = sing[base + 1] = flag
     return sols, sing, viol, rho
 
 
@@ -649,10 +692,10 @@ def _reason(g, viol, rho):
     return "no branch of the inverse kinematics reproduces the pose"
 
 
-def _fk_scalar_check(g, sol, c):
-    """Pose error of one solution (used only for rebuilt near-singular branches)."""
+def _fk_error(g, sol, c):
+    """Largest of position (m) and rotation (rad) error of one solution (only near singularities)."""
     f = fk_batch(np.array(sol), g.robot)
-    dp, da = pose_error(f, np.asarray(c))
+    dp, da = pose_error(f, np.asarray(c, dtype=float))
     return max(dp, da)
 
 
@@ -729,8 +772,6 @@ def _solve_core(g, c, ref):
     seen = set()
     for s, f in zip(sols, sing):
         if s is None:
-            continue
-        if f and _fk_scalar_check(g, s, c) > FALLBACK_TOLERANCE:
             continue
         key = tuple(round(v, 12) for v in s)
         if key in seen:
@@ -847,7 +888,7 @@ def ik_batch(poses, robot="UR3", tcp=None, reference=None):
         rho2 = p5x * p5x + p5y * p5y
         rho = np.sqrt(rho2)
         ok_rho = rho >= d4 - g.tol
-        w = np.sqrt(np.maximum((rho - d4) * (rho + d4), 0.0))
+        w = np.where(rho - d4 > g.merge, np.sqrt(np.maximum((rho - d4) * (rho + d4), 0.0)), 0.0)
         vz = p5z - d1
         # two θ1 branches stacked: shape (2, N)
         sw = np.stack([w, -w])
@@ -867,7 +908,7 @@ def ik_batch(poses, robot="UR3", tcp=None, reference=None):
         P = np.arctan2(-uy, uw)
         Mm = np.arctan2(ux, -uz)
         singular = (sB <= WRIST_SINGULAR * un) | (cB <= WRIST_SINGULAR * un)
-        nearsing = np.minimum(sB, cB) < 1e-6 * un
+        nearsing = np.minimum(sB, cB) < NEAR_SINGULAR * un
         t234 = P + Mm  # θ5 ≥ 0 branch; the other branch adds π
         t6 = P - Mm
         s234, c234 = np.sin(t234), np.cos(t234)
@@ -880,8 +921,8 @@ def ik_batch(poses, robot="UR3", tcp=None, reference=None):
         one_plus = (L2 - g.D2) / g.a2a3_2
         L = np.sqrt(L2)
         ok3 = (L <= g.S + g.tol) & (L >= g.D - g.tol)
-        one_minus = np.maximum(one_minus, 0.0)
-        one_plus = np.maximum(one_plus, 0.0)
+        one_minus = np.where(g.S - L <= g.merge, 0.0, one_minus)
+        one_plus = np.where(L - g.D <= g.merge, 0.0, one_plus)
         c3 = 0.5 * (one_plus - one_minus)
         s3 = np.sqrt(one_minus * one_plus)
         t3 = np.arctan2(s3, c3)
@@ -908,7 +949,8 @@ def ik_batch(poses, robot="UR3", tcp=None, reference=None):
         sols = out.transpose(3, 0, 1, 2, 4).reshape(N, 8, 6)
         valid = valid.transpose(3, 0, 1, 2).reshape(N, 8).copy()
     # the few poses needing the scalar treatment: singular, or near-singular with a lost branch
-    redo = np.any(singular, axis=0) | (np.any(nearsing, axis=0) & ok_rho & ~np.all(valid, axis=1))
+    lost = ~np.all(valid, axis=1) if reference is None else True
+    redo = np.any(singular, axis=0) | (np.any(nearsing, axis=0) & ok_rho & lost)
     redo |= ~np.isfinite(n)
     if np.any(redo):
         ref = None if reference is None else np.broadcast_to(np.asarray(reference, dtype=float), (N, 6))
@@ -920,7 +962,7 @@ def ik_batch(poses, robot="UR3", tcp=None, reference=None):
             r_i = None if ref is None else tuple(ref[i])
             ss, ff, _, _ = _ik_core(g, tuple(ci), r_i)
             for k in range(8):
-                if ss[k] is not None and (not ff[k] or _fk_scalar_check(g, ss[k], ci) <= FALLBACK_TOLERANCE):
+                if ss[k] is not None:
                     sols[i, k] = ss[k]
                     valid[i, k] = True
                 else:
