@@ -69,7 +69,7 @@ from dataclasses import dataclass
 
 from . import protocol as P
 from .dashboard import GREETING, Dashboard
-from .server import DASHBOARD, MAX_LINE, PRIMARY, REALTIME, SECONDARY, Server, is_loopback
+from .server import DASHBOARD, MAX_LINE, PRIMARY, REALTIME, Server, is_loopback
 
 DEFAULT_JOINTS = (0.0, -math.pi / 2, 0.0, -math.pi / 2, 0.0, 0.0)
 SYNC_SUBMIT_LIMIT = 64 * 1024   # larger programs are handed to the machine off the I/O thread
@@ -136,8 +136,7 @@ class MockController:
         self._pstop = False
         self._pstop_time = None
         self._steps: list = []           # scheduled (time, robot_mode) transitions
-        self._armed_pstop = None         # seconds after the next motion start
-        self._armed_motion_t = None
+        self._armed: list = []           # [delay, motion start time, name, action, args]
         self._speed_fraction = 1.0
         self.loaded_program = None
         self._urp_state = "STOPPED"
@@ -345,13 +344,10 @@ class MockController:
     # faults
     def protective_stop(self, after_motion_start=None):
         """Trigger a protective stop now, or ``after_motion_start`` s after the next motion starts."""
+        if after_motion_start is not None:
+            self._arm("protective stop", after_motion_start, self.protective_stop)
+            return
         with self._lock:
-            if after_motion_start is not None:
-                self._armed_pstop = float(after_motion_start)
-                self._armed_motion_t = None
-                self._emit("fault", fault="protective stop armed", after=self._armed_pstop)
-                return
-            self._armed_pstop = None
             if self._machine is not None:
                 self._machine.halt()
             self._pstop = True
@@ -362,6 +358,12 @@ class MockController:
                                  P.safety_mode_message(P.SAFETY_PROTECTIVE_STOP, 209, 0, self._now()))
         self._emit("fault", fault="protective stop")
 
+    def _arm(self, name, delay, action, *args):
+        """Run ``action(*args)`` ``delay`` s after the next motion starts (checked every 20 ms)."""
+        with self._lock:
+            self._armed.append([float(delay), None, name, action, args])
+        self._emit("fault", fault=f"{name} armed", after_motion_start=float(delay))
+
     def clear_protective_stop(self):
         """Release a protective stop at once (tests; the dashboard enforces the 5 s rule)."""
         with self._lock:
@@ -371,10 +373,12 @@ class MockController:
                 if not self._estop:
                     self._set_safety(P.SAFETY_NORMAL)
 
-    def emergency_stop(self):
-        """Press the emergency stop: the arm stops and powers off."""
+    def emergency_stop(self, after_motion_start=None):
+        """Press the emergency stop (now, or ``after_motion_start`` s after the next motion starts)."""
+        if after_motion_start is not None:
+            self._arm("emergency stop", after_motion_start, self.emergency_stop)
+            return
         with self._lock:
-            self._armed_pstop = None
             if self._machine is not None:
                 self._machine.halt()
             self._estop = True
@@ -393,14 +397,20 @@ class MockController:
             if not self._pstop:
                 self._set_safety(P.SAFETY_NORMAL)
 
-    def drop_connections(self, ports=None):
+    def drop_connections(self, ports=None, after_motion_start=None):
         """Reset every client connection on ``ports`` (default: all four); listening continues."""
+        if after_motion_start is not None:
+            self._arm("drop connections", after_motion_start, self.drop_connections, ports)
+            return
         if self._server is not None:
             self._server.drop(ports)
         self._emit("fault", fault="drop connections", ports=ports)
 
-    def freeze_stream(self, silent: bool = False):
+    def freeze_stream(self, silent: bool = False, after_motion_start=None):
         """Stale data: repeat the last RobotState/RT packet unchanged (``silent``: send nothing)."""
+        if after_motion_start is not None:
+            self._arm("freeze stream", after_motion_start, self.freeze_stream, silent)
+            return
         with self._lock:
             if silent:
                 if self._server is not None:
@@ -555,12 +565,17 @@ class MockController:
             while self._steps and self._steps[0][0] <= now:
                 _, mode = self._steps.pop(0)
                 self._set_mode(mode)
-            if self._armed_pstop is not None and s is not None:
-                if self._armed_motion_t is None:
-                    if any(abs(v) > 1e-9 for v in s.qd_actual):
-                        self._armed_motion_t = now
-                elif now - self._armed_motion_t >= self._armed_pstop:
-                    self.protective_stop()
+            due = []
+            if self._armed and s is not None:
+                moving = any(abs(v) > 1e-9 for v in s.qd_actual)
+                for entry in list(self._armed):
+                    if entry[1] is None and moving:
+                        entry[1] = now
+                    if entry[1] is not None and now - entry[1] >= entry[0]:
+                        self._armed.remove(entry)
+                        due.append(entry)
+        for _, _, _, action, args in due:
+            action(*args)
         running = bool(s is not None and s.program_running)
         if running and not self._was_running:
             self._started_name = self._program_name
@@ -579,21 +594,30 @@ class MockController:
 
     # ------------------------------------------------------------------
     # encoding
+    def _poses(self, qs, tcp):
+        """TCP pose vectors (x, y, z, rx, ry, rz) of several joint vectors, one batched FK."""
+        import numpy as np
+
+        from ur3dq.dualquat import dq_to_pose_vector
+        from ur3dq.kinematics import fk_batch
+
+        pv = dq_to_pose_vector(fk_batch(np.asarray(qs, dtype=float), self.robot, tcp=np.asarray(tcp, dtype=float)))
+        return [tuple(float(x) for x in row) for row in pv]
+
     def _pose(self, q, tcp):
-        from ur3dq.kinematics import forward_kinematics
+        return self._poses([q], tcp)[0]
 
-        return tuple(float(x) for x in forward_kinematics(q, self.robot, tcp=tcp).to_pose_vector())
-
-    def _continuous(self, pose):
+    def _continuous(self, pose, near=None):
         """Of the rotation vectors θ·k and (θ−2π)·k pick the one nearer to the previous report."""
         rv = pose[3:]
         theta = math.sqrt(sum(x * x for x in rv))
-        prev = self._rotvec_prev
+        prev = self._rotvec_prev if near is None else near
         if prev is not None and theta > 1e-9:
             alt = tuple(x * (theta - 2 * math.pi) / theta for x in rv)
             if sum((a - b) ** 2 for a, b in zip(alt, prev)) < sum((a - b) ** 2 for a, b in zip(rv, prev)):
                 rv = alt
-        self._rotvec_prev = rv
+        if near is None:
+            self._rotvec_prev = rv
         return tuple(pose[:3]) + tuple(rv)
 
     def _frame(self, rt: bool = False) -> P.StateFrame:
@@ -609,8 +633,12 @@ class MockController:
         key = (q, qt, qd, tcp)
         cache = self._pose_cache
         if cache is None or cache[0] != key:
-            pose = self._continuous(self._pose(q, tcp))
-            pose_t = self._pose(qt, tcp) if qt != q else pose
+            if qt != q:
+                pose, pose_t = self._poses([q, qt], tcp)
+                pose = self._continuous(pose)
+                pose_t = self._continuous(pose_t, near=pose[3:])
+            else:
+                pose = pose_t = self._continuous(self._pose(q, tcp))
             cache = [key, pose, pose_t, None]
             self._pose_cache = cache
         pose, pose_t = cache[1], cache[2]
@@ -782,13 +810,13 @@ class MockController:
         if server is not None:
             server.broadcast((PRIMARY,), data)
 
-    def _emit(self, kind, **info):
-        event = (time.time(), kind, info)
+    def _emit(self, event_kind, **info):
+        event = (time.time(), event_kind, info)
         self.events.append(event)
         cb = self.on_event
         if cb is not None:
             try:
-                cb(kind, info)
+                cb(event_kind, info)
             except Exception:
                 pass
 

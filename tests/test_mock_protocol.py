@@ -1,0 +1,225 @@
+"""Byte layouts of the mock's encoders, checked with the doc-based tests/wire_decoder.py.
+
+Also checks the document's test vectors (§6.2, §15) and that urx's own
+parser reads the 3.4 stream as the document says.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import struct
+
+import pytest
+
+import wire_decoder as W
+from conftest import recv_until
+from ur3dq.mock import protocol as P
+
+FLAVOURS = ["3.4", "3.15", "5.x"]
+ORDER_CB3 = [0, 1, 4, 5, 9, 3, 2, 6, 7, 8]
+
+Q = (0.1, -1.2, 0.3, -1.4, 0.5, -0.6)
+QT = (0.2, -1.1, 0.4, -1.3, 0.6, -0.5)
+QD = (0.01, -0.02, 0.03, -0.04, 0.05, -0.06)
+POSE = (0.11, -0.22, 0.33, 0.4, -0.5, 0.6)
+TCP = (0.0, 0.0, 0.1, 0.0, 0.0, 0.0)
+
+
+def frame(**kw):
+    base = dict(time=12.345, q_actual=Q, q_target=QT, qd_actual=QD, qd_target=QD, tool_pose=POSE,
+                tool_pose_target=POSE, tcp_offset=TCP, digital_out=0b101, digital_in=0b10,
+                program_running=True, target_speed_fraction=0.5, speed_scaling=0.5,
+                safety_mode=1, robot_mode=7)
+    base.update(kw)
+    return P.StateFrame(**base)
+
+
+@pytest.mark.parametrize("fw", FLAVOURS)
+def test_robot_state_sizes_match_the_size_matrix(fw):
+    msg = P.robot_state(frame(), P.get_firmware(fw))
+    d = W.decode_robot_state(msg)
+    assert len(msg) == W.STATE_SIZES[fw] <= 2000
+    assert d["sizes"] == W.SIZES[fw]
+    expected_order = ORDER_CB3 + ([10, 11, 12] if fw == "5.x" else [])
+    assert d["order"] == expected_order
+
+
+@pytest.mark.parametrize("fw", FLAVOURS)
+def test_robot_state_field_values(fw):
+    msg = P.robot_state(frame(), P.get_firmware(fw))
+    d = W.decode_robot_state(msg)
+    rm = d["robot_mode"]
+    assert rm["timestamp"] == 12_345_000
+    assert (rm["isRealRobotConnected"], rm["isRealRobotEnabled"], rm["isRobotPowerOn"]) == (True, True, True)
+    assert (rm["isEmergencyStopped"], rm["isProtectiveStopped"]) == (False, False)
+    assert rm["isProgramRunning"] is True and rm["isProgramPaused"] is False
+    assert rm["robotMode"] == 7 and rm["controlMode"] == 0
+    assert rm["targetSpeedFraction"] == 0.5 and rm["speedScaling"] == 0.5
+    assert rm["targetSpeedFractionLimit"] == 1.0
+    if fw != "3.4":
+        assert rm["reserved"] == 0
+    assert tuple(j["q_actual"] for j in d["joints"]) == Q
+    assert tuple(j["q_target"] for j in d["joints"]) == QT
+    assert tuple(j["qd_actual"] for j in d["joints"]) == QD
+    assert {j["jointMode"] for j in d["joints"]} == {253}
+    assert d["cartesian"]["pose"] == POSE and d["cartesian"]["tcp_offset"] == TCP
+    mb = d["masterboard"]
+    assert mb["safetyMode"] == 1 and mb["digitalOutputBits"] == 0b101 and mb["digitalInputBits"] == 0b10
+    assert mb["euromap67InterfaceInstalled"] == 0
+    assert d["tool"]["toolMode"] == 253
+    kin = d["kinematics"]
+    assert kin["checksum"] == (0xFFFFFFFF,) * 6
+    assert kin["a"] == (0.0, -0.24365, -0.21325, 0.0, 0.0, 0.0)
+    assert kin["d"] == (0.1519, 0.0, 0.0, 0.11235, 0.08535, 0.0819)
+    assert kin["alpha"] == (math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0)
+    conf = d["configuration"]
+    assert conf["robotType"] == 3
+    assert conf["a"] == kin["a"] and conf["d"] == kin["d"] and conf["alpha"] == kin["alpha"]
+    assert conf["limits"][0] == (-2 * math.pi, 2 * math.pi)
+    assert conf["max_speed"] == (math.pi, math.pi, math.pi, 2 * math.pi, 2 * math.pi, 2 * math.pi)
+    assert len(d["additional"]) == W.SIZES[fw][8] - 5
+    if fw == "5.x":
+        assert d["tool_comm"] == (False, 115200, 0, 1, 1.5, 3.5)
+        assert d["tool_mode_info"] == (0, 1, 1)
+
+
+def test_robot_state_flags_and_modes_are_placed_where_the_doc_says():
+    msg = P.robot_state(frame(robot_mode=5, safety_mode=3, protective_stopped=True, program_running=False,
+                              power_on=True, joint_mode=255), P.get_firmware("3.4"))
+    # absolute offsets from §15
+    assert msg[25] == 5                      # robotMode
+    assert msg[23] == 0                      # isProgramRunning
+    assert msg[22] == 1                      # isProtectiveStopped
+    assert msg[746] == 3                     # masterboard safetyMode
+    assert struct.unpack_from(">d", msg, 56)[0] == Q[0]          # q_actual joint 0
+    assert struct.unpack_from(">d", msg, 56 + 41 * 5)[0] == Q[5]
+    assert struct.unpack_from(">d", msg, 307)[0] == POSE[0]      # CartesianInfo X
+    assert msg[51 + 5 + 40] == 255                                # jointMode joint 0
+
+
+def test_first_51_bytes_are_the_doc_vector():
+    s = P.StateFrame(time=123.456, robot_mode=7, target_speed_fraction=1.0, speed_scaling=1.0)
+    msg = P.robot_state(s, P.get_firmware("3.4"))
+    expected = bytes.fromhex(
+        "00 00 05 1a 10 00 00 00 2e 00 00 00 00 00 07 5b ca 00 01 01 01 00 00 00 00"
+        "07 00 3f f0 00 00 00 00 00 00 3f f0 00 00 00 00 00 00 3f f0 00 00 00 00 00 00")
+    assert msg[:51] == expected
+
+
+def test_version_message_is_the_doc_vector_for_3_4():
+    expected = bytes.fromhex(
+        "00 00 00 37 14 00 00 00 00 00 00 00 00 fe 03 09 55 52 43 6f 6e 74 72 6f 6c 03 04 00 00 00 05"
+        "00 01 86 a0 31 32 2d 31 32 2d 32 30 31 38 2c 20 31 32 3a 30 30 3a 30 30")
+    assert P.version_message(P.get_firmware("3.4")) == expected
+
+
+@pytest.mark.parametrize("fw,major,minor", [("3.4", 3, 4), ("3.15", 3, 15), ("5.x", 5, 11)])
+def test_version_message_decodes(fw, major, minor):
+    d = W.decode_robot_message(P.version_message(P.get_firmware(fw), 1.0))
+    assert d["robotMessageType"] == 3 and d["source"] == -2
+    assert d["projectName"] == "URControl"
+    assert (d["major"], d["minor"]) == (major, minor)
+    assert d["timestamp"] == 1_000_000
+
+
+def test_robot_messages_decode():
+    d = W.decode_robot_message(P.runtime_exception_message("compile_error_name_not_found:foo:", 2, 3, 0.5))
+    assert (d["robotMessageType"], d["line"], d["column"], d["text"]) == (10, 2, 3, "compile_error_name_not_found:foo:")
+    assert d["source"] == -3
+    d = W.decode_robot_message(P.text_message("still running"))
+    assert (d["robotMessageType"], d["text"]) == (0, "still running")
+    d = W.decode_robot_message(P.key_message("PROGRAM_XXX_STARTED", "myProg"))
+    assert (d["robotMessageType"], d["title"], d["text"], d["code"]) == (7, "PROGRAM_XXX_STARTED", "myProg", 0)
+    d = W.decode_robot_message(P.safety_mode_message(3, 209))
+    assert (d["robotMessageType"], d["safetyMode"], d["code"]) == (5, 3, 209)
+    d = W.decode_robot_message(P.popup_message("Title", "Body", warning=True))
+    assert (d["robotMessageType"], d["title"], d["text"], d["warning"]) == (2, "Title", "Body", True)
+
+
+@pytest.mark.parametrize("fw", FLAVOURS)
+def test_rt_packet_layout(fw):
+    f = frame(tool_pose_target=(0.5, 0.4, 0.3, 0.2, 0.1, 0.0), elbow_position=(0.1, 0.2, 0.3),
+              elbow_velocity=(0.0, 0.01, 0.02), tcp_speed=(1, 2, 3, 4, 5, 6), robot_mode=7,
+              safety_mode=3, joint_mode=253)
+    pkt = P.rt_packet(f, P.get_firmware(fw))
+    d = W.decode_rt(pkt)
+    assert d["size"] == W.RT_SIZES[fw] == len(pkt)
+    assert d["time"] == 12.345 and d["controller_timer"] == 12.345
+    assert d["q_target"] == QT and d["q_actual"] == Q and d["qd_actual"] == QD
+    assert d["tool_vector_actual"] == POSE
+    assert d["tool_vector_target"] == (0.5, 0.4, 0.3, 0.2, 0.1, 0.0)
+    assert d["tcp_speed_actual"] == (1, 2, 3, 4, 5, 6)
+    assert d["robot_mode"] == 7.0 and d["safety_mode"] == 3.0 and d["joint_modes"] == (253.0,) * 6
+    assert d["digital_inputs"] == 0b10 and d["digital_outputs"] == 0b101
+    assert d["program_state"] == 1.0 and d["speed_scaling"] == 0.5
+    if fw != "3.4":
+        assert d["elbow_position"] == (0.1, 0.2, 0.3) and d["elbow_velocity"] == (0.0, 0.01, 0.02)
+        assert d["safety_status"] == 3.0
+    else:
+        assert "elbow_position" not in d
+
+
+def test_urx_parser_reads_the_3_4_stream_as_the_doc_says():
+    from urx.ursecmon import ParserUtils
+
+    fw = P.get_firmware("3.4")
+    msg = P.robot_state(frame(), fw)
+    p = ParserUtils()
+    pkt, rest = p.find_first_packet(P.version_message(fw) + msg)
+    assert pkt == msg and rest == b""
+    data = p.parse(pkt)
+    assert p.version == (3, 2)
+    assert data["RobotModeData"]["robotMode"] == 7
+    assert [data["JointData"][f"q_actual{i}"] for i in range(6)] == list(Q)
+    c = data["CartesianInfo"]
+    assert (c["X"], c["Y"], c["Z"], c["Rx"], c["Ry"], c["Rz"]) == POSE
+    assert data["MasterBoardData"]["digitalOutputBits"] == 0b101
+
+
+@pytest.mark.parametrize("fw", ["3.15", "5.x"])
+def test_urx_parser_does_not_recognise_47_byte_mode_data(fw):
+    from urx.ursecmon import ParserUtils
+
+    p = ParserUtils()
+    data = p.parse(P.robot_state(frame(), P.get_firmware(fw)))
+    assert p.version == (0, 0)                      # the documented urx 0.11.0 failure
+    assert data["RobotModeData"]["robotMode"] == 7  # read, but urx then wants 0
+
+
+def test_urx_rt_monitor_struct_reads_the_3_4_packet():
+    from urx.urrtmon import URRTMonitor
+
+    pkt = P.rt_packet(frame(tool_pose_target=(0.5, 0.4, 0.3, 0.2, 0.1, 0.0)), P.get_firmware("3.4"))
+    unp = URRTMonitor.rtstruct692.unpack(pkt[4:4 + URRTMonitor.rtstruct692.size])
+    assert tuple(unp[1:7]) == QT and tuple(unp[31:37]) == Q
+    assert tuple(unp[73:79]) == (0.5, 0.4, 0.3, 0.2, 0.1, 0.0)   # urx's "tool pose" is the target
+
+
+@pytest.mark.parametrize("fw", FLAVOURS)
+def test_stream_on_the_wire_matches_the_layout(make_mock, fw):
+    mock = make_mock(firmware=fw)
+    with socket.create_connection((mock.host, 30001), timeout=2) as s:
+        buf = recv_until(s, lambda b: len(W.split_messages(b)[0]) >= 3, timeout=3)
+    msgs, _ = W.split_messages(buf)
+    assert msgs[0][0] == 20 and W.decode_robot_message(msgs[0][1])["robotMessageType"] == 3
+    states = [m for t, m in msgs[1:] if t == 16]
+    assert len(states) >= 2
+    for m in states:
+        d = W.decode_robot_state(m)
+        assert len(m) == W.STATE_SIZES[fw] and d["sizes"] == W.SIZES[fw]
+        assert tuple(j["q_actual"] for j in d["joints"]) == pytest.approx(mock.joints, abs=0)
+
+
+@pytest.mark.parametrize("fw", FLAVOURS)
+def test_rt_stream_on_the_wire(make_mock, fw):
+    mock = make_mock(firmware=fw)
+    size = W.RT_SIZES[fw]
+    with socket.create_connection((mock.host, 30003), timeout=2) as s:
+        buf = recv_until(s, lambda b: len(b) >= 6 * size, timeout=3)
+    pkts = [buf[i:i + size] for i in range(0, 6 * size, size)]
+    times = [W.decode_rt(p)["time"] for p in pkts]
+    period = P.get_firmware(fw).rt_period
+    steps = [b - a for a, b in zip(times, times[1:])]
+    assert steps[1:] == pytest.approx([period] * (len(steps) - 1), abs=1e-9)
+    assert W.decode_rt(pkts[-1])["q_actual"] == pytest.approx(mock.joints, abs=0)

@@ -1,0 +1,226 @@
+"""``ur3dq sim``: run the mock UR controller in the foreground.
+
+Prints every connection, received program, dashboard command, robot
+message and mode change (rich), until Ctrl-C (or ``--duration``), then
+stops cleanly (exit code 0).  Point urx, ur3dq (``--host``) or a plain
+``nc ADDRESS 29999`` at the address it prints.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+import time
+
+import click
+
+from ur3dq.errors import UR3DQError, UsageError
+
+FAULT_HELP = (
+    "Fault to inject (repeatable). protective-stop, estop, drop, freeze (stale data), "
+    "silent (no data): at once, or NAME@SECONDS after the next motion starts; "
+    "slow, fragment: slow / fragmented writes from the start; off, idle: start powered off / idle.")
+
+_TIMED = ("protective-stop", "estop", "drop", "freeze", "silent")
+_STATIC = ("slow", "fragment", "off", "idle")
+
+
+def parse_joints(text):
+    """Six joint angles [rad] from ``"0,-1.57,0,-1.57,0,0"`` (commas and/or blanks).
+
+    >>> parse_joints("0, -1.5 0 -1.5,0 0.25")
+    (0.0, -1.5, 0.0, -1.5, 0.0, 0.25)
+    """
+    parts = [p for p in re.split(r"[,\s]+", text.strip()) if p]
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        raise UsageError(f"--joints needs six numbers in radians, got {text!r}") from None
+    if len(values) != 6:
+        raise UsageError(f"--joints needs six numbers in radians, got {len(values)} in {text!r}")
+    return values
+
+
+def parse_fault(text):
+    """``(name, seconds_or_None)`` from ``NAME`` or ``NAME@SECONDS``.
+
+    >>> parse_fault("protective-stop@0.5"), parse_fault("slow")
+    (('protective-stop', 0.5), ('slow', None))
+    """
+    name, _, after = text.strip().lower().partition("@")
+    if name not in _TIMED + _STATIC:
+        raise UsageError(f"unknown fault {text!r}; known: {', '.join(_TIMED + _STATIC)}")
+    if not after:
+        return name, None
+    if name not in _TIMED:
+        raise UsageError(f"fault {name!r} takes no @SECONDS")
+    try:
+        seconds = float(after)
+    except ValueError:
+        raise UsageError(f"fault {text!r}: {after!r} is not a number of seconds") from None
+    if not seconds >= 0:
+        raise UsageError(f"fault {text!r}: the delay must be >= 0 seconds")
+    return name, seconds
+
+
+def apply_faults(mock, faults):
+    """Apply parsed faults to a started MockController."""
+    for name, after in faults:
+        if name == "protective-stop":
+            mock.protective_stop(after_motion_start=after)
+        elif name == "estop":
+            mock.emergency_stop(after_motion_start=after)
+        elif name == "drop":
+            mock.drop_connections(after_motion_start=after)
+        elif name == "freeze":
+            mock.freeze_stream(after_motion_start=after)
+        elif name == "silent":
+            mock.freeze_stream(silent=True, after_motion_start=after)
+        elif name == "slow":
+            mock.slow_writes(0.005)
+        elif name == "fragment":
+            mock.fragment_writes(16)
+
+
+def remote_warning(host):
+    """The warning printed for a non-loopback ``--listen`` address, or None for loopback."""
+    from ur3dq.mock.server import is_loopback
+
+    if is_loopback(host):
+        return None
+    return (f"Warning: listening on {host}, which is not a loopback address: anyone who can reach it "
+            "can connect. This is a simulator, not a server; use it on trusted networks only.")
+
+
+class EventPrinter:
+    """Renders the mock's events as one line each.
+
+    The mock calls it from its I/O thread; it only queues the event there
+    (printing to a slow terminal must never delay the 10 Hz streams) and
+    :meth:`drain` prints from the main thread.
+    """
+
+    MAX_QUEUED = 10000
+
+    def __init__(self, console, max_text=300):
+        import collections
+
+        self.console = console
+        self.max_text = max_text
+        self.t0 = time.monotonic()
+        self.queue = collections.deque()
+        self.dropped = 0
+
+    def __call__(self, kind, info):
+        if len(self.queue) >= self.MAX_QUEUED:
+            self.dropped += 1
+            return
+        self.queue.append((time.monotonic(), kind, info))
+
+    def drain(self):
+        """Print every queued event (main thread)."""
+        while self.queue:
+            self.render(*self.queue.popleft())
+        if self.dropped:
+            self.console.print(f"({self.dropped} events not shown)")
+            self.dropped = 0
+
+    def _short(self, text):
+        text = text.replace("\n", "⏎ ")
+        return text if len(text) <= self.max_text else text[: self.max_text] + f"… ({len(text)} chars)"
+
+    def render(self, when, kind, info):
+        from rich.markup import escape
+
+        t = f"[dim]{when - self.t0:8.3f}[/dim]"
+        if kind == "connect":
+            line = f"[green]connect[/green]    port {info['port']} from {info['peer']}"
+        elif kind == "disconnect":
+            line = f"[yellow]disconnect[/yellow] port {info['port']} from {info['peer']}"
+        elif kind == "program":
+            line = f"[cyan]program[/cyan]    port {info['port']}: {escape(self._short(info['text']))}"
+        elif kind == "dashboard":
+            line = (f"[magenta]dashboard[/magenta]  {escape(self._short(info['command']))!r} → "
+                    f"{escape(info['reply'])!r}")
+        elif kind == "message":
+            line = f"[blue]message[/blue]    {info['kind']}: {escape(self._short(info['text']))}"
+        elif kind in ("robot_mode", "safety_mode"):
+            line = f"[bold]{kind.replace('_', ' ')}[/bold] {info['old']} → {info['new']}"
+        elif kind == "program_running":
+            line = f"program {'started' if info['running'] else 'ended'}"
+        elif kind == "fault":
+            extra = "".join(f" {k}={v}" for k, v in info.items() if k != "fault")
+            line = f"[red]fault[/red]      {info['fault']}{extra}"
+        else:
+            line = f"{kind} " + " ".join(f"{k}={v}" for k, v in info.items())
+        self.console.print(f"{t} {line}", highlight=False)
+
+
+@click.command("sim", short_help="Run the mock UR controller in the foreground.")
+@click.option("--listen", default="127.0.0.1", show_default=True, metavar="ADDRESS",
+              help="Address to bind ports 30001, 30002, 30003 and 29999 on (loopback unless you say otherwise).")
+@click.option("--robot", "robot_name", default=None, metavar="MODEL",
+              help="Robot model to simulate (default: the global --robot, UR3).")
+@click.option("--joints", default=None, metavar="J1,..,J6",
+              help="Initial joint angles in radians (default 0,-π/2,0,-π/2,0,0).")
+@click.option("--firmware", type=click.Choice(["3.4", "3.15", "5.x"]), default="3.4", show_default=True,
+              help="Controller software to emulate; urx 0.11.0 only understands 3.4.")
+@click.option("--fault", "faults", multiple=True, metavar="FAULT", help=FAULT_HELP)
+@click.option("--duration", type=float, default=None, metavar="SECONDS",
+              help="Stop after this many seconds (default: run until Ctrl-C).")
+@click.pass_context
+def sim(ctx, listen, robot_name, joints, firmware, faults, duration):
+    """Run the mock UR controller in the foreground.
+
+    It speaks the real protocols on the real port numbers (30001 primary,
+    30002 secondary, 30003 real-time, 29999 dashboard), so urx and
+    ``ur3dq --host ADDRESS`` talk to it as to a robot.  Everything it
+    receives is printed.  Ctrl-C stops it.
+    """
+    from rich.console import Console
+
+    from ur3dq.mock import MockController
+
+    session = ctx.obj
+    robot = robot_name or (session.robot if session is not None else "UR3")
+    q = parse_joints(joints) if joints else None
+    parsed = [parse_fault(f) for f in faults]
+    power = "on"
+    for name, _ in parsed:
+        if name in ("off", "idle"):
+            power = name
+    console = Console(highlight=False)
+    err = Console(stderr=True, highlight=False)
+    warning = remote_warning(listen)
+    if warning:
+        err.print(f"[bold red]{warning}[/bold red]")
+    printer = EventPrinter(console)
+    try:
+        mock = MockController(host=listen, robot=robot, joints=q, firmware=firmware, power=power,
+                              allow_remote=warning is not None, on_event=printer)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    try:
+        mock.start()
+    except OSError as exc:
+        raise UR3DQError(f"cannot listen on {listen} (ports 30001-30003, 29999): {exc.strerror or exc}.") from None
+    try:
+        apply_faults(mock, parsed)
+        s = mock.state()
+        console.print(
+            f"[bold]Mock {mock.robot.name} controller[/bold], firmware {mock.firmware.name}, on {listen} "
+            f"(30001 primary, 30002 secondary, 30003 real-time, 29999 dashboard); "
+            f"{s['robot_mode']}, joints {', '.join(f'{x:.4f}' for x in s['joints'])} rad. "
+            "Ctrl-C stops.", highlight=False)
+        deadline = None if duration is None else time.monotonic() + duration
+        while deadline is None or time.monotonic() < deadline:
+            printer.drain()
+            time.sleep(0.1 if deadline is None else max(0.0, min(0.1, deadline - time.monotonic())))
+    except KeyboardInterrupt:
+        pass
+    finally:
+        mock.stop()
+        printer.drain()
+        console.print("Mock controller stopped.")
+    sys.stdout.flush()
+    return 0
