@@ -73,6 +73,11 @@ __all__ = [
 
 log = logging.getLogger("ur3dq.link")
 log.addHandler(logging.NullHandler())
+#: urx's own messages (e.g. "tried 11 times to find a packet", harmless on
+#: every connect, and "Robot not running", which this module reports as
+#: exceptions) go to this logger, quiet unless its level is lowered.
+URX_LOG = logging.getLogger("ur3dq.link.urx")
+URX_LOG.setLevel(logging.CRITICAL)
 
 SECONDARY_PORT = 30002
 DASHBOARD_PORT = 29999
@@ -192,7 +197,7 @@ class _ParserUtils(ursecmon.ParserUtils):
 
     def __init__(self):
         super().__init__()
-        self.logger = logging.getLogger("ur3dq.link.urx")
+        self.logger = URX_LOG
         self.mode_data_size = None
 
     @staticmethod
@@ -266,7 +271,7 @@ class _SecondaryMonitor(ursecmon.SecondaryMonitor):
 
     def __init__(self, host, sock):  # noqa: super().__init__ would connect and block
         threading.Thread.__init__(self, name=f"ur3dq-secmon-{host}", daemon=True)
-        self.logger = logging.getLogger("ur3dq.link.urx")
+        self.logger = URX_LOG
         self._parser = _ParserUtils()
         self._dict = {}
         self._dictLock = threading.Lock()
@@ -323,7 +328,7 @@ class _URRobot(URRobot):
     """``urx.URRobot`` on a :class:`_SecondaryMonitor` that is already receiving."""
 
     def __init__(self, host, secmon):  # noqa: URRobot.__init__ would open its own monitor
-        self.logger = logging.getLogger("ur3dq.link.urx")
+        self.logger = URX_LOG
         self.host = host
         self.csys = None
         self.secmon = secmon
@@ -488,6 +493,33 @@ def _open(host, port, timeout):
     else:
         why = last.strerror or str(last)
     raise ConnectionFailure(f"Cannot connect to {host}:{port}: {why}.")
+
+
+def _send_once(host, data: bytes, timeout=1.0):
+    """Send ``data`` on a fresh connection to port 30002, politely.
+
+    UR asks clients to read at least 79 bytes before closing; closing with
+    unread data would also reset the connection and could discard the
+    program.  So: read the greeting, send, half-close, drain until the
+    controller closes (or ``timeout``), then close.
+    """
+    deadline = time.monotonic() + timeout
+    with socket.create_connection((host, SECONDARY_PORT), timeout=timeout) as s:
+        got = 0
+        while got < 79 and time.monotonic() < deadline:
+            s.settimeout(max(0.01, deadline - time.monotonic()))
+            chunk = s.recv(4096)
+            if not chunk:
+                break
+            got += len(chunk)
+        s.sendall(data)
+        s.shutdown(socket.SHUT_WR)
+        end = time.monotonic() + 0.5
+        with contextlib.suppress(OSError):
+            while time.monotonic() < end:
+                s.settimeout(max(0.01, end - time.monotonic()))
+                if not s.recv(65536):
+                    break
 
 
 class Link:
@@ -773,6 +805,8 @@ class Link:
         """
         if not isinstance(text, str) or not text.strip():
             raise UsageError("a URScript program must be non-empty text.")
+        if not text.isascii() or "\x00" in text:
+            raise UsageError("a URScript program must be ASCII text without NUL characters.")
         if check:
             self.check_ready()
         self._send(text)
@@ -795,8 +829,7 @@ class Link:
         except Exception as exc:
             log.debug("stopj on the open socket failed: %r", exc)
         try:
-            with socket.create_connection((self.host, SECONDARY_PORT), timeout=1.0) as s:
-                s.sendall(program.encode("ascii"))
+            _send_once(self.host, program.encode("ascii"), timeout=1.0)
             log.debug("sent to %s on a new connection: %s", self.host, program.rstrip())
             return True
         except Exception as exc:
@@ -806,7 +839,8 @@ class Link:
     def set_tcp(self, pose6, timeout=2.0):
         """Set the controller's active TCP offset ``[x, y, z, rx, ry, rz]`` (m, rad).
 
-        Waits until the controller reports the new offset (software ≥ 3.2).
+        Waits until the controller reports the new offset (software ≥ 3.2)
+        and the one-line program has ended.
 
         Raises
         ------
@@ -820,7 +854,8 @@ class Link:
         count = self._snapshot()[0]
         while True:
             st, count = self._next_status(count)
-            if st.tcp_offset is None or np.allclose(st.tcp_offset, t, rtol=0, atol=1e-9):
+            confirmed = st.tcp_offset is None or np.allclose(st.tcp_offset, t, rtol=0, atol=1e-9)
+            if confirmed and not st.program_running:
                 return
             if time.monotonic() > deadline:
                 raise ConnectionFailure(
