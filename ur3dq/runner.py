@@ -456,7 +456,7 @@ def plan(posefile_or_path, robot=None, reference=None, speed=DEFAULT_SPEED, acc=
         )
     robot = file_robot
     _check_speed(speed, acc, robot)
-    if not (isinstance(max_joint_move, (int, float)) and math.isfinite(max_joint_move) and max_joint_move > 0):
+    if not (isinstance(max_joint_move, (int, float)) and max_joint_move > 0):   # inf: no limit; NaN fails
         raise UsageError(f"--max-joint-move must be a positive angle in rad, not {max_joint_move!r}.")
     if not isinstance(loop, int) or loop < 1:
         raise UsageError(f"--loop must be a whole number of passes of at least 1, not {loop!r}.")

@@ -119,6 +119,8 @@ def main(argv=None):
 
             traceback.print_exc()
         click.echo(f"Error: {exc}", err=True)
+        for problem in getattr(exc, "problems", [])[1:]:   # PoseFileError: list every problem
+            click.echo(f"  {problem}", err=True)
         sys.exit(exc.exit_code)
     except KeyboardInterrupt:
         click.echo("Interrupted.", err=True)

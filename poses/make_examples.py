@@ -1,0 +1,88 @@
+"""Regenerate the example pose files of this folder with the ur3dq library.
+
+    python poses/make_examples.py        # rewrites pick_and_place.ur3dq, wrist_singular.ur3dq
+
+pick_and_place.ur3dq (UR3, flange poses, metres/radians): from a ready
+position the tool (flange z pointing down) goes above a pick point, 8 cm
+straight down, back up, over to a place point, down, up and back to ready.
+The Cartesian poses are solved with ``ur3dq.kinematics`` (solution nearest
+the previous pose's joints) and stored with those joints, as ``ur3dq
+record`` would store them.
+
+wrist_singular.ur3dq (UR3): joint vectors through a wrist singularity
+(θ5 = 0, wrist 1 and wrist 3 axes aligned); the pose at θ5 = 0 replays to
+exactly its recorded joints because θ6 is taken from them.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ur3dq import posefile
+from ur3dq.dualquat import DualQuaternion
+from ur3dq.kinematics import choose, forward_kinematics, solve
+
+HERE = Path(__file__).resolve().parent
+DOWN = (math.pi / math.sqrt(2), math.pi / math.sqrt(2), 0.0)   # rotation vector: flange z towards -z (base)
+READY = (0.0, -1.8, 1.7, -1.47, -math.pi / 2, 0.0)
+
+PICK_AND_PLACE = [
+    ("above_pick", (-0.30, 0.05, 0.18)),
+    ("pick", (-0.30, 0.05, 0.10)),
+    ("lift", (-0.30, 0.05, 0.18)),
+    ("above_place", (-0.15, -0.28, 0.18)),
+    ("place", (-0.15, -0.28, 0.10)),
+    ("retreat", (-0.15, -0.28, 0.18)),
+]
+
+WRIST_SINGULAR = [
+    ("start", (0.3, -1.4, 1.3, -1.5, -0.8, 0.2)),
+    ("singular", (0.5, -1.3, 1.2, -1.4, 0.0, 0.6)),
+    ("through", (0.7, -1.2, 1.1, -1.3, 0.8, 1.0)),
+    ("singular_again", (0.4, -1.35, 1.25, -1.45, 0.0, -0.3)),
+]
+
+
+def _fresh(path: Path):
+    if path.exists():
+        path.unlink()
+
+
+def _add_comment(path: Path, comment: str):
+    lines = path.read_text().splitlines(keepends=True)
+    lines.insert(1, "".join(f"# {c}\n" for c in comment.splitlines()))
+    path.write_text("".join(lines))
+
+
+def make_pick_and_place(path: Path):
+    _fresh(path)
+    previous = np.array(READY)
+    posefile.append(path, forward_kinematics(READY), name="ready", joints=READY)
+    for name, xyz in PICK_AND_PLACE:
+        pose = DualQuaternion.from_pose_vector([*xyz, *DOWN])
+        q = choose(solve(pose, reference=previous).solutions, previous, "UR3")
+        posefile.append(path, pose, name=name, joints=q)
+        previous = q
+    posefile.append(path, forward_kinematics(READY), name="done", joints=READY)
+    _add_comment(path, "Example for ur3dq and a UR3 - a pick-and-place path with the tool pointing down.\n"
+                       "Made by poses/make_examples.py; try  ur3dq run poses/pick_and_place.ur3dq --sim --yes")
+
+
+def make_wrist_singular(path: Path):
+    _fresh(path)
+    for name, q in WRIST_SINGULAR:
+        posefile.append(path, forward_kinematics(q), name=name, joints=q)
+    _add_comment(path, "Example for ur3dq and a UR3 - two poses at the wrist singularity (wrist 2 = 0).\n"
+                       "Made by poses/make_examples.py; ur3dq run shows them as singular in its plan.")
+
+
+if __name__ == "__main__":
+    make_pick_and_place(HERE / "pick_and_place.ur3dq")
+    make_wrist_singular(HERE / "wrist_singular.ur3dq")
+    for name in ("pick_and_place.ur3dq", "wrist_singular.ur3dq"):
+        pf = posefile.read(HERE / name)
+        print(f"{os.path.relpath(HERE / name)}: {len(pf.poses)} poses ({', '.join(pf.names())})")

@@ -1,0 +1,432 @@
+"""Commands that talk to a robot: ``record``, ``run``, ``status``.
+
+Thin: options are parsed here and the work is done by ``ur3dq.runner``,
+``ur3dq.recorder`` and ``ur3dq.session``; results are rendered with rich on
+stderr (people) or as JSON on stdout (``--json``).  Units shown to people
+are the pendant's (joints in degrees, positions in mm); JSON carries SI
+units (rad, m) with the unit in every key.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+import click
+
+from ur3dq.cli import COMMANDS
+from ur3dq.errors import RobotNotReady, UR3DQError, UsageError
+
+
+def _console():
+    from rich.console import Console
+
+    # a terminal sets its own width; logs and pipes get room for the plan table
+    return Console(stderr=True, highlight=False, width=None if sys.stderr.isatty() else 120)
+
+
+def _emit_json(data):
+    click.echo(json.dumps(data, indent=2))
+
+
+def _deg(values):
+    return " ".join(f"{math.degrees(float(v)):8.2f}" for v in values)
+
+
+def _parse_tcp(text):
+    """``--tcp "x y z rx ry rz"`` (m, rad; spaces or commas) → list of 6 floats, or None."""
+    if text is None:
+        return None
+    parts = text.replace(",", " ").split()
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise UsageError(f"--tcp {text!r}: expected six numbers x y z [m] rx ry rz [rad].") from None
+    if len(values) != 6 or not all(math.isfinite(v) for v in values):
+        raise UsageError(f"--tcp {text!r}: expected six finite numbers x y z [m] rx ry rz [rad], got {len(values)}.")
+    return values
+
+
+def _explicit_robot(ctx):
+    """The global --robot only when the user gave it (else the file decides)."""
+    from click.core import ParameterSource
+
+    parent = ctx.find_root()
+    if parent.get_parameter_source("robot") in (ParameterSource.DEFAULT, None):
+        return None
+    return ctx.obj.robot
+
+
+def _session(ctx, sim=False, host=None):
+    """The global options, with ``--sim`` / ``--host`` given after the command name applied."""
+    import dataclasses
+
+    from ur3dq.cli import Session
+
+    session = ctx.obj if ctx.obj is not None else Session()
+    if sim or host:
+        session = dataclasses.replace(session, sim=session.sim or sim, host=host or session.host)
+    return session
+
+
+def connection_options(f):
+    """``--sim`` and ``--host`` accepted after the command name too (``ur3dq run FILE --sim``)."""
+    f = click.option("--host", "local_host", metavar="HOST", default=None,
+                     help="The controller's address (same as the global --host).")(f)
+    f = click.option("--sim", "local_sim", is_flag=True,
+                     help="Use the bundled mock controller (same as the global --sim).")(f)
+    return f
+
+
+TCP_HELP = 'TCP offset "x y z rx ry rz" (m, rad, as on the pendant; spaces or commas).'
+
+
+# --------------------------------------------------------------------------
+# status
+
+
+@click.command(short_help=COMMANDS["status"][1])
+@click.option("--json", "as_json", is_flag=True, help="Print the status as JSON on stdout.")
+@connection_options
+@click.pass_context
+def status(ctx, as_json, local_sim, local_host):
+    """Connect and show the robot mode, safety mode, joints (deg) and TCP pose (mm)."""
+    from ur3dq.session import connect_from_session
+
+    session = _session(ctx, local_sim, local_host)
+    with connect_from_session(session) as link:
+        st = link.status()
+    data = {
+        "host": getattr(link, "host", None),
+        "robot_mode": st.robot_mode_name, "robot_mode_code": int(st.robot_mode),
+        "safety_mode": st.safety_mode_name, "safety_mode_code": int(st.safety_mode),
+        "program_running": bool(st.program_running),
+        "power_on": bool(st.power_on),
+        "protective_stopped": bool(st.protective_stopped),
+        "emergency_stopped": bool(st.emergency_stopped),
+        "joints_rad": [float(x) for x in st.joints],
+        "tcp_pose_m_rad": [float(x) for x in st.tcp_pose],
+        "data_age_s": float(st.data_age),
+    }
+    if as_json:
+        _emit_json(data)
+        return
+    from rich.table import Table
+
+    table = Table(title=f"Robot at {data['host']}", show_header=False)
+    table.add_row("robot mode", f"{data['robot_mode']} ({data['robot_mode_code']})")
+    table.add_row("safety mode", f"{data['safety_mode']} ({data['safety_mode_code']})")
+    table.add_row("program running", "yes" if data["program_running"] else "no")
+    table.add_row("joints [deg]", _deg(st.joints))
+    pose = [float(x) for x in st.tcp_pose]
+    table.add_row("TCP position [mm]", " ".join(f"{1000 * v:9.2f}" for v in pose[:3]))
+    table.add_row("TCP rotation vector [rad]", " ".join(f"{v:8.4f}" for v in pose[3:]))
+    table.add_row("data age [s]", f"{data['data_age_s']:.2f}")
+    _console().print(table)
+
+
+# --------------------------------------------------------------------------
+# run
+
+
+def _plan_table(plan):
+    from rich.table import Table
+
+    table = Table(title=f"Plan: {plan.path} ({len(plan.steps)} moves, about {plan.total_duration:.1f} s "
+                        f"at {plan.speed:g} rad/s, {plan.acc:g} rad/s²)")
+    from ur3dq.runner import JOINT_NAMES
+
+    table.add_column("#", justify="right")
+    table.add_column("pose")
+    table.add_column("line", justify="right")
+    table.add_column("joints [deg]", no_wrap=True)
+    table.add_column("largest move")
+    table.add_column("est. [s]", justify="right")
+    table.add_column("shoulder/elbow/wrist")
+    table.add_column("singular")
+    for step in plan.steps:
+        conf = step.configuration
+        conf_text = "/".join(conf[k].replace("not flipped", "normal") for k in ("shoulder", "elbow", "wrist") if k in conf)
+        table.add_row(
+            str(step.index + 1) + ("" if plan.loop == 1 else f"/{step.pass_number}"),
+            step.name, str(step.line), " ".join(f"{math.degrees(float(v)):.1f}" for v in step.target),
+            f"{math.degrees(step.largest_move):.1f}° {JOINT_NAMES[step.leading_joint]}",
+            f"{step.duration:.2f}", conf_text, "[yellow]wrist[/]" if step.singular else "",
+        )
+    return table
+
+
+def _result_table(results):
+    from rich.table import Table
+
+    table = Table(title="Result")
+    table.add_column("#", justify="right")
+    table.add_column("pose")
+    table.add_column("reached")
+    table.add_column("position error [mm]", justify="right")
+    table.add_column("joint error [deg]", justify="right")
+    table.add_column("time [s]", justify="right")
+    for r in results:
+        table.add_row(str(r.step.index + 1), r.step.name, "[green]yes[/]" if r.reached else "[red]no[/]",
+                      f"{r.position_error_mm:.4f}", f"{math.degrees(r.joint_error):.4f}", f"{r.elapsed:.2f}")
+    return table
+
+
+def _progress_reporter(console, plan):
+    """A rich progress display and the on_progress callback that feeds it."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    progress = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>5.1f}%"),
+                        TimeElapsedColumn(), console=console, transient=False)
+    overall = progress.add_task(f"path ({len(plan.steps)} moves)", total=len(plan.steps))
+    move = progress.add_task("waiting", total=1.0)
+
+    def on_progress(event):
+        if event.kind == "start":
+            progress.reset(move, total=1.0, description=f"→ {event.step.name}")
+        elif event.kind == "moving":
+            progress.update(move, completed=event.fraction)
+        elif event.kind == "arrived":
+            progress.update(move, completed=1.0, description=f"✓ {event.step.name}")
+            progress.advance(overall)
+
+    return progress, on_progress
+
+
+@click.command(short_help=COMMANDS["run"][1])
+@click.argument("file", type=click.Path(dir_okay=False))
+@click.option("--speed", type=float, default=None, metavar="RAD/S",
+              help="Leading-axis joint speed in rad/s [default: 0.5; the pendant uses 1.05; at most the model's "
+                   "limit, UR3: 3.14].")
+@click.option("--acc", type=float, default=None, metavar="RAD/S²",
+              help="Leading-axis joint acceleration in rad/s² [default: 1.0; the pendant uses 1.4; at most 40].")
+@click.option("--yes", "-y", is_flag=True, help="Do not ask for confirmation (required without a terminal).")
+@click.option("--dry-run", is_flag=True, help="Solve and show the plan; move nothing (no --yes needed).")
+@click.option("--start-at", metavar="NAME", help="Start at this pose (earlier ones are skipped, still checked).")
+@click.option("--loop", type=click.IntRange(min=1), default=1, show_default=True, metavar="N",
+              help="Run the selected poses N times.")
+@click.option("--max-joint-move", type=float, default=None, metavar="RAD",
+              help="Refuse a move that turns any joint by more than this (rad) [default: π = 180°].")
+@click.option("--tcp", metavar='"X Y Z RX RY RZ"', help=TCP_HELP + " Default: the file's tcp header.")
+@click.option("--json", "as_json", is_flag=True, help="Print the plan and results as JSON on stdout.")
+@connection_options
+@click.pass_context
+def run(ctx, file, speed, acc, yes, dry_run, start_at, loop, max_joint_move, tcp, as_json, local_sim, local_host):
+    """Play a pose file back on the robot.
+
+    Reads and validates the whole FILE, solves inverse kinematics for every
+    pose and chooses one solution per pose (nearest the joints recorded
+    with it, else the previous pose's) before anything moves, shows the
+    plan, asks for confirmation, then moves pose by pose with movej and
+    verifies each arrival.  Ctrl-C sends stopj and exits 130.
+
+    With --sim the simulated arm starts at the first pose's recorded joints
+    (or at the home position when the pose has none).
+    """
+    from ur3dq import posefile, runner
+    from ur3dq.session import connect_from_session
+
+    session = _session(ctx, local_sim, local_host)
+    console = _console()
+    speed = runner.DEFAULT_SPEED if speed is None else speed
+    acc = runner.DEFAULT_ACC if acc is None else acc
+    max_joint_move = runner.DEFAULT_MAX_JOINT_MOVE if max_joint_move is None else max_joint_move
+    tcp_values = _parse_tcp(tcp)
+    pf = posefile.read(file)                      # exit 2 with every problem, before any connection
+    robot = _explicit_robot(ctx)
+    options = dict(robot=robot, speed=speed, acc=acc, tcp=tcp_values, max_joint_move=max_joint_move,
+                   start_at=start_at, loop=loop)
+    # Option and IK problems surface before connecting (offline plan from home; the
+    # first move is re-planned from the robot's real joints below).
+    offline = runner.plan(pf, reference=None, **{**options, "max_joint_move": math.inf})
+    if not dry_run and not yes and not sys.stdin.isatty():
+        raise UsageError("There is no terminal to confirm the motion on; pass --yes to run without asking.")
+    if tcp_values is not None and list(pf.tcp) != tcp_values:
+        console.print(f"[yellow]Note:[/] the poses are treated as TCP poses of --tcp {tcp}, "
+                      f"not of the file's tcp header.")
+
+    if dry_run and not (session.sim or session.host):
+        the_plan = runner.plan(pf, reference=None, **options)
+        _show_plan(console, the_plan, as_json, note="planned offline from the home position (no robot connected)")
+        return 0
+
+    first = offline.first_pass[0]
+    first_pose = pf.poses[pf.index(first.name)]
+    sim_joints = first_pose.joints if first_pose.joints is not None else None
+    with connect_from_session(session, robot=pf.robot.name, joints=sim_joints) as link:
+        current = link.joints()
+        the_plan = runner.plan(pf, reference=current, **options)
+        _show_plan(console, the_plan, as_json and dry_run)
+        if dry_run:
+            console.print("Dry run: nothing was sent to the robot.")
+            return 0
+        if not yes:
+            if not click.confirm(f"Move the robot through {len(the_plan.steps)} poses at {speed:g} rad/s?",
+                                 default=False, err=True):
+                raise UR3DQError("Not confirmed; nothing moved.")
+        progress, on_progress = _progress_reporter(console, the_plan)
+        with progress:
+            results = runner.execute(the_plan, link, on_progress=on_progress)
+    if as_json:
+        _emit_json({"plan": the_plan.to_dict(), "results": [r.to_dict() for r in results],
+                    "reached": len(results), "ok": True})
+    else:
+        console.print(_result_table(results))
+        worst = max((r.position_error_mm for r in results), default=0.0)
+        console.print(f"Reached all {len(results)} poses; largest position error {worst:.4f} mm.")
+    return 0
+
+
+def _show_plan(console, the_plan, as_json, note=None):
+    if as_json:
+        _emit_json({"plan": the_plan.to_dict(), "dry_run": True})
+    else:
+        console.print(_plan_table(the_plan))
+    if note:
+        console.print(note)
+
+
+# --------------------------------------------------------------------------
+# record
+
+
+@click.command(short_help=COMMANDS["record"][1])
+@click.argument("file", type=click.Path(dir_okay=False))
+@click.option("--count", type=click.IntRange(min=1), metavar="N",
+              help="Record N poses without prompting: the first when the robot is still, each next one after "
+                   "the robot has moved and come to rest again.")
+@click.option("--name", metavar="NAME",
+              help="Name of the pose (with --count N > 1: NAME1, NAME2, …); default p1, p2, … continuing the file.")
+@click.option("--tcp", metavar='"X Y Z RX RY RZ"', help=TCP_HELP + " Default: zero (flange), or the file's.")
+@click.option("--wait", "wait_s", type=click.FloatRange(min=0.1), default=600.0, show_default=True, metavar="S",
+              help="With --count: give up (exit 4) when the robot does not come to rest at a new pose within S "
+                   "seconds.")
+@click.option("--json", "as_json", is_flag=True, help="Print the recorded poses as JSON on stdout.")
+@connection_options
+@click.pass_context
+def record(ctx, file, count, name, tcp, wait_s, as_json, local_sim, local_host):
+    """Record poses from the robot into a pose FILE (created if missing).
+
+    Interactive (a terminal, no --count): a live view shows the joints
+    (deg), the TCP position (mm), rotation vector and dual quaternion;
+    press Enter to record a pose (you are asked for a name, default p1,
+    p2, …), type q and Enter to finish.  A pose is refused while the robot
+    moves or its data is stale.  Each pose is appended and flushed to disk
+    at once, with the joints the robot had (the IK reference on replay).
+    """
+    from ur3dq import recorder
+    from ur3dq.session import connect_from_session
+
+    session = _session(ctx, local_sim, local_host)
+    console = _console()
+    tcp_values = _parse_tcp(tcp)
+    robot = _explicit_robot(ctx)
+    target = recorder.prepare(file, robot=robot, tcp=tcp_values)   # validates an existing file
+    interactive = count is None
+    if interactive and not sys.stdin.isatty() and not _stdin_selectable():
+        raise UsageError("record without --count needs a terminal; use --count N to record without prompting.")
+    written = []
+    with connect_from_session(session, robot=target.robot.name) as link:
+        if interactive:
+            written = _record_interactive(console, link, target, name)
+        else:
+            names = recorder.names_for(target, count, name)
+            try:
+                for k, pose_name in enumerate(names):
+                    if k == 0:
+                        try:
+                            link.wait_still(timeout=wait_s)
+                        except RobotNotReady:
+                            raise recorder.NotStill(f"The robot did not come to rest within {wait_s:g} s; "
+                                                    f"nothing was recorded.") from None
+                    else:
+                        console.print(f"Waiting for the robot to move to pose {k + 1} of {count} and stop …")
+                        recorder.wait_for_new_rest(link, written[-1].joints, timeout=wait_s)
+                    rec = recorder.record(link, target, name=pose_name)
+                    written.append(rec)
+                    _print_recorded(console, rec)
+            except KeyboardInterrupt:
+                console.print(f"Interrupted; {len(written)} pose(s) were written.")
+                raise
+    if as_json:
+        _emit_json({"file": str(file), "poses": [r.to_dict() for r in written]})
+    else:
+        console.print(f"Wrote {len(written)} pose(s) to {file}.")
+    return 0
+
+
+def _stdin_selectable():
+    try:
+        import select
+
+        select.select([sys.stdin], [], [], 0)
+        return True
+    except (ValueError, OSError, TypeError, ImportError):
+        return False
+
+
+def _print_recorded(console, rec):
+    p = rec.pose.translation
+    console.print(f"Recorded [bold]{rec.name}[/] (line {rec.line}): position "
+                  f"{1000 * p[0]:.2f} {1000 * p[1]:.2f} {1000 * p[2]:.2f} mm, joints {_deg(rec.joints).strip()} deg")
+
+
+def _live_table(snapshot, recorded_count, message):
+    from rich.table import Table
+
+    table = Table(title="ur3dq record — Enter: record a pose, q Enter: finish", show_header=False)
+    if snapshot is None:
+        table.add_row("robot", "[red]no data[/]")
+    else:
+        pose = snapshot.pose
+        p = pose.translation
+        state = "[yellow]moving[/]" if snapshot.moving else "[green]still[/]"
+        if snapshot.stale:
+            state = "[red]stale data[/]"
+        table.add_row("state", f"{snapshot.mode} / {snapshot.safety}, {state}")
+        table.add_row("joints [deg]", _deg(snapshot.joints))
+        table.add_row("position [mm]", " ".join(f"{1000 * v:9.2f}" for v in p))
+        table.add_row("rotation vector [rad]", " ".join(f"{v:8.4f}" for v in pose.rotation_vector()))
+        table.add_row("dual quaternion", repr(pose))
+    table.add_row("recorded", str(recorded_count))
+    if message:
+        table.add_row("", message)
+    return table
+
+
+def _record_interactive(console, link, target, default_name):
+    import select
+
+    from rich.live import Live
+
+    from ur3dq import recorder
+
+    written = []
+    message = ""
+    first_name = default_name
+    watcher = recorder.Watcher(link, target)
+    while True:
+        line = None
+        with Live(console=console, refresh_per_second=10, transient=True) as live:
+            while line is None:
+                snapshot = watcher.snapshot()
+                live.update(_live_table(snapshot, len(written), message))
+                ready, _, _ = select.select([sys.stdin], [], [], 0.1)
+                if ready:
+                    line = sys.stdin.readline()
+                    if line == "":          # end of input
+                        line = "q"
+        if line.strip().lower() in ("q", "quit", "exit"):
+            return written
+        suggestion = first_name or recorder.names_for(target, 1, None)[0]
+        pose_name = click.prompt("Name", default=suggestion, err=True).strip()
+        try:
+            rec = recorder.record(link, target, name=pose_name)
+        except (UsageError, recorder.NotStill) as exc:   # moving, duplicate or bad name: say so, keep going
+            message = f"[red]Not recorded:[/] {exc}"
+            continue
+        first_name = None
+        written.append(rec)
+        _print_recorded(console, rec)
+        message = f"recorded {rec.name}"
