@@ -153,7 +153,7 @@ class EventPrinter:
             line = f"[red]fault[/red]      {info['fault']}{extra}"
         else:
             line = f"{kind} " + " ".join(f"{k}={v}" for k, v in info.items())
-        self.console.print(f"{t} {line}", highlight=False)
+        self.console.print(f"{t} {line}", highlight=False, soft_wrap=True)
 
 
 @click.command("sim", short_help="Run the mock UR controller in the foreground.")
@@ -211,7 +211,7 @@ def sim(ctx, listen, robot_name, joints, firmware, faults, duration):
             f"[bold]Mock {mock.robot.name} controller[/bold], firmware {mock.firmware.name}, on {listen} "
             f"(30001 primary, 30002 secondary, 30003 real-time, 29999 dashboard); "
             f"{s['robot_mode']}, joints {', '.join(f'{x:.4f}' for x in s['joints'])} rad. "
-            "Ctrl-C stops.", highlight=False)
+            "Ctrl-C stops.", highlight=False, soft_wrap=True)
         deadline = None if duration is None else time.monotonic() + duration
         while deadline is None or time.monotonic() < deadline:
             printer.drain()
