@@ -159,6 +159,8 @@ class Trapezoid:
         ramp = 0.5 * self.acc * ta * ta
         if remaining <= ramp:
             return math.sqrt(2.0 * remaining / self.acc)
+        if remaining >= self.distance - ramp:        # back in the acceleration phase
+            return self.duration - math.sqrt(2.0 * (self.distance - remaining) / self.acc)
         return ta + (remaining - ramp) / self.peak
 
 

@@ -661,8 +661,13 @@ class _Parser:
                     self.next()
                     continue
                 break
-        self.expect("op", ")")
+        self.expect_close(")", name_tok.line, f"{name}(")
         return Call(name, args, kwargs, name_tok.line)
+
+    def expect_close(self, bracket, open_line, what):
+        if not self.at("op", bracket) and self.tok.line != open_line:
+            raise ScriptError(open_line, f"syntax error: '{what}' is not closed")
+        self.expect("op", bracket)
 
     # expressions, lowest precedence first
     def expression(self):
@@ -779,7 +784,7 @@ class _Parser:
                     self.next()
                     continue
                 break
-        self.expect("op", "]")
+        self.expect_close("]", line, "p[" if pose else "[")
         if pose and len(items) != 6:
             raise ScriptError(line, f"a pose needs 6 numbers, got {len(items)}")
         return ListExpr(items, pose, line)
