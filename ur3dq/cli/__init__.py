@@ -32,7 +32,7 @@ COMMANDS = {
     "fk": ("kin:fk", "Forward kinematics: joint angles to the flange pose."),
     "ik": ("kin:ik", "Inverse kinematics: a dual quaternion to every joint solution."),
     "sim": ("sim:sim", "Run the mock UR controller in the foreground."),
-    "status": ("robot:status", "Show the robot's mode, safety state, joints and pose."),
+    "status": ("status:status", "Show the robot's mode, safety state, joints and pose."),
     "show": ("offline:show", "Draw the arm at each pose of a file (PNG)."),
 }
 

@@ -1,4 +1,4 @@
-"""Commands that talk to a robot: ``record``, ``run``, ``status``.
+"""Commands that talk to a robot: ``record`` and ``run`` (``status`` is in ``status.py``).
 
 Thin: options are parsed here and the work is done by ``ur3dq.runner``,
 ``ur3dq.recorder`` and ``ur3dq.session``; results are rendered with rich on
@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 
 import click
@@ -80,50 +81,6 @@ def connection_options(f):
 
 
 TCP_HELP = 'TCP offset "x y z rx ry rz" (m, rad, as on the pendant; spaces or commas).'
-
-
-# --------------------------------------------------------------------------
-# status
-
-
-@click.command(short_help=COMMANDS["status"][1])
-@click.option("--json", "as_json", is_flag=True, help="Print the status as JSON on stdout.")
-@connection_options
-@click.pass_context
-def status(ctx, as_json, local_sim, local_host):
-    """Connect and show the robot mode, safety mode, joints (deg) and TCP pose (mm)."""
-    from ur3dq.session import connect_from_session
-
-    session = _session(ctx, local_sim, local_host)
-    with connect_from_session(session) as link:
-        st = link.status()
-    data = {
-        "host": getattr(link, "host", None),
-        "robot_mode": st.robot_mode_name, "robot_mode_code": int(st.robot_mode),
-        "safety_mode": st.safety_mode_name, "safety_mode_code": int(st.safety_mode),
-        "program_running": bool(st.program_running),
-        "power_on": bool(st.power_on),
-        "protective_stopped": bool(st.protective_stopped),
-        "emergency_stopped": bool(st.emergency_stopped),
-        "joints_rad": [float(x) for x in st.joints],
-        "tcp_pose_m_rad": [float(x) for x in st.tcp_pose],
-        "data_age_s": float(st.data_age),
-    }
-    if as_json:
-        _emit_json(data)
-        return
-    from rich.table import Table
-
-    table = Table(title=f"Robot at {data['host']}", show_header=False)
-    table.add_row("robot mode", f"{data['robot_mode']} ({data['robot_mode_code']})")
-    table.add_row("safety mode", f"{data['safety_mode']} ({data['safety_mode_code']})")
-    table.add_row("program running", "yes" if data["program_running"] else "no")
-    table.add_row("joints [deg]", _deg(st.joints))
-    pose = [float(x) for x in st.tcp_pose]
-    table.add_row("TCP position [mm]", " ".join(f"{1000 * v:9.2f}" for v in pose[:3]))
-    table.add_row("TCP rotation vector [rad]", " ".join(f"{v:8.4f}" for v in pose[3:]))
-    table.add_row("data age [s]", f"{data['data_age_s']:.2f}")
-    _console().print(table)
 
 
 # --------------------------------------------------------------------------
@@ -324,8 +281,9 @@ def record(ctx, file, count, name, tcp, wait_s, as_json, local_sim, local_host):
     robot = _explicit_robot(ctx)
     target = recorder.prepare(file, robot=robot, tcp=tcp_values)   # validates an existing file
     interactive = count is None
-    if interactive and not sys.stdin.isatty() and not _stdin_selectable():
-        raise UsageError("record without --count needs a terminal; use --count N to record without prompting.")
+    if interactive and not _stdin_selectable():
+        raise UsageError("record without --count reads Enter/q from a terminal or pipe; use --count N to record "
+                         "without prompting.")
     written = []
     with connect_from_session(session, robot=target.robot.name) as link:
         if interactive:
@@ -360,9 +318,9 @@ def _stdin_selectable():
     try:
         import select
 
-        select.select([sys.stdin], [], [], 0)
+        select.select([sys.stdin.fileno()], [], [], 0)
         return True
-    except (ValueError, OSError, TypeError, ImportError):
+    except (ValueError, OSError, TypeError, ImportError, AttributeError):
         return False
 
 
@@ -395,9 +353,48 @@ def _live_table(snapshot, recorded_count, message):
     return table
 
 
-def _record_interactive(console, link, target, default_name):
-    import select
+class _Lines:
+    """Lines from stdin without blocking the live view (POSIX ``select`` on the file descriptor).
 
+    Reads the descriptor directly (never through ``sys.stdin``'s buffer, which
+    would hide buffered lines from ``select``); the name prompt uses it too.
+    """
+
+    def __init__(self, stream):
+        self.fd = stream.fileno()
+        self.buffer = b""
+        self.eof = False
+
+    def poll(self, timeout):
+        """A complete line (without its newline) if one is available within ``timeout`` s, else None."""
+        import select
+
+        while b"\n" not in self.buffer and not self.eof:
+            ready, _, _ = select.select([self.fd], [], [], timeout)
+            if not ready:
+                return None
+            chunk = os.read(self.fd, 4096)
+            if not chunk:
+                self.eof = True
+            self.buffer += chunk
+            timeout = 0
+        if b"\n" in self.buffer:
+            line, self.buffer = self.buffer.split(b"\n", 1)
+            return line.decode("utf-8", "replace")
+        if self.eof:
+            line, self.buffer = self.buffer, b""
+            return line.decode("utf-8", "replace") if line else None
+        return None
+
+    def readline(self):
+        """The next line (blocking); None at the end of input."""
+        while True:
+            line = self.poll(0.5)
+            if line is not None or self.eof:
+                return line
+
+
+def _record_interactive(console, link, target, default_name):
     from rich.live import Live
 
     from ur3dq import recorder
@@ -406,25 +403,27 @@ def _record_interactive(console, link, target, default_name):
     message = ""
     first_name = default_name
     watcher = recorder.Watcher(link, target)
+    lines = _Lines(sys.stdin)
     while True:
         line = None
         with Live(console=console, refresh_per_second=10, transient=True) as live:
             while line is None:
                 snapshot = watcher.snapshot()
                 live.update(_live_table(snapshot, len(written), message))
-                ready, _, _ = select.select([sys.stdin], [], [], 0.1)
-                if ready:
-                    line = sys.stdin.readline()
-                    if line == "":          # end of input
-                        line = "q"
+                line = lines.poll(0.1)
+                if line is None and lines.eof:
+                    line = "q"                     # end of input finishes
         if line.strip().lower() in ("q", "quit", "exit"):
             return written
         suggestion = first_name or recorder.names_for(target, 1, None)[0]
-        pose_name = click.prompt("Name", default=suggestion, err=True).strip()
+        console.print(f"Name [{suggestion}]: ", end="")
+        answer = lines.readline()
+        pose_name = (answer or "").strip() or suggestion
         try:
             rec = recorder.record(link, target, name=pose_name)
         except (UsageError, recorder.NotStill) as exc:   # moving, duplicate or bad name: say so, keep going
             message = f"[red]Not recorded:[/] {exc}"
+            console.print(message)
             continue
         first_name = None
         written.append(rec)

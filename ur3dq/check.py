@@ -1,0 +1,339 @@
+"""Check a pose file offline: the behaviour behind ``ur3dq check``.
+
+Nothing moves and no robot is needed.  Every pose of the file is solved on
+its own (is it reachable, how many inverse-kinematics solutions lie within
+the joint limits, why not), then the reachable poses are planned in file
+order with :func:`ur3dq.runner.plan`, exactly as ``ur3dq run`` would plan
+them, so the chosen configuration, the joint moves and the time estimates
+are those of a real run::
+
+    from ur3dq.check import check_poses
+    report = check_poses("poses/pick_and_place.ur3dq", speed=0.5, acc=1.0)
+    report.all_reachable, report.exit_code, report.poses[0].configuration
+
+Choice reference (kinematics.md §5, as :func:`ur3dq.runner.plan` offline):
+the joints recorded with a pose, else the previous pose's chosen joints,
+else, for the first pose, the UR home position :data:`ur3dq.runner.HOME`
+``(0, −π/2, 0, −π/2, 0, 0)``.
+
+The largest joint move and the time estimate of a pose are those of the move
+*from the previous reachable pose*; the first pose has none (where the arm
+starts depends on the robot; ``ur3dq run --dry-run`` with ``--sim`` or
+``--host`` shows that move).  Unreachable poses are left out of the
+sequence.
+
+Exit codes (:attr:`CheckReport.exit_code`): 0 every pose reachable and every
+move within ``max_joint_move``; 3 some pose unreachable (the report still
+covers every pose); 2 a move larger than ``max_joint_move`` (``ur3dq run``
+would refuse it with the same code).  An invalid file raises
+:class:`ur3dq.errors.PoseFileError` (exit code 2) before anything is solved.
+
+Units: joints and moves in rad, speeds rad/s, accelerations rad/s², times s,
+singularity tolerance rad.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ur3dq import kinematics, runner
+from ur3dq.errors import EXIT_OK, EXIT_UNREACHABLE, EXIT_USAGE, UnreachableError
+
+__all__ = ["SINGULAR_TOLERANCE", "PoseCheck", "CheckReport", "singularities", "check_poses"]
+
+#: A joint vector counts as near a singularity when it is within this angle of
+#: it [rad] (1°): wrist ``|sin θ5| < sin tol``, elbow ``|sin θ3| < sin tol``,
+#: shoulder: the two θ1 branches closer than ``2·tol``
+#: (``acos(d4/ρ) < tol``, ρ the wrist point's distance from the base axis).
+SINGULAR_TOLERANCE = math.radians(1.0)
+
+
+def singularities(q, robot="UR3", tolerance=SINGULAR_TOLERANCE):
+    """The singularities a joint vector is near, in the order shoulder, elbow, wrist.
+
+    Parameters
+    ----------
+    q : array_like, shape (6,)
+        Joint angles [rad].
+    robot : str or Robot
+    tolerance : float
+        Angle [rad] within which a singularity counts (see
+        :data:`SINGULAR_TOLERANCE`).
+
+    Returns
+    -------
+    list of str
+        A subset of ``["shoulder", "elbow", "wrist"]``.
+
+    Examples
+    --------
+    The thesis's home pose is all three at once (kinematics.md §4):
+
+    >>> singularities([0, -math.pi / 2, 0, -math.pi / 2, 0, 0])
+    ['shoulder', 'elbow', 'wrist']
+    >>> singularities([0.5, -1.2, 1.1, -0.7, 0.9, 0.3])
+    []
+    >>> singularities([0.5, -1.2, 1.1, -0.7, math.radians(0.5), 0.3])
+    ['wrist']
+    """
+    from ur3dq.robots import get_robot
+
+    rob = get_robot(robot)
+    qa = np.asarray(q, dtype=float).reshape(6)
+    wrist_point = kinematics.joint_positions(qa, rob)[5]   # wrist-2 ∩ wrist-3 axis, kinematics.md §4 step 1
+    rho = math.hypot(wrist_point[0], wrist_point[1])
+    found = []
+    if rho <= abs(rob.d4) or math.acos(min(1.0, abs(rob.d4) / rho)) < tolerance:
+        found.append("shoulder")
+    limit = math.sin(tolerance)
+    if abs(math.sin(qa[2])) < limit:
+        found.append("elbow")
+    if abs(math.sin(qa[4])) < limit:
+        found.append("wrist")
+    return found
+
+
+@dataclass
+class PoseCheck:
+    """What ``check`` found for one pose.
+
+    Attributes
+    ----------
+    name, line : str, int
+        The pose and its line in the file.
+    reachable : bool
+        At least one IK solution within the joint limits.
+    solutions : int
+        Number of distinct IK solutions within the joint limits (≤ 8).
+    reason : str or None
+        Why the pose is unreachable.
+    joints : ndarray, shape (6,), or None
+        The chosen solution [rad] (None when unreachable).
+    configuration : dict or None
+        ``{"shoulder": "left"|"right", "elbow": "up"|"down", "wrist":
+        "flipped"|"not flipped"}`` of the chosen solution.
+    singularities : list of str
+        Singularities the chosen solution is near (:func:`singularities`).
+    reference : str or None
+        Where the choice reference came from: ``"recorded"``,
+        ``"previous"`` or ``"home"``.
+    move_from : str or None
+        The previous reachable pose (None for the first).
+    largest_move : float or None
+        Largest joint change of the move from ``move_from`` [rad];
+        ``leading_joint`` names that joint.
+    duration : float or None
+        Trapezoid estimate of that move [s] at the report's speed and acc.
+    move_too_large : bool
+        ``largest_move`` exceeds the report's ``max_joint_move``.
+    """
+
+    name: str
+    line: int
+    reachable: bool
+    solutions: int
+    reason: str | None = None
+    joints: np.ndarray | None = None
+    configuration: dict | None = None
+    singularities: list = field(default_factory=list)
+    reference: str | None = None
+    move_from: str | None = None
+    largest_move: float | None = None
+    leading_joint: str | None = None
+    duration: float | None = None
+    move_too_large: bool = False
+
+    def to_dict(self):
+        """JSON form (documented in docs/json.md, ``check``)."""
+        return {
+            "name": self.name,
+            "line": self.line,
+            "reachable": self.reachable,
+            "solutions": self.solutions,
+            "reason": self.reason,
+            "joints_rad": None if self.joints is None else [float(x) for x in self.joints],
+            "configuration": None if self.configuration is None else dict(self.configuration),
+            "singularities": list(self.singularities),
+            "reference": self.reference,
+            "move_from": self.move_from,
+            "largest_move_rad": self.largest_move,
+            "leading_joint": self.leading_joint,
+            "estimated_time_s": self.duration,
+            "move_too_large": self.move_too_large,
+        }
+
+
+@dataclass
+class CheckReport:
+    """The result of :func:`check_poses`: one :class:`PoseCheck` per pose, in file order."""
+
+    path: str
+    robot: object
+    tcp: np.ndarray
+    speed: float
+    acc: float
+    max_joint_move: float
+    poses: list = field(default_factory=list)
+
+    @property
+    def all_reachable(self) -> bool:
+        return all(p.reachable for p in self.poses)
+
+    @property
+    def reachable_count(self) -> int:
+        return sum(1 for p in self.poses if p.reachable)
+
+    @property
+    def total_duration(self) -> float:
+        """Sum of the estimated move durations between consecutive reachable poses [s]."""
+        return float(sum(p.duration for p in self.poses if p.duration is not None))
+
+    @property
+    def too_large(self) -> list:
+        """The poses whose incoming move exceeds ``max_joint_move``."""
+        return [p for p in self.poses if p.move_too_large]
+
+    @property
+    def exit_code(self) -> int:
+        """0 all fine, 3 a pose unreachable, 2 a move above ``max_joint_move``."""
+        if not self.all_reachable:
+            return EXIT_UNREACHABLE
+        if self.too_large:
+            return EXIT_USAGE
+        return EXIT_OK
+
+    def to_dict(self):
+        """JSON form (documented in docs/json.md, ``check``)."""
+        return {
+            "file": self.path,
+            "robot": self.robot.name,
+            "tcp": [float(x) for x in self.tcp],
+            "speed_rad_s": self.speed,
+            "acc_rad_s2": self.acc,
+            "max_joint_move_rad": self.max_joint_move,
+            "pose_count": len(self.poses),
+            "reachable_count": self.reachable_count,
+            "all_reachable": self.all_reachable,
+            "estimated_time_s": self.total_duration,
+            "exit_code": self.exit_code,
+            "poses": [p.to_dict() for p in self.poses],
+        }
+
+
+def _count_solutions(pose, robot, tcp, reference):
+    result = kinematics.solve(pose, robot=robot, reference=reference, tcp=tcp)
+    sols = np.asarray(result.solutions, dtype=float).reshape(-1, 6)
+    limits = np.asarray(robot.joint_limits, dtype=float)
+    inside = np.all((sols >= limits[:, 0]) & (sols <= limits[:, 1]), axis=1)
+    return int(np.count_nonzero(inside))
+
+
+def check_poses(posefile_or_path, robot=None, speed=runner.DEFAULT_SPEED, acc=runner.DEFAULT_ACC,
+                max_joint_move=runner.DEFAULT_MAX_JOINT_MOVE, tcp=None) -> CheckReport:
+    """Solve and plan every pose of a file without a robot.
+
+    Parameters
+    ----------
+    posefile_or_path : str, Path or ur3dq.posefile.PoseFile
+    robot : str or Robot, optional
+        Must match the file's ``robot`` header when given.
+    speed, acc : float
+        Leading-axis joint speed [rad/s] and acceleration [rad/s²] for the
+        time estimates (validated as ``run`` validates them).
+    max_joint_move : float
+        Moves above this [rad] are flagged (``move_too_large``, exit code 2).
+    tcp : array_like, shape (6,), optional
+        TCP offset ``x y z rx ry rz`` [m, rad]; default the file's header.
+
+    Returns
+    -------
+    CheckReport
+
+    Raises
+    ------
+    PoseFileError
+        Invalid file (exit code 2).
+    UsageError
+        Bad speed, acceleration or max_joint_move, robot mismatch, no poses.
+
+    Examples
+    --------
+    >>> from ur3dq import posefile
+    >>> from ur3dq.kinematics import forward_kinematics
+    >>> text = "# ur3dq poses v1\\n# robot: UR3\\n"
+    >>> for name, q in (("a", [0.5, -1.2, 1.1, -0.7, 0.9, 0.3]), ("b", [1.0, -1.2, 1.1, -0.7, 0.9, 0.3])):
+    ...     text += posefile.format_pose_line(name, forward_kinematics(q)) + "\\n"
+    >>> text += "far  1 0 0 0  0 0.5 0 0\\n"          # 1 m along x: beyond the UR3's reach
+    >>> report = check_poses(posefile.parse(text, path="demo"), speed=0.5, acc=1.0)
+    >>> [(p.name, p.reachable, p.solutions) for p in report.poses]
+    [('a', True, 8), ('b', True, 8), ('far', False, 0)]
+    >>> round(report.poses[1].largest_move, 12), report.poses[1].leading_joint, report.exit_code
+    (0.5, 'base', 3)
+    >>> round(report.poses[1].duration, 9)   # 0.5 rad at 0.5 rad/s, 1 rad/s²: D/v + v/a
+    1.5
+    """
+    pf = runner._load(posefile_or_path)
+    path = str(pf.path)
+    base = dataclasses.replace(pf, poses=[])
+    inf = math.inf
+    # Options and the robot are validated by the planner (UsageError) before any pose.
+    if not (isinstance(max_joint_move, (int, float)) and math.isfinite(max_joint_move) and max_joint_move > 0):
+        from ur3dq.errors import UsageError
+
+        raise UsageError(f"--max-joint-move must be a positive angle in rad, not {max_joint_move!r}.")
+    checks = []
+    reachable = []
+    planned_robot = None
+    planned_tcp = None
+    for pose in pf.poses:
+        single = dataclasses.replace(base, poses=[pose])
+        try:
+            p = runner.plan(single, robot=robot, speed=speed, acc=acc, tcp=tcp, max_joint_move=inf)
+        except UnreachableError as exc:
+            checks.append(PoseCheck(pose.name, pose.line, False, 0, reason=exc.reason or str(exc)))
+            continue
+        planned_robot, planned_tcp = p.robot, p.tcp
+        ref = pose.joints if pose.joints is not None else np.array(runner.HOME)
+        count = _count_solutions(pose.pose, p.robot, p.tcp, ref)
+        checks.append(PoseCheck(pose.name, pose.line, True, count))
+        reachable.append(pose)
+    if not pf.poses:
+        runner.plan(base, robot=robot, speed=speed, acc=acc, tcp=tcp)   # raises "contains no poses"
+    if planned_robot is None:                 # nothing reachable: validate the options anyway
+        from ur3dq.robots import get_robot
+
+        planned_robot = get_robot(pf.robot)
+        planned_tcp = np.zeros(6) if tcp is None and pf.tcp is None else np.asarray(
+            pf.tcp if tcp is None else tcp, dtype=float)
+
+    by_name = {c.name: c for c in checks}
+    while reachable:
+        try:
+            the_plan = runner.plan(dataclasses.replace(base, poses=reachable), robot=robot, speed=speed, acc=acc,
+                                   tcp=tcp, max_joint_move=inf)
+        except UnreachableError as exc:   # a reference changed the choice; should not happen, never hide it
+            bad = by_name[exc.pose_name]
+            bad.reachable, bad.solutions, bad.reason = False, 0, exc.reason or str(exc)
+            reachable = [p for p in reachable if p.name != exc.pose_name]
+            continue
+        previous = None
+        for step in the_plan.steps:
+            c = by_name[step.name]
+            c.joints = np.asarray(step.target, dtype=float).copy()
+            c.configuration = dict(step.configuration)
+            c.singularities = singularities(step.target, the_plan.robot)
+            c.reference = step.reference
+            if previous is not None:
+                c.move_from = previous
+                c.largest_move = float(step.largest_move)
+                c.leading_joint = runner.JOINT_NAMES[step.leading_joint]
+                c.duration = float(step.duration)
+                c.move_too_large = c.largest_move > max_joint_move
+            previous = step.name
+        break
+    return CheckReport(path=path, robot=planned_robot, tcp=np.asarray(planned_tcp, dtype=float), speed=float(speed),
+                       acc=float(acc), max_joint_move=float(max_joint_move), poses=checks)

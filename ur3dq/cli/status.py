@@ -1,0 +1,227 @@
+"""``ur3dq status``: what the controller reports, and ur3dq's own kinematics beside it.
+
+Read-only: it connects (``--host`` / ``UR3DQ_HOST``, or ``--sim``), reads
+one fresh state message from the secondary interface (port 30002) and asks
+the dashboard server (port 29999) for the controller software version
+(``PolyscopeVersion``) and the program state (``programState``).  It sends
+no URScript and no dashboard command that changes anything.
+
+Decision: a robot that is protective-stopped, emergency-stopped, powered off
+or idle is still *reported* with exit code 0, since showing that state is
+what the command is for; ``--require-ready`` makes such a state exit 4 (for
+scripts that gate a run on it).  A dashboard that does not answer leaves
+the version and program state empty (with a note on stderr), exit code 0.
+
+Units: people see joints in degrees, positions in mm and rotation vectors in
+rad; JSON carries rad, m and mm with the unit in each key (docs/json.md).
+The "FK difference" compares the controller's reported TCP pose with
+ur3dq's nominal forward kinematics of the reported joints (with the
+controller's active TCP offset): a few tenths of a mm on a calibrated real
+arm, zero on the simulator.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+import click
+
+from ur3dq.cli import COMMANDS
+from ur3dq.errors import ConnectionFailure, RobotNotReady
+
+#: Dashboard requests made by ``status`` (all read-only).
+DASHBOARD_QUERIES = {"controller_version": "PolyscopeVersion", "program_state": "programState"}
+
+
+def _dashboard_value(reply):
+    """The payload of a dashboard reply (text after a ``Word:`` prefix, if any).
+
+    >>> _dashboard_value("URSoftware 3.4.5.100000 (Dec 12 2018)")
+    'URSoftware 3.4.5.100000 (Dec 12 2018)'
+    >>> _dashboard_value("Robotmode: RUNNING")
+    'RUNNING'
+    """
+    head, sep, rest = reply.partition(":")
+    if sep and head and " " not in head.strip():
+        return rest.strip()
+    return reply.strip()
+
+
+def fk_comparison(joints, tcp_pose, tcp_offset, robot):
+    """ur3dq's FK of ``joints`` beside the controller's ``tcp_pose``.
+
+    Parameters
+    ----------
+    joints : array_like, shape (6,)
+        Reported joints [rad].
+    tcp_pose : array_like, shape (6,), or None
+        Reported TCP pose ``x y z rx ry rz`` [m, rad].
+    tcp_offset : array_like, shape (6,), or None
+        The controller's active TCP offset [m, rad] (None: flange).
+    robot : str or Robot
+
+    Returns
+    -------
+    dict
+        ``fk_tcp_pose_m_rad`` (6 floats), ``fk_position_difference_mm`` and
+        ``fk_rotation_difference_deg`` (None when no pose is reported).
+
+    Examples
+    --------
+    >>> from ur3dq.kinematics import forward_kinematics
+    >>> q = [0.5, -1.2, 1.1, -0.7, 0.9, 0.3]
+    >>> reported = forward_kinematics(q).to_pose_vector()
+    >>> reported[0] += 0.001                        # the controller says 1 mm further along x
+    >>> out = fk_comparison(q, reported, None, "UR3")
+    >>> round(out["fk_position_difference_mm"], 9), round(out["fk_rotation_difference_deg"], 9)
+    (1.0, 0.0)
+    """
+    import numpy as np
+
+    from ur3dq.dualquat import DualQuaternion
+    from ur3dq.kinematics import forward_kinematics, pose_error
+
+    offset = None if tcp_offset is None else np.asarray(tcp_offset, dtype=float)
+    mine = forward_kinematics(np.asarray(joints, dtype=float), robot=robot, tcp=offset)
+    out = {"fk_tcp_pose_m_rad": [float(x) for x in mine.to_pose_vector()],
+           "fk_position_difference_mm": None, "fk_rotation_difference_deg": None}
+    if tcp_pose is not None:
+        theirs = DualQuaternion.from_pose_vector(np.asarray(tcp_pose, dtype=float))
+        dp, dr = pose_error(mine, theirs)
+        out["fk_position_difference_mm"] = float(dp) * 1000.0
+        out["fk_rotation_difference_deg"] = math.degrees(float(dr))
+    return out
+
+
+def collect(link):
+    """Everything ``status`` shows, as the JSON-ready dict documented in docs/json.md.
+
+    Reads one fresh state (ConnectionFailure when stale) and queries the
+    dashboard; dashboard failures are recorded in ``dashboard_error``.
+    """
+    link.joints()            # raises ConnectionFailure when the data is stale
+    st = link.status()
+    problem = st.problem
+    data = {
+        "host": link.host,
+        "robot": link.robot.name,
+        "firmware": st.firmware,
+        "controller_version": None,
+        "robot_mode": st.robot_mode_name,
+        "robot_mode_code": int(st.robot_mode),
+        "safety_mode": st.safety_mode_name,
+        "safety_mode_code": None if st.safety_mode is None else int(st.safety_mode),
+        "program_state": None,
+        "program_running": bool(st.program_running),
+        "program_paused": bool(st.program_paused),
+        "power_on": bool(st.power_on),
+        "protective_stopped": bool(st.protective_stopped),
+        "emergency_stopped": bool(st.emergency_stopped),
+        "ready": problem is None,
+        "problem": None if problem is None else problem[1],
+        "joints_rad": [float(x) for x in st.joints],
+        "joints_deg": [math.degrees(float(x)) for x in st.joints],
+        "tcp_pose_m_rad": None if st.tcp_pose is None else [float(x) for x in st.tcp_pose],
+        "tcp_offset_m_rad": None if st.tcp_offset is None else [float(x) for x in st.tcp_offset],
+        "speed_fraction": float(st.speed_fraction),
+        "data_age_s": float(st.data_age),
+        "dashboard_error": None,
+    }
+    data.update(fk_comparison(st.joints, st.tcp_pose, st.tcp_offset, link.robot))
+    errors = []
+    for key, command in DASHBOARD_QUERIES.items():
+        try:
+            data[key] = _dashboard_value(link.dashboard(command))
+        except ConnectionFailure as exc:
+            errors.append(str(exc))
+    if errors:
+        data["dashboard_error"] = " ".join(errors)
+    return data
+
+
+def _table(data):
+    from rich.markup import escape
+    from rich.table import Table
+
+    def mm(values):
+        return " ".join(f"{round(1000 * v, 2) + 0.0:.2f}" for v in values[:3])
+
+    def rv(values):
+        return " ".join(f"{round(v, 4) + 0.0:.4f}" for v in values[3:])
+
+    state_style = "green" if data["ready"] else "red"
+    table = Table(title=escape(f"{data['robot']} at {data['host']}"), show_header=False)
+    table.add_column("what", style="bold")
+    table.add_column("value")
+    table.add_row("controller software", escape(data["controller_version"] or "(dashboard did not answer)"))
+    table.add_row("firmware family", escape(data["firmware"]))
+    table.add_row("robot mode", f"[{state_style}]{data['robot_mode']}[/] ({data['robot_mode_code']})")
+    table.add_row("safety mode", f"[{state_style}]{data['safety_mode']}[/] ({data['safety_mode_code']})")
+    program = "running" if data["program_running"] else "paused" if data["program_paused"] else "not running"
+    if data["program_state"]:
+        program += f" (dashboard: {data['program_state']})"
+    table.add_row("program", escape(program))
+    table.add_row("ready to move", "[green]yes[/]" if data["ready"] else f"[red]no[/]: {escape(data['problem'])}")
+    table.add_row(escape("joints [deg]"), " ".join(f"{v:.2f}" for v in data["joints_deg"]))
+    pose = data["tcp_pose_m_rad"]
+    table.add_row(escape("TCP position [mm]"), "(not reported)" if pose is None else mm(pose))
+    table.add_row(escape("TCP rotation vector [rad]"), "(not reported)" if pose is None else rv(pose))
+    fk = data["fk_tcp_pose_m_rad"]
+    table.add_row(escape("ur3dq FK position [mm]"), mm(fk))
+    table.add_row(escape("ur3dq FK rotation vector [rad]"), rv(fk))
+    if data["fk_position_difference_mm"] is not None:
+        table.add_row("FK − controller", f"{data['fk_position_difference_mm']:.3f} mm, "
+                                         f"{data['fk_rotation_difference_deg']:.4f}°")
+    if data["tcp_offset_m_rad"] is not None and any(data["tcp_offset_m_rad"]):
+        table.add_row(escape("active TCP offset [mm, rad]"),
+                      mm(data["tcp_offset_m_rad"]) + " / " + rv(data["tcp_offset_m_rad"]))
+    table.add_row("speed slider", f"{100 * data['speed_fraction']:.0f} %")
+    table.add_row(escape("data age [s]"), f"{data['data_age_s']:.2f}")
+    return table
+
+
+@click.command(short_help=COMMANDS["status"][1])
+@click.option("--json", "as_json", is_flag=True, help="Print the status as JSON on stdout.")
+@click.option("--require-ready", is_flag=True,
+              help="Exit 4 when the robot cannot move now (stopped, powered off, not RUNNING, paused).")
+@click.pass_context
+def status(ctx, as_json, require_ready):
+    """Connect and show the robot's state, read-only.
+
+    Shows the robot mode, safety mode, program state, the controller's
+    software version (dashboard PolyscopeVersion), the joints (deg), the
+    TCP pose (mm, rotation vector in rad), and ur3dq's own forward
+    kinematics of the current joints beside the controller's pose with the
+    difference in mm (a check of the model and of the arm's calibration).
+
+    A protective stop, emergency stop or powered-off robot is reported with
+    exit code 0 (use --require-ready to get exit code 4 instead).  Nothing
+    is sent that changes the robot's state.
+
+    \b
+    Examples:
+      ur3dq --sim status
+      ur3dq --host 192.168.1.10 status --json
+    """
+    from rich.console import Console
+
+    from ur3dq.cli import Session
+    from ur3dq.session import connect_from_session
+
+    session = ctx.obj if ctx.obj is not None else Session()
+    with connect_from_session(session) as link:
+        data = collect(link)
+    if as_json:
+        click.echo(json.dumps(data, indent=2))
+    else:
+        Console(highlight=False, width=None if sys.stdout.isatty() else 120).print(_table(data))
+    err = Console(stderr=True, highlight=False)
+    if data["dashboard_error"]:
+        err.print(f"Note: {data['dashboard_error']}", markup=False)
+    if require_ready and not data["ready"]:
+        raise RobotNotReady(f"The robot is not ready: {data['problem']} "
+                            f"(robot mode {data['robot_mode']}, safety mode {data['safety_mode']}).",
+                            state=data["robot_mode"] if data["safety_mode"] == "NORMAL" else data["safety_mode"])
+    return 0
