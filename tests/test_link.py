@@ -405,3 +405,44 @@ def test_simulated_picks_a_random_loopback_address():
             assert lk.status().firmware == "CB3 3.5+ or e-Series"
     with pytest.raises(ConnectionFailure, match="refused"):
         Link.connect(host, timeout=1.0)
+
+
+def test_move_stopped_by_someone_else_is_reported_as_stopped_short(linked):
+    mock, lk = linked()
+    target = [1.0, -1.0, 0.5, -1.0, 0.5, 0.5]
+    stopped = []
+
+    def other_client_stops(fraction, q):
+        if fraction > 0.1 and not stopped:
+            stopped.append(fraction)
+            L._send_once(mock.host, b"stopj(3.0)\n")  # e.g. another program on the controller
+
+    with pytest.raises(RobotNotReady, match="short of its target") as info:
+        lk.movej(target, acc=1.0, vel=0.5, on_progress=other_client_stops)
+    assert info.value.state == "STOPPED_SHORT"
+    assert max(abs(a - b) for a, b in zip(mock.joints, target)) > 0.1
+
+
+def test_program_that_never_starts_is_a_controller_failure(make_mock, monkeypatch):
+    mock = make_mock()
+    monkeypatch.setattr(L, "START_WINDOW", 0.5)
+    with Link.connect(mock.host) as lk:
+        monkeypatch.setattr(lk._mon, "send_now", lambda data: None)  # the program is lost on the way
+        t0 = time.monotonic()
+        with pytest.raises(ConnectionFailure, match="did not run the movej"):
+            lk.movej([0.5, -1.5, 0, -1.5, 0, 0], 1.0, 1.0)
+        assert time.monotonic() - t0 < 2.0
+    assert programs(mock, "movej") == []
+
+
+def test_speed_slider_stretches_the_timeout(make_mock):
+    mock = make_mock()
+    mock.set_speed_slider(0.2)
+    target = [0.3, -1.5707963267948966, 0.0, -1.5707963267948966, 0.0, 0.0]
+    t = trapezoid_duration(0.3, 1.0, 2.0)  # 0.77 s at 100 %
+    with Link.connect(mock.host) as lk:
+        assert lk.status().speed_fraction == 0.2
+        t0 = time.monotonic()
+        # the unscaled default timeout (1.5 T + 2 s = 3.2 s) would be shorter than the move (T / 0.2)
+        assert lk.movej(target, acc=2.0, vel=1.0).tolist() == target
+        assert time.monotonic() - t0 >= t / 0.2 - 0.2
