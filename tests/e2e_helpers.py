@@ -66,8 +66,9 @@ def spawn(*args, **kwargs) -> subprocess.Popen:
     """Start ``python -m ur3dq ARGS`` as a subprocess (pipes for stdout/stderr)."""
     env = dict(os.environ)
     env.pop("UR3DQ_HOST", None)
+    kwargs.setdefault("stdin", subprocess.DEVNULL)
     return subprocess.Popen([sys.executable, "-m", "ur3dq", *map(str, args)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True, env=env, **kwargs)
+                            stderr=subprocess.PIPE, text=True, env=env, **kwargs)
 
 
 _MOVEJ = re.compile(r"^movej\(\[([^\]]*)\]")

@@ -14,7 +14,8 @@ import re
 
 import numpy as np
 import pytest
-from e2e_helpers import CONFIGS, FAST, cli, motion_programs, movej_targets, stopj_count, when, write_taught_file
+from e2e_helpers import (CONFIGS, FAST, cli, motion_programs, movej_targets, spawn, stopj_count, when,
+                         write_taught_file)
 from loopback import next_address
 
 from ur3dq import posefile
@@ -80,6 +81,35 @@ def test_record_count_follows_the_arm_from_rest_to_rest(mock34, tmp_path):
     assert [p["name"] for p in r.json()["poses"]] == ["via1", "via2", "via3"]
     pf = posefile.read(path)
     assert [tuple(p.joints) for p in pf.poses] == [tuple(q) for q in CONFIGS[:3]]
+
+
+def test_interactive_record_enter_name_and_q(mock34, tmp_path):
+    import subprocess
+
+    path = tmp_path / "interactive.ur3dq"
+    mock34.set_joints(CONFIGS[0])
+    proc = spawn("--host", mock34.host, "record", path, stdin=subprocess.PIPE)
+    try:
+        proc.stdin.write("\nhome\n")                       # Enter, then a name
+        proc.stdin.flush()
+        assert mock34.wait_for(lambda: path.exists() and "home " in path.read_text(), timeout=20)
+        mock34.set_joints(CONFIGS[1])
+        proc.stdin.write("\n\n")                           # Enter, default name
+        proc.stdin.flush()
+        assert mock34.wait_for(lambda: "p1 " in path.read_text(), timeout=20)
+        proc.stdin.write("q\n")
+        proc.stdin.flush()
+        out, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5)
+    assert proc.returncode == 0, err
+    assert "Name [home]" not in err and "Name [p1]" in err
+    assert "Wrote 2 pose(s)" in err
+    pf = posefile.read(path)
+    assert pf.names() == ["home", "p1"]
+    assert [tuple(p.joints) for p in pf.poses] == [CONFIGS[0], CONFIGS[1]]
 
 
 def test_record_with_tcp_stores_tcp_poses(mock34, tmp_path):

@@ -416,7 +416,7 @@ def _record_interactive(console, link, target, default_name):
         if line.strip().lower() in ("q", "quit", "exit"):
             return written
         suggestion = first_name or recorder.names_for(target, 1, None)[0]
-        console.print(f"Name [{suggestion}]: ", end="")
+        console.print(f"Name [{suggestion}]: ", end="", markup=False)
         answer = lines.readline()
         pose_name = (answer or "").strip() or suggestion
         try:
