@@ -582,3 +582,32 @@ def test_close_leaves_no_thread():
     assert time.monotonic() - start < 1.0
     left = [t for t in threading.enumerate() if t.ident not in before and t.name == "ur3dq-mock-machine"]
     assert left == []
+
+
+def test_a_long_program_never_holds_the_machine_for_long():
+    """A 1 MB program (60000 statements) runs in slices: sample() stays responsive."""
+    messages = []
+    m = Machine("UR3", HOME, on_message=lambda k, t: messages.append(t))
+    try:
+        body = "".join('textmsg("line %d")\n' % i for i in range(60000))
+        m.submit("def big():\n" + body + "end")
+        worst = 0.0
+        deadline = time.monotonic() + 20
+        while len(messages) < 60000 and time.monotonic() < deadline:
+            t = time.perf_counter()
+            m.sample()
+            worst = max(worst, time.perf_counter() - t)
+            time.sleep(0.005)
+        assert len(messages) == 60000 and messages[-1] == "line 59999"
+        assert worst < 0.2
+        assert not m.sample().program_running
+    finally:
+        m.close()
+
+
+def test_long_texts_are_shortened(rig):
+    m, _, messages = rig()
+    m.submit('textmsg("%s")' % ("a" * 5000))
+    m.submit("x" * 100000)
+    assert len(messages[0][1]) == 1024 and messages[0][1].endswith("…")
+    assert len(messages[1][1]) < 200 and messages[1][0] == "runtime_exception"

@@ -122,7 +122,7 @@ import numpy as np
 from ur3dq.robots import get_robot
 
 from .motion import JointChain, JointRamp, Still, TableTrajectory, Trapezoid, ramp_duration
-from .script import Interpreter, OversizedProgram, Pose, ScriptError, format_value, parse
+from .script import MAX_STEPS, Interpreter, OversizedProgram, Pose, ScriptError, format_value, parse
 
 __all__ = ["Machine", "MachineSample", "KNOWN_FUNCTIONS"]
 
@@ -137,6 +137,10 @@ _MAX_TABLE = 5000           # most nodes of a Cartesian move's joint table
 _STEP_POS = 1e-3            # table spacing: at most 1 mm of TCP travel ...
 _STEP_ROT = 0.01            # ... and 0.01 rad of TCP rotation between nodes
 _STEP_T = 0.02              # ... and 20 ms
+_SLICE = 0.01               # longest stretch of computation under the lock, s
+_PAUSE_EVERY = 500          # statements between pauses of a long computation
+_SEC_STEPS = 20_000         # statements a secondary program may execute
+_MAX_MESSAGE = 1024         # longest textmsg/popup/error text passed on, characters
 
 
 @dataclass(frozen=True)
@@ -437,10 +441,18 @@ class Machine:
     # time line
     def _catch_up(self, now):
         run = self._run
+        deadline = None
         while run is not None and run.wake <= now:
             self._vt = run.wake
             try:
                 wake = next(run.gen)
+                if wake is None:        # a pause in zero virtual time (long computation)
+                    if deadline is None:
+                        deadline = time.perf_counter() + _SLICE
+                    elif time.perf_counter() > deadline:
+                        self._wake.set()    # the worker continues; callers get the lock back
+                        return
+                    continue
             except StopIteration:
                 self._run = None
             except ScriptError as exc:
@@ -553,11 +565,16 @@ class Machine:
     # ------------------------------------------------------------------
     # messages and the worker
     def _queue(self, kind, text):
+        if len(text) > _MAX_MESSAGE:
+            text = text[:_MAX_MESSAGE - 1] + "…"
         self._messages.append((kind, text))
 
     def _report(self, error):
-        self._last_error = str(error)
-        self._queue("runtime_exception", str(error))
+        text = str(error)
+        if len(text) > _MAX_MESSAGE:
+            text = text[:_MAX_MESSAGE - 1] + "…"
+        self._last_error = text
+        self._queue("runtime_exception", text)
 
     def _flush(self):
         with self._deliver_lock:
@@ -603,12 +620,14 @@ class Machine:
 
     # ------------------------------------------------------------------
     # interpreter wiring
-    def _interpreter(self, program):
+    def _interpreter(self, program, secondary=False):
         return Interpreter(program, self._functions, index_setters={"digital_out": self._legacy_digital_out},
-                           chain=self._chain, blend_radius=self._blend_radius, blendable=("movej", "movel", "movep"))
+                           chain=self._chain, blend_radius=self._blend_radius, blendable=("movej", "movel", "movep"),
+                           max_steps=_SEC_STEPS if secondary else MAX_STEPS,
+                           pause_every=0 if secondary else _PAUSE_EVERY)
 
     def _run_secondary(self, program):
-        interp = self._interpreter(program)
+        interp = self._interpreter(program, secondary=True)
         gen = interp.run()
         self._secondary = True
         try:

@@ -57,7 +57,8 @@ Three jobs, in the order bytes meet them:
    blended; their arguments are evaluated when the chain starts.  A program
    that executes :data:`MAX_STEPS` statements without yielding is stopped
    with "infinite loop" (the controller does the same to loops that never
-   wait).
+   wait).  With ``pause_every`` it also yields ``None`` now and then: a
+   pause in zero virtual time, so a host can interleave other work.
 
 Units: whatever URScript says (metres, radians, seconds); this module does
 not interpret numbers.
@@ -310,6 +311,15 @@ _KEYWORDS = frozenset(
 )
 
 
+def _show(text, limit=40):
+    """``repr`` of a token, shortened for messages.
+
+    >>> _show("x" * 100)
+    "'xxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxxx…'"
+    """
+    return repr(text if len(text) <= limit else text[:limit - 2] + "…")
+
+
 @dataclass
 class _Tok:
     kind: str   # num, str, name, op, nl, eof
@@ -503,7 +513,7 @@ class _Parser:
         if not self.at(kind, text):
             t = self.tok
             want = what or repr(text or kind)
-            got = "end of line" if t.kind == "nl" else "end of program" if t.kind == "eof" else repr(t.text)
+            got = "end of line" if t.kind == "nl" else "end of program" if t.kind == "eof" else _show(t.text)
             raise ScriptError(t.line, f"syntax error: expected {want}, found {got}")
         return self.next()
 
@@ -531,12 +541,12 @@ class _Parser:
             self.end_of_statement()
             self.skip_newlines()
             if not self.at("eof"):
-                raise ScriptError(self.tok.line, f"syntax error: {self.tok.text!r} after the end of the program")
+                raise ScriptError(self.tok.line, f"syntax error: {_show(self.tok.text)} after the end of the program")
             return Program(kind, name, body, text)
         body = self.block(set())
         if not self.at("eof"):
             t = self.tok
-            raise ScriptError(t.line, f"syntax error: unexpected {t.text!r}")
+            raise ScriptError(t.line, f"syntax error: unexpected {_show(t.text)}")
         return Program("line", "", body, text)
 
     def block(self, terminators):
@@ -555,7 +565,7 @@ class _Parser:
     def statement(self):
         t = self.tok
         if t.kind != "name":
-            raise ScriptError(t.line, f"syntax error: unexpected {t.text!r}")
+            raise ScriptError(t.line, f"syntax error: unexpected {_show(t.text)}")
         word = t.text
         if word == "if":
             return self.if_statement()
@@ -620,7 +630,7 @@ class _Parser:
     def assignment_or_call(self):
         t = self.expect("name", what="a statement")
         if t.text in _KEYWORDS:
-            raise ScriptError(t.line, f"syntax error: unexpected {t.text!r}")
+            raise ScriptError(t.line, f"syntax error: unexpected {_show(t.text)}")
         if self.at("op", "("):
             call = self.call_rest(t)
             self.end_of_statement()
@@ -636,8 +646,8 @@ class _Parser:
             self.end_of_statement()
             return Assign(t.text, index, value, t.line)
         found = self.tok
-        got = "end of line" if found.kind in ("nl", "eof") else repr(found.text)
-        raise ScriptError(t.line, f"syntax error: expected '(' or '=' after {t.text!r}, found {got}")
+        got = "end of line" if found.kind in ("nl", "eof") else _show(found.text)
+        raise ScriptError(t.line, f"syntax error: expected '(' or '=' after {_show(t.text)}, found {got}")
 
     def call_rest(self, name_tok):
         name = name_tok.text
@@ -750,7 +760,7 @@ class _Parser:
                 self.next()
                 return self.list_rest(pose=True)
             if t.text in _KEYWORDS:
-                raise ScriptError(t.line, f"syntax error: unexpected {t.text!r}")
+                raise ScriptError(t.line, f"syntax error: unexpected {_show(t.text)}")
             self.next()
             if self.at("op", "("):
                 return self.call_rest(t)
@@ -771,7 +781,7 @@ class _Parser:
                 return ListExpr(items, False, line)
             self.expect("op", ")")
             return first
-        got = "end of line" if t.kind in ("nl", "eof") else repr(t.text)
+        got = "end of line" if t.kind in ("nl", "eof") else _show(t.text)
         raise ScriptError(t.line, f"syntax error: unexpected {got}")
 
     def list_rest(self, pose):
@@ -875,6 +885,10 @@ class Interpreter:
         Move functions that may be blended with the following move.
     max_steps : int
         Statements allowed without a yield.
+    pause_every : int
+        If > 0, yield ``None`` (a pause that does not advance virtual time)
+        every that many statements, so that a long computation never holds
+        its host's lock for long.
 
     Examples
     --------
@@ -886,7 +900,7 @@ class Interpreter:
     """
 
     def __init__(self, program, functions, index_setters=None, chain=None, blend_radius=None,
-                 blendable=(), max_steps=MAX_STEPS):
+                 blendable=(), max_steps=MAX_STEPS, pause_every=0):
         self.program = program
         self.functions = functions
         self.index_setters = index_setters or {}
@@ -894,6 +908,7 @@ class Interpreter:
         self.blend_radius = blend_radius
         self.blendable = frozenset(blendable)
         self.max_steps = max_steps
+        self.pause_every = int(pause_every)
         self.variables: dict = {}
         self._steps = 0
 
@@ -910,7 +925,7 @@ class Interpreter:
     def _step(self, line):
         self._steps += 1
         if self._steps > self.max_steps:
-            raise ScriptError(line, "infinite loop detected (the program ran without waiting)")
+            raise ScriptError(line, f"infinite loop detected (the program ran {self.max_steps} statements without waiting)")
 
     def _block(self, body):
         i = 0
@@ -918,6 +933,8 @@ class Interpreter:
         while i < n:
             stmt = body[i]
             self._step(stmt.line)
+            if self.pause_every and self._steps % self.pause_every == 0:
+                yield None          # a pause in zero virtual time: lets the host release its lock
             if isinstance(stmt, ExprStmt) and stmt.call.name in self.blendable and self.chain is not None:
                 consumed = yield from self._moves(body, i)
                 i += consumed
