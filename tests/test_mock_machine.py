@@ -337,7 +337,9 @@ def test_secondary_program_runs_alongside_and_may_not_wait(rig):
     clock.t = t0 + 0.5
     m.submit("sec s():\nset_standard_digital_out(2, True)\nend")
     m.submit("sec s():\nsleep(1)\nend")
-    assert "not allowed in a secondary program" in errors(messages)[0]
+    m.submit("sec s():\nmovej([0,-1.5707963267948966,0,-1.5707963267948966,0,0])\nend")
+    assert len(errors(messages)) == 2
+    assert all("not allowed in a secondary program" in e for e in errors(messages))
     s = m.sample()
     assert s.digital_out == 4 and s.moving                    # the main program goes on
     clock.t = t0 + 2.0

@@ -734,9 +734,9 @@ class Machine:
         return self._run_movel([("movel", args, kwargs, line)])
 
     def _run_movej(self, calls):
-        yield from self._wait_still()
         line0 = calls[0][3]
         self._check_can_move("movej", line0)
+        yield from self._wait_still()
         q0 = self._state()[0]
         prev = np.array(q0)
         moves = []
@@ -882,11 +882,11 @@ class Machine:
         return p, r, joints, None
 
     def _run_movel(self, calls):
-        yield from self._wait_still()
         dq = _dq()
         line0 = calls[0][3]
         name0 = calls[0][0]
         self._check_can_move(name0, line0)
+        yield from self._wait_still()
         q0 = self._state()[0]
         p_prev, r_prev = self._tcp_pose_arrays(q0)
         p0, r0 = p_prev, r_prev
@@ -1022,9 +1022,9 @@ class Machine:
         return cand[int(np.argmin(err))]
 
     def _fn_movec(self, args, kwargs, line):
-        yield from self._wait_still()
         dq = _dq()
         self._check_can_move("movec", line)
+        yield from self._wait_still()
         b = _bind("movec", _MOVEC_SPEC, args, kwargs, line)
         a = _number(b["a"], "movec(): a", line)
         v = _number(b["v"], "movec(): v", line)
@@ -1081,8 +1081,8 @@ class Machine:
             self._pose_hint = (table.q_end, hint)
 
     def _fn_speedj(self, args, kwargs, line):
-        yield from self._wait_still()
         self._check_can_move("speedj", line)
+        yield from self._wait_still()
         b = _bind("speedj", [("qd", _REQUIRED), ("a", _REQUIRED), ("t", 0.0)], args, kwargs, line,
                   aliases={"t_min": "t"})
         qd = np.array(_joints_arg(b["qd"], "speedj(): qd", line))
