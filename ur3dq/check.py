@@ -281,7 +281,7 @@ def check_poses(posefile_or_path, robot=None, speed=runner.DEFAULT_SPEED, acc=ru
     base = dataclasses.replace(pf, poses=[])
     inf = math.inf
     # Options and the robot are validated by the planner (UsageError) before any pose.
-    if not (isinstance(max_joint_move, (int, float)) and math.isfinite(max_joint_move) and max_joint_move > 0):
+    if not (isinstance(max_joint_move, (int, float)) and max_joint_move > 0):   # inf: no limit; NaN fails
         from ur3dq.errors import UsageError
 
         raise UsageError(f"--max-joint-move must be a positive angle in rad, not {max_joint_move!r}.")

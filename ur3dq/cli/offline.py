@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 
 import click
 
@@ -153,3 +152,109 @@ def check(ctx, file, speed, acc, max_joint_move, as_json):
                   f"{math.degrees(p.largest_move):.1f}°, more than {math.degrees(report.max_joint_move):.1f}°; "
                   f"run would refuse it (add an intermediate pose or raise --max-joint-move).")
     return report.exit_code
+
+
+# --------------------------------------------------------------------------
+# show
+
+
+def _solution_label(q, configuration, chosen):
+    deg = " ".join(f"{math.degrees(float(v)):.0f}" for v in q)
+    conf = configuration_text(configuration).replace("shoulder ", "").replace("elbow ", "").replace("wrist ", "")
+    return f"{'★ ' if chosen else ''}{conf}\n{deg} deg"
+
+
+def _arm_json(arm):
+    return {
+        "label": arm.label,
+        "joints_rad": [float(x) for x in arm.joints],
+        "tool_point_m": [float(x) for x in arm.points[-1]],
+        "screen_px": {"base": [float(x) for x in arm.screen[arm.BASE]],
+                      "flange": [float(x) for x in arm.screen[arm.FLANGE]],
+                      "tool": [float(x) for x in arm.screen[arm.TOOL]]},
+    }
+
+
+@click.command(short_help=COMMANDS["show"][1])
+@click.argument("file", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), metavar="PATH.png",
+              help="The PNG file to write.")
+@click.option("--solutions", "solutions_of", metavar="NAME",
+              help="Draw every IK solution of pose NAME side by side, labelled with configuration and joints.")
+@click.option("--size", metavar="WxH", help="Picture size in pixels, e.g. 800x600 [default: 900x700].")
+@click.option("--width", type=int, metavar="PX", help="Picture width in pixels (height follows unless given).")
+@click.option("--height", type=int, metavar="PX", help="Picture height in pixels (width follows unless given).")
+@click.option("--elev", type=float, default=20.0, show_default=True, metavar="DEG", help="Camera elevation.")
+@click.option("--azim", type=float, default=-60.0, show_default=True, metavar="DEG", help="Camera azimuth.")
+@click.option("--json", "as_json", is_flag=True, help="Print what was drawn as JSON on stdout.")
+@click.pass_context
+def show(ctx, file, output, solutions_of, size, width, height, elev, azim, as_json):
+    """Draw the arm at each pose of FILE into a PNG (needs the plot extra).
+
+    The arm is drawn as segments between its joint origins, with the base
+    frame's axes (x red, y green, z blue), a small tool frame at every
+    pose and the path of the tool point.  Each pose uses the solution run
+    would choose (see check).  With --solutions NAME, every inverse
+    kinematics solution of that one pose is drawn in its own panel,
+    labelled with its configuration and joint angles; ★ marks the one run
+    would choose.  Unreachable poses are left out (exit code 3).
+
+    \b
+    Examples:
+      ur3dq show poses/pick_and_place.ur3dq -o path.png
+      ur3dq show poses/pick_and_place.ur3dq --solutions pick -o pick.png --size 1200x600
+    """
+    import numpy as np
+
+    from ur3dq import plot
+    from ur3dq.check import check_poses
+
+    picture_size = plot.parse_size(size, width, height)
+    plot.require_matplotlib()                       # before any work: a clear install hint
+    report = check_poses(file, robot=_explicit_robot(ctx), max_joint_move=math.inf)
+    err = _stderr_console()
+    skipped = [p for p in report.poses if not p.reachable]
+    for p in skipped:
+        err.print(f"Not drawn (out of reach): {report.path}:{p.line}: pose '{p.name}': {p.reason}.", markup=False)
+    if solutions_of is not None:
+        from ur3dq import kinematics, posefile, runner
+        from ur3dq.errors import UnreachableError
+
+        pf = posefile.read(file)
+        pose = pf[solutions_of]
+        checked = next(p for p in report.poses if p.name == solutions_of)
+        if not checked.reachable:
+            raise UnreachableError(f"{report.path}:{pose.line}: pose '{pose.name}' is out of reach: {checked.reason}; "
+                                   f"there is no solution to draw.", pose_name=pose.name, reason=checked.reason)
+        reference = pose.joints if pose.joints is not None else runner.HOME
+        result = kinematics.solve(pose.pose, robot=report.robot, reference=reference, tcp=report.tcp)
+        sols = np.asarray(result.solutions, dtype=float).reshape(-1, 6)
+        chosen = int(np.argmin(np.max(np.abs(kinematics.wrap_angle(sols - checked.joints)), axis=1)))
+        confs = [kinematics.configuration(q, report.robot) for q in sols]
+        labels = [_solution_label(q, c, i == chosen) for i, (q, c) in enumerate(zip(sols, confs))]
+        picture = plot.draw_solutions(
+            sols, labels, output, robot=report.robot, tcp=report.tcp, size=picture_size, elev=elev, azim=azim,
+            title=f"{pose.name}: {len(sols)} inverse-kinematics solutions ({report.robot.name})", highlight=chosen)
+        data = {"file": report.path, "output": picture.path, "width": picture.width, "height": picture.height,
+                "kind": "solutions", "pose": pose.name,
+                "solutions": [dict(_arm_json(arm), configuration=c, chosen=i == chosen)
+                              for i, (arm, c) in enumerate(zip(picture.arms, confs))],
+                "skipped": []}
+        message = f"Wrote {picture.path}: {len(sols)} solutions of pose '{pose.name}'."
+    else:
+        drawn = [p for p in report.poses if p.reachable]
+        if not drawn:
+            from ur3dq.errors import UnreachableError
+
+            raise UnreachableError(f"{report.path}: no pose is reachable; there is nothing to draw.")
+        picture = plot.draw_poses(
+            [p.joints for p in drawn], [p.name for p in drawn], output, robot=report.robot, tcp=report.tcp,
+            size=picture_size, elev=elev, azim=azim, title=f"{report.path} ({report.robot.name}, {len(drawn)} poses)")
+        data = {"file": report.path, "output": picture.path, "width": picture.width, "height": picture.height,
+                "kind": "poses", "poses": [_arm_json(arm) for arm in picture.arms],
+                "skipped": [p.name for p in skipped]}
+        message = f"Wrote {picture.path}: {len(drawn)} poses" + (f", {len(skipped)} left out." if skipped else ".")
+    if as_json:
+        _emit_json(data)
+    err.print(message, markup=False)
+    return report.exit_code if skipped else 0

@@ -1,0 +1,374 @@
+"""Pictures of poses and arm configurations: PNG files drawn with matplotlib.
+
+This is the optional ``plot`` extra (``pip install 'ur3dq[plot]'``);
+matplotlib is imported only when a picture is drawn, headless (the Agg
+canvas, no pyplot, no display needed), and a missing matplotlib is a
+:class:`ur3dq.errors.UsageError` that says how to install it.
+
+What is drawn (base frame, metres; the view is matplotlib's 3D camera with
+``elev``/``azim`` in degrees, z up):
+
+* the arm as straight segments between the joint origins of
+  :func:`ur3dq.kinematics.joint_positions` (base, shoulder, elbow, wrist 1,
+  wrist 2, wrist 3, flange) and on to the tool point (TCP) when a TCP offset
+  is given, with a dot on every joint;
+* the base frame's axes (x red, y green, z blue, 0.1 m) and a small tool
+  frame (same colours, 0.05 m) at the TCP;
+* :func:`draw_poses`: every pose of a file in one view, in file order from
+  dark to light, with the path of the tool point and the pose names;
+* :func:`draw_solutions`: one panel per IK solution of one pose, each
+  titled with its label (configuration and joint angles).
+
+Every function returns a :class:`Picture` that records, for each arm drawn,
+its 3D points and where they landed in the image (:attr:`ArmDrawing.screen`,
+pixels, x to the right and y *down* from the image's top-left corner, as in
+the PNG), so tests and scripts can check what a picture shows.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ur3dq.errors import UsageError
+
+__all__ = [
+    "DEFAULT_SIZE", "DPI", "MAX_PIXELS", "ArmDrawing", "Picture", "require_matplotlib", "parse_size",
+    "draw_poses", "draw_solutions", "draw_configuration",
+]
+
+#: Default picture size (width, height) in pixels.
+DEFAULT_SIZE = (900, 700)
+#: Resolution the figure is laid out at (pixels per inch).
+DPI = 100
+#: Largest width or height accepted, pixels.
+MAX_PIXELS = 8000
+#: Smallest width or height accepted, pixels.
+MIN_PIXELS = 64
+#: Default camera: elevation and azimuth in degrees (matplotlib's convention).
+ELEV, AZIM = 20.0, -60.0
+
+BASE_AXIS_LENGTH = 0.1
+TOOL_AXIS_LENGTH = 0.05
+_AXIS_COLOURS = ("tab:red", "tab:green", "tab:blue")
+
+INSTALL_HINT = "pip install 'ur3dq[plot]'"
+
+
+def require_matplotlib():
+    """Import matplotlib's Agg canvas and 3D axes, or raise a UsageError that says how to install them.
+
+    Returns
+    -------
+    (Figure, FigureCanvasAgg, proj3d)
+    """
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+        from mpl_toolkits.mplot3d import proj3d  # noqa: F401 (registers the 3d projection)
+    except ImportError as exc:
+        raise UsageError(f"Drawing pictures needs matplotlib, which is not installed ({exc}); "
+                         f"install it with: {INSTALL_HINT}") from None
+    return Figure, FigureCanvasAgg, proj3d
+
+
+def parse_size(size=None, width=None, height=None):
+    """The picture size in pixels from ``--size WxH`` or ``--width``/``--height``.
+
+    A missing width or height keeps the default aspect ratio.
+
+    >>> parse_size("640x480"), parse_size(width=400), parse_size(), parse_size(width=300, height=200)
+    ((640, 480), (400, 311), (900, 700), (300, 200))
+    >>> parse_size("big")
+    Traceback (most recent call last):
+    ...
+    ur3dq.errors.UsageError: --size 'big': expected WIDTHxHEIGHT in pixels, e.g. 800x600.
+    """
+    if size is not None:
+        if width is not None or height is not None:
+            raise UsageError("Give either --size or --width/--height, not both.")
+        parts = str(size).lower().replace("×", "x").split("x")
+        try:
+            width, height = (int(p) for p in parts)
+        except ValueError:
+            raise UsageError(f"--size {size!r}: expected WIDTHxHEIGHT in pixels, e.g. 800x600.") from None
+    w0, h0 = DEFAULT_SIZE
+    if width is None and height is None:
+        width, height = w0, h0
+    elif height is None:
+        height = round(width * h0 / w0)
+    elif width is None:
+        width = round(height * w0 / h0)
+    for label, value in (("width", width), ("height", height)):
+        if not isinstance(value, int) or not MIN_PIXELS <= value <= MAX_PIXELS:
+            raise UsageError(f"The picture {label} must be a whole number of pixels from {MIN_PIXELS} to "
+                             f"{MAX_PIXELS}, not {value!r}.")
+    return int(width), int(height)
+
+
+@dataclass
+class ArmDrawing:
+    """One arm as drawn.
+
+    Attributes
+    ----------
+    label : str
+    joints : ndarray, shape (6,)
+        Joint angles [rad].
+    points : ndarray, shape (8, 3)
+        Base, shoulder, elbow, wrist 1, wrist 2, wrist 3, flange origins
+        (:func:`ur3dq.kinematics.joint_positions`) and the tool point (TCP;
+        the flange when there is no offset), base frame [m].
+    screen : ndarray, shape (8, 2)
+        The same points in the image [px]: x right, y down from the top-left.
+    """
+
+    label: str
+    joints: np.ndarray
+    points: np.ndarray
+    screen: np.ndarray | None = None
+
+    BASE, SHOULDER, ELBOW, WRIST1, WRIST2, WRIST3, FLANGE, TOOL = range(8)
+
+
+@dataclass
+class Picture:
+    """A written PNG and what is in it: ``panels`` is a list (one per 3D view) of lists of :class:`ArmDrawing`."""
+
+    path: str
+    width: int
+    height: int
+    panels: list = field(default_factory=list)
+    titles: list = field(default_factory=list)
+
+    @property
+    def arms(self):
+        """Every arm drawn, panel by panel."""
+        return [arm for panel in self.panels for arm in panel]
+
+
+def _arm_points(q, robot, tcp):
+    from ur3dq.kinematics import forward_kinematics, joint_positions
+
+    pts = joint_positions(q, robot)
+    tool = pts[-1] if tcp is None or not np.any(tcp) else np.asarray(
+        forward_kinematics(q, robot=robot, tcp=tcp).translation, dtype=float)
+    return np.vstack([pts, tool])
+
+
+def _tool_axes(q, robot, tcp):
+    """Unit axes of the tool frame (columns x, y, z) in the base frame."""
+    from ur3dq.kinematics import forward_kinematics
+
+    pose = forward_kinematics(q, robot=robot, tcp=None if tcp is None or not np.any(tcp) else tcp)
+    return np.asarray(pose.as_matrix(), dtype=float)[:3, :3]
+
+
+def _limits(points):
+    """Cube bounds (x, y, z ranges) around ``points`` (N, 3) and the base origin."""
+    pts = np.vstack([points, np.zeros((1, 3))])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centre = (lo + hi) / 2
+    half = max(float(np.max(hi - lo)) / 2 * 1.15, 0.15)
+    return [(c - half, c + half) for c in centre]
+
+
+def _draw_arm(ax, arm, colour, robot, tcp, name_label=None, linewidth=3.0):
+    p = arm.points
+    chain = p[:7] if np.allclose(p[7], p[6]) else p
+    ax.plot(chain[:, 0], chain[:, 1], chain[:, 2], "-", color=colour, linewidth=linewidth, solid_capstyle="round")
+    ax.plot(p[:7, 0], p[:7, 1], p[:7, 2], "o", color=colour, markersize=4)
+    axes = _tool_axes(arm.joints, robot, tcp)
+    for k in range(3):
+        end = p[7] + TOOL_AXIS_LENGTH * axes[:, k]
+        ax.plot([p[7, 0], end[0]], [p[7, 1], end[1]], [p[7, 2], end[2]], "-", color=_AXIS_COLOURS[k], linewidth=1.5)
+    if name_label:
+        ax.text(p[7, 0], p[7, 1], p[7, 2] + 0.02, name_label, fontsize=8, color="black")
+
+
+def _draw_base(ax):
+    for k in range(3):
+        end = np.zeros(3)
+        end[k] = BASE_AXIS_LENGTH
+        ax.plot([0, end[0]], [0, end[1]], [0, end[2]], "-", color=_AXIS_COLOURS[k], linewidth=2.0)
+        ax.text(*(end * 1.15), "xyz"[k], color=_AXIS_COLOURS[k], fontsize=8)
+
+
+def _setup_axes(ax, points, elev, azim, title=None, compact=False):
+    (x0, x1), (y0, y1), (z0, z1) = _limits(points)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_zlim(z0, z1)
+    ax.set_box_aspect((1, 1, 1))
+    ax.view_init(elev=elev, azim=azim)
+    if compact:          # small panels: the grid shows the scale, labels would overlap
+        ax.set_xticklabels([])
+        ax.set_yticklabels([])
+        ax.set_zticklabels([])
+    else:
+        ax.set_xlabel("x [m]", fontsize=8)
+        ax.set_ylabel("y [m]", fontsize=8)
+        ax.set_zlabel("z [m]", fontsize=8)
+        ax.tick_params(labelsize=7)
+    if title:
+        ax.set_title(title, fontsize=9)
+
+
+def _project(ax, points, proj3d, height):
+    """3D points (N, 3) to image pixels (N, 2), y down from the top (after the figure is drawn)."""
+    xs, ys, _ = proj3d.proj_transform(points[:, 0], points[:, 1], points[:, 2], ax.get_proj())
+    disp = ax.transData.transform(np.column_stack([xs, ys]))
+    return np.column_stack([disp[:, 0], height - disp[:, 1]])
+
+
+def _new_figure(width, height):
+    Figure, FigureCanvasAgg, proj3d = require_matplotlib()
+    fig = Figure(figsize=(width / DPI, height / DPI), dpi=DPI, facecolor="white")
+    FigureCanvasAgg(fig)
+    return fig, proj3d
+
+
+def _save(fig, path, proj3d, width, height, panels_axes, picture):
+    fig.canvas.draw()
+    for ax, arms in panels_axes:
+        for arm in arms:
+            arm.screen = _project(ax, arm.points, proj3d, height)
+    directory = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(directory):
+        raise UsageError(f"Cannot write {path}: the folder {directory} does not exist.")
+    try:
+        fig.savefig(path, format="png", dpi=DPI, facecolor="white")
+    except OSError as exc:
+        raise UsageError(f"Cannot write {path}: {exc.strerror or exc}.") from None
+    return picture
+
+
+def _colours(n):
+    from matplotlib import colormaps
+
+    cmap = colormaps["viridis"]
+    return [cmap(0.85 * k / max(n - 1, 1)) for k in range(n)]
+
+
+def draw_poses(joints, names, path, robot="UR3", tcp=None, size=DEFAULT_SIZE, title=None, elev=ELEV, azim=AZIM):
+    """Draw the arm at every pose in one 3D view, with the path of the tool point; write a PNG.
+
+    Parameters
+    ----------
+    joints : array_like, shape (N, 6)
+        Joint angles of each pose [rad], in path order.
+    names : sequence of str, length N
+        Labels written at each tool point.
+    path : str or os.PathLike
+        The PNG to write.
+    robot : str or Robot
+    tcp : array_like, shape (6,), optional
+        TCP offset ``x y z rx ry rz`` [m, rad]; the tool point is the TCP.
+    size : (int, int)
+        Width and height in pixels (exactly those of the PNG).
+    title : str, optional
+    elev, azim : float
+        Camera elevation and azimuth [deg].
+
+    Returns
+    -------
+    Picture
+        One panel with one :class:`ArmDrawing` per pose.
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> out = os.path.join(tempfile.mkdtemp(), "home.png")
+    >>> pic = draw_poses([[0, -math.pi / 2, 0, -math.pi / 2, 0, 0]], ["home"], out, size=(320, 240))
+    >>> (pic.width, pic.height), (pic.arms[0].points[ArmDrawing.FLANGE].round(4) + 0.0).tolist()
+    ((320, 240), [0.0, -0.1942, 0.6942])
+    >>> bool(pic.arms[0].screen[ArmDrawing.FLANGE, 1] < pic.arms[0].screen[ArmDrawing.BASE, 1])  # up is up
+    True
+    """
+    from ur3dq.robots import get_robot
+
+    rob = get_robot(robot)
+    qs = np.asarray(joints, dtype=float).reshape(-1, 6)
+    names = [str(n) for n in names]
+    if len(names) != len(qs):
+        raise UsageError(f"draw_poses: {len(qs)} joint vectors but {len(names)} names.")
+    if len(qs) == 0:
+        raise UsageError("There is no pose to draw.")
+    width, height = size
+    fig, proj3d = _new_figure(width, height)
+    ax = fig.add_subplot(1, 1, 1, projection="3d")
+    arms = [ArmDrawing(n, q.copy(), _arm_points(q, rob, tcp)) for n, q in zip(names, qs)]
+    allpts = np.vstack([a.points for a in arms])
+    _setup_axes(ax, allpts, elev, azim, title)
+    _draw_base(ax)
+    for arm, colour in zip(arms, _colours(len(arms))):
+        _draw_arm(ax, arm, colour, rob, tcp, name_label=arm.label, linewidth=2.5 if len(arms) > 1 else 3.5)
+    if len(arms) > 1:
+        tool = np.array([a.points[ArmDrawing.TOOL] for a in arms])
+        ax.plot(tool[:, 0], tool[:, 1], tool[:, 2], "--", color="tab:orange", linewidth=1.5, label="tool path")
+        ax.legend(loc="upper left", fontsize=8)
+    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.02, top=0.95)
+    picture = Picture(os.fspath(path), width, height, [arms], [title or ""])
+    return _save(fig, os.fspath(path), proj3d, width, height, [(ax, arms)], picture)
+
+
+def draw_solutions(solutions, labels, path, robot="UR3", tcp=None, size=DEFAULT_SIZE, title=None,
+                   elev=ELEV, azim=AZIM, highlight=None):
+    """Draw several joint vectors of one pose side by side (one 3D panel each); write a PNG.
+
+    Parameters
+    ----------
+    solutions : array_like, shape (K, 6)
+        Joint vectors [rad], e.g. every IK solution of a pose.
+    labels : sequence of str, length K
+        Panel titles (configuration and joint angles).
+    path, robot, tcp, size, elev, azim
+        As :func:`draw_poses`.
+    title : str, optional
+        Figure title.
+    highlight : int, optional
+        Index of a solution drawn in a stronger colour (the chosen one).
+
+    Returns
+    -------
+    Picture
+        One panel per solution, each with one :class:`ArmDrawing`.
+    """
+    from ur3dq.robots import get_robot
+
+    rob = get_robot(robot)
+    qs = np.asarray(solutions, dtype=float).reshape(-1, 6)
+    labels = [str(x) for x in labels]
+    if len(qs) == 0:
+        raise UsageError("There is no solution to draw.")
+    if len(labels) != len(qs):
+        raise UsageError(f"draw_solutions: {len(qs)} joint vectors but {len(labels)} labels.")
+    width, height = size
+    fig, proj3d = _new_figure(width, height)
+    k = len(qs)
+    cols = min(k, 4) if width >= height else min(k, 2)
+    rows = math.ceil(k / cols)
+    arms = [ArmDrawing(lab, q.copy(), _arm_points(q, rob, tcp)) for lab, q in zip(labels, qs)]
+    allpts = np.vstack([a.points for a in arms])     # the same scale in every panel
+    panels = []
+    for i, arm in enumerate(arms):
+        ax = fig.add_subplot(rows, cols, i + 1, projection="3d")
+        _setup_axes(ax, allpts, elev, azim, arm.label, compact=k > 1)
+        _draw_base(ax)
+        colour = "tab:purple" if highlight is not None and i == highlight else "tab:blue"
+        _draw_arm(ax, arm, colour, rob, tcp)
+        panels.append((ax, [arm]))
+    if title:
+        fig.suptitle(title, fontsize=11)
+    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.02, top=0.88 if title else 0.93, wspace=0.02, hspace=0.2)
+    picture = Picture(os.fspath(path), width, height, [[a] for a in arms], labels)
+    return _save(fig, os.fspath(path), proj3d, width, height, panels, picture)
+
+
+def draw_configuration(q, path, robot="UR3", tcp=None, size=DEFAULT_SIZE, title=None, elev=ELEV, azim=AZIM):
+    """Draw one joint vector (``ur3dq fk … --plot``); write a PNG.  Returns a :class:`Picture`."""
+    label = title or "joints " + " ".join(f"{math.degrees(float(v)):.1f}" for v in np.asarray(q).reshape(6)) + " deg"
+    return draw_poses([q], [""], path, robot=robot, tcp=tcp, size=size, title=label, elev=elev, azim=azim)
