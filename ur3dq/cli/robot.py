@@ -80,6 +80,12 @@ def connection_options(f):
     return f
 
 
+def _exit_epilog():
+    from ur3dq.errors import EXIT_CODES
+
+    return "\b\nExit codes:\n" + "\n".join(f"  {code:<4} {text}" for code, text in EXIT_CODES.items())
+
+
 TCP_HELP = 'TCP offset "x y z rx ry rz" (m, rad, as on the pendant; spaces or commas).'
 
 
@@ -88,18 +94,19 @@ TCP_HELP = 'TCP offset "x y z rx ry rz" (m, rad, as on the pendant; spaces or co
 
 
 def _plan_table(plan):
+    from rich.markup import escape
     from rich.table import Table
 
-    table = Table(title=f"Plan: {plan.path} ({len(plan.steps)} moves, about {plan.total_duration:.1f} s "
+    table = Table(title=f"Plan: {escape(plan.path)} ({len(plan.steps)} moves, about {plan.total_duration:.1f} s "
                         f"at {plan.speed:g} rad/s, {plan.acc:g} rad/s²)")
     from ur3dq.runner import JOINT_NAMES
 
     table.add_column("#", justify="right")
     table.add_column("pose")
     table.add_column("line", justify="right")
-    table.add_column("joints [deg]", no_wrap=True)
+    table.add_column("joints \\[deg]", no_wrap=True)
     table.add_column("largest move")
-    table.add_column("est. [s]", justify="right")
+    table.add_column("est. \\[s]", justify="right")
     table.add_column("shoulder/elbow/wrist")
     table.add_column("singular")
     for step in plan.steps:
@@ -121,9 +128,9 @@ def _result_table(results):
     table.add_column("#", justify="right")
     table.add_column("pose")
     table.add_column("reached")
-    table.add_column("position error [mm]", justify="right")
-    table.add_column("joint error [deg]", justify="right")
-    table.add_column("time [s]", justify="right")
+    table.add_column("position error \\[mm]", justify="right")
+    table.add_column("joint error \\[deg]", justify="right")
+    table.add_column("time \\[s]", justify="right")
     for r in results:
         table.add_row(str(r.step.index + 1), r.step.name, "[green]yes[/]" if r.reached else "[red]no[/]",
                       f"{r.position_error_mm:.4f}", f"{math.degrees(r.joint_error):.4f}", f"{r.elapsed:.2f}")
@@ -151,7 +158,7 @@ def _progress_reporter(console, plan):
     return progress, on_progress
 
 
-@click.command(short_help=COMMANDS["run"][1])
+@click.command(short_help=COMMANDS["run"][1], epilog=_exit_epilog())
 @click.argument("file", type=click.Path(dir_okay=False))
 @click.option("--speed", type=float, default=None, metavar="RAD/S",
               help="Leading-axis joint speed in rad/s [default: 0.5; the pendant uses 1.05; at most the model's "
@@ -248,7 +255,7 @@ def _show_plan(console, the_plan, as_json, note=None):
 # record
 
 
-@click.command(short_help=COMMANDS["record"][1])
+@click.command(short_help=COMMANDS["record"][1], epilog=_exit_epilog())
 @click.argument("file", type=click.Path(dir_okay=False))
 @click.option("--count", type=click.IntRange(min=1), metavar="N",
               help="Record N poses without prompting: the first when the robot is still, each next one after "
@@ -343,9 +350,9 @@ def _live_table(snapshot, recorded_count, message):
         if snapshot.stale:
             state = "[red]stale data[/]"
         table.add_row("state", f"{snapshot.mode} / {snapshot.safety}, {state}")
-        table.add_row("joints [deg]", _deg(snapshot.joints))
-        table.add_row("position [mm]", " ".join(f"{1000 * v:9.2f}" for v in p))
-        table.add_row("rotation vector [rad]", " ".join(f"{v:8.4f}" for v in pose.rotation_vector()))
+        table.add_row("joints \\[deg]", _deg(snapshot.joints))
+        table.add_row("position \\[mm]", " ".join(f"{1000 * v:9.2f}" for v in p))
+        table.add_row("rotation vector \\[rad]", " ".join(f"{v:8.4f}" for v in pose.rotation_vector()))
         table.add_row("dual quaternion", repr(pose))
     table.add_row("recorded", str(recorded_count))
     if message:
@@ -396,6 +403,7 @@ class _Lines:
 
 def _record_interactive(console, link, target, default_name):
     from rich.live import Live
+    from rich.markup import escape
 
     from ur3dq import recorder
 
@@ -422,7 +430,7 @@ def _record_interactive(console, link, target, default_name):
         try:
             rec = recorder.record(link, target, name=pose_name)
         except (UsageError, recorder.NotStill) as exc:   # moving, duplicate or bad name: say so, keep going
-            message = f"[red]Not recorded:[/] {exc}"
+            message = f"[red]Not recorded:[/] {escape(str(exc))}"
             console.print(message)
             continue
         first_name = None
