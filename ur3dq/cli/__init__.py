@@ -96,7 +96,39 @@ def cli(ctx, host, sim, robot, verbose):
     base frame, stored in plain text files; playback solves inverse
     kinematics in closed form and moves with movej.
     """
+    if sim and ctx.get_parameter_source("host") == click.core.ParameterSource.ENVIRONMENT:
+        host = None  # an explicit --sim wins over UR3DQ_HOST from the environment
     ctx.obj = Session(host=host, sim=sim, robot=robot, verbose=verbose)
+
+
+def connection_options(command):
+    """Add ``--sim`` and ``--host`` to a command that talks to a robot.
+
+    They mean the same as the group's options, so both
+    ``ur3dq --sim run FILE`` and ``ur3dq run FILE --sim`` work.  A
+    command-level value overrides the group's; ``--sim`` overrides a host
+    that came only from ``UR3DQ_HOST``.
+    """
+
+    def _sim(ctx, param, value):
+        if value:
+            session = ctx.ensure_object(Session)
+            session.sim = True
+            if ctx.parent is not None and ctx.parent.get_parameter_source("host") in (
+                    click.core.ParameterSource.ENVIRONMENT, click.core.ParameterSource.DEFAULT):
+                session.host = None
+        return value
+
+    def _host(ctx, param, value):
+        if value:
+            ctx.ensure_object(Session).host = value
+        return value
+
+    command = click.option("--sim", is_flag=True, expose_value=False, callback=_sim,
+                           help="Use the bundled mock controller (same as the global --sim).")(command)
+    command = click.option("--host", metavar="HOST", expose_value=False, callback=_host,
+                           help="The controller's address (same as the global --host).")(command)
+    return command
 
 
 def main(argv=None):
