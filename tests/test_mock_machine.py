@@ -613,3 +613,26 @@ def test_long_texts_are_shortened(rig):
     m.submit("x" * 100000)
     assert len(messages[0][1]) == 1024 and messages[0][1].endswith("…")
     assert len(messages[1][1]) < 200 and messages[1][0] == "runtime_exception"
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(-6.0, 6.0), min_size=6, max_size=6), st.floats(0.05, 3.0), st.floats(0.05, 3.0))
+def test_movej_property_duration_and_exact_landing(target, a, v):
+    clock = Clock()
+    messages = []
+    m = Machine("UR3", HOME, clock=clock, on_message=lambda k, t: messages.append(t))
+    try:
+        t0 = clock.t
+        m.submit("movej([%s], a=%r, v=%r)" % (",".join(repr(x) for x in target), a, v))
+        D = max(abs(x - y) for x, y in zip(target, HOME))
+        if D == 0:
+            return
+        T = trapezoid_T(D, a, v)
+        assert messages == []
+        clock.t = t0 + T * (1 - 1e-9)
+        assert m.sample().program_running
+        clock.t = t0 + T * (1 + 1e-12) + 1e-12
+        s = m.sample()
+        assert s.q_actual == tuple(target) and not s.program_running
+    finally:
+        m.close()
