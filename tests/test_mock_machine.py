@@ -529,6 +529,7 @@ def test_every_urx_call_is_accepted():
     robot.movel([pose[0] + 0.01] + pose[1:], wait=False)
     robot.movels([[pose[0] + 0.01] + pose[1:], [pose[0] + 0.02] + pose[1:]], wait=False)
     robot.speedx("speedj", [0.01, 0, 0, 0, 0, 0], 0.5, 0.1)
+    robot.speedx("speedl", [0.01, 0, 0, 0, 0, 0.01], 0.5, 0.1)
     robot.stopj()
     robot.stopl()
     robot.set_tcp([0, 0, 0.1, 0, 0, 0])
@@ -541,7 +542,7 @@ def test_every_urx_call_is_accepted():
     robot.set_tool_voltage(12)
     robot.set_freedrive(True, timeout=1)
     robot.set_simulation(True)
-    assert len(sent) == 16
+    assert len(sent) == 17
     for text in sent:
         clock = Clock()
         messages = []
@@ -636,3 +637,24 @@ def test_movej_property_duration_and_exact_landing(target, a, v):
         assert s.q_actual == tuple(target) and not s.program_running
     finally:
         m.close()
+
+
+def test_speedl_moves_the_tool_at_the_commanded_velocity(rig):
+    m, clock, messages = rig(joints=BENT)
+    t0 = clock.t
+    start = tcp_position(BENT)
+    m.submit("speedl([0.02,0,-0.01,0,0,0], a=0.1, t_min=1.0)")
+    assert errors(messages) == []
+    lead = math.hypot(0.02, 0.01)
+    ramp = lead / 0.1
+    clock.t = t0 + ramp + 0.5                      # holding
+    s = m.sample()
+    h = 1e-3
+    p = tcp_position(s.q_actual)
+    vel = (tcp_position(np.array(s.q_actual) + h * np.array(s.qd_actual)) - p) / h
+    assert np.allclose(vel, [0.02, 0, -0.01], atol=2e-4)
+    clock.t = t0 + 2 * ramp + (1.0 - ramp)
+    s = m.sample()
+    assert not s.program_running
+    travelled = tcp_position(s.q_actual) - start
+    assert np.allclose(travelled, np.array([0.02, 0, -0.01]) * 1.0, atol=1e-5)

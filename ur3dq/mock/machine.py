@@ -62,6 +62,9 @@ program runs)
     ``speedj(qd, a, t)`` (``t_min`` accepted): accelerate to ``qd`` (leading
     joint at ``a``), hold until ``t`` (at least until at speed), return, then
     the arm decelerates at ``a``; refused if it would leave the joint limits.
+    ``speedl(xd, a, t)`` likewise for the tool (``xd`` = linear m/s and
+    angular rad/s in the base frame; the leading one of both accelerates at
+    ``a``), joints by IK along the way as for ``movel``.
     ``stopj(a)``, ``stopl(a)``; ``sleep(t)``; ``sync()`` (8 ms);
     ``textmsg(s1, s2="")`` → ``on_message("text", ...)``; ``popup(s, ...)`` →
     ``on_message("popup", s)``; ``set_tcp(p)``; ``set_payload(m, cog)`` (also
@@ -666,6 +669,7 @@ class Machine:
             "movep": self._fn_movel,
             "movec": self._fn_movec,
             "speedj": self._fn_speedj,
+            "speedl": self._fn_speedl,
             "stopj": self._fn_stopj,
             "stopl": self._fn_stopl,
             "sleep": self._fn_sleep,
@@ -1116,6 +1120,43 @@ class Machine:
         yield self._vt + ramp + hold
         return None
 
+    def _fn_speedl(self, args, kwargs, line):
+        self._check_can_move("speedl", line)
+        yield from self._wait_still()
+        dq = _dq()
+        b = _bind("speedl", [("xd", _REQUIRED), ("a", _REQUIRED), ("t", 0.0), ("aRot", None)], args, kwargs, line,
+                  aliases={"t_min": "t"})
+        xd = np.array(_vector(b["xd"], 6, "speedl(): xd", line))
+        a = _number(b["a"], "speedl(): a", line)
+        t = _number(b["t"], "speedl(): t", line)
+        if a <= 0 or t < 0:
+            raise ScriptError(line, f"speedl(): need a > 0 and t >= 0 (got a={a:g}, t={t:g})")
+        lin, ang = xd[:3], xd[3:]
+        lead = max(float(np.linalg.norm(lin)), float(np.linalg.norm(ang)))
+        if lead == 0:
+            if t > 0:
+                yield self._vt + t
+            return None
+        ramp = lead / a
+        hold = max(0.0, t - ramp)
+        profile = Trapezoid(lead * (ramp + hold), a, lead, 2 * ramp + hold)
+        q0 = self._state()[0]
+        p0, r0 = self._tcp_pose_arrays(q0)
+        t0 = self._vt
+
+        def poses_at(times):
+            dist = np.array([profile.position(float(u)) for u in (times - t0)]) / lead
+            pos = p0[None, :] + dist[:, None] * lin[None, :]
+            turn = dq.quat_from_rotation_vector(dist[:, None] * ang[None, :])     # base-frame angular velocity
+            rot = dq.quat_multiply(turn, np.repeat(r0[None, :], len(times), axis=0))
+            return pos, rot
+
+        table = self._cartesian_table(q0, t0, t0 + profile.duration, poses_at, float(np.linalg.norm(lin)),
+                                      float(np.linalg.norm(ang)), None, ("speedl", None, None, line))
+        self._set_motion(table, [(t0, "l", a)])
+        yield t0 + ramp + hold
+        return None
+
     def _fn_stopj(self, args, kwargs, line):
         return self._stop("stopj", "j", args, kwargs, line)
 
@@ -1306,7 +1347,7 @@ _MOVEC_SPEC = [("pose_via", _REQUIRED), ("pose_to", _REQUIRED), ("a", 1.2), ("v"
 
 #: Every function name a program may call (the compiler rejects the others).
 KNOWN_FUNCTIONS = frozenset({
-    "movej", "movel", "movep", "movec", "speedj", "stopj", "stopl", "sleep", "sync", "textmsg", "popup",
+    "movej", "movel", "movep", "movec", "speedj", "speedl", "stopj", "stopl", "sleep", "sync", "textmsg", "popup",
     "set_tcp", "set_payload", "set_payload_mass", "set_payload_cog", "set_standard_digital_out",
     "set_configurable_digital_out", "set_tool_digital_out", "set_digital_out", "get_standard_digital_out",
     "get_actual_joint_positions", "get_target_joint_positions", "get_actual_joint_speeds",
