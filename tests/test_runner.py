@@ -272,6 +272,7 @@ class FakeLink:
         self.moves = []
         self.stops = 0
         self.checks = 0
+        self.waits = 0
 
     def check_ready(self):
         self.checks += 1
@@ -288,6 +289,10 @@ class FakeLink:
             on_progress(0.5, start + 0.5 * (np.asarray(q) - start))
         self.q = np.array(q, dtype=float)
         self.q[1] += self.short_by
+        return self.q.copy()
+
+    def wait_still(self, timeout=5.0):
+        self.waits += 1
         return self.q.copy()
 
     def stopj(self, acc=2.0):
@@ -311,6 +316,7 @@ def test_execute_reaches_every_pose_and_reports_progress(tmp_path):
     assert moving.fraction == pytest.approx(0.5)
     assert link.stops == 0
     assert link.checks >= 4                       # before the run and before every move
+    assert link.waits == 3                        # every arrival verified at rest
 
 
 def test_arrival_short_of_the_target_stops_and_raises(tmp_path):
@@ -394,3 +400,18 @@ def test_pose_error_is_sign_insensitive():
     b = forward_kinematics(Q_A + np.array([0, 0, 0, 0, 0, 0.01]))   # wrist 3 only turns the flange
     dp, dr = runner.pose_error(a, b)
     assert dp < 1e-12 and dr == pytest.approx(0.01, rel=1e-9)
+
+
+def test_arm_not_at_rest_after_the_move_stops_and_raises(tmp_path):
+    path = make_file(tmp_path, [Q_A, Q_B])
+    plan = runner.plan(path, reference=Q_A)
+    link = FakeLink(Q_A)
+
+    def never_still(timeout=5.0):
+        raise RobotNotReady("The robot did not come to rest within 2 s.", state="MOVING")
+
+    link.wait_still = never_still
+    with pytest.raises(RobotNotReady) as info:
+        runner.execute(plan, link)
+    assert info.value.state == "MOVING" and info.value.exit_code == 4
+    assert "'p1'" in str(info.value) and link.stops == 1 and len(link.moves) == 1

@@ -87,6 +87,8 @@ DEFAULT_MAX_JOINT_MOVE = math.pi
 JOINT_TOLERANCE = 1e-3
 POSITION_TOLERANCE = 1e-4
 ROTATION_TOLERANCE = 1e-3
+#: After a move, how long the arm may take to be seen at rest before it counts as a failure [s].
+SETTLE_TIMEOUT = 2.0
 #: How closely a chosen IK solution must reproduce its pose before it is sent.
 IK_CHECK_TOLERANCE = 1e-9
 #: The UR "home" position, the choice reference when planning without a robot.
@@ -563,7 +565,8 @@ def execute(plan: Plan, link, on_progress: Callable[[Progress], None] | None = N
     plan : Plan
         From :func:`plan`.
     link : ur3dq.link.Link
-        A connected link (``check_ready``, ``joints``, ``movej``, ``stopj``).
+        A connected link (``check_ready``, ``joints``, ``movej``,
+        ``wait_still``, ``stopj``).
     on_progress : callable, optional
         Called with a :class:`Progress` at each step's start, while moving
         and on arrival.  An exception raised by it aborts the run (with
@@ -613,7 +616,9 @@ def execute(plan: Plan, link, on_progress: Callable[[Progress], None] | None = N
                 notify(Progress("moving", _step, total, float(fraction), np.asarray(joints, dtype=float)))
 
             link.movej(step.target, acc=plan.acc, vel=plan.speed, timeout=timeout, on_progress=_moving)
-            actual = np.asarray(link.joints(), dtype=float).reshape(6)
+            # Verify at rest: the program has ended and the joints no longer change
+            # (also keeps a short or zero move's program from overlapping the next check).
+            actual = np.asarray(link.wait_still(timeout=SETTLE_TIMEOUT), dtype=float).reshape(6)
             joint_error, position_error, rotation_error, reached = verify_arrival(
                 step, actual, plan.robot, plan.tcp, joint_tolerance, position_tolerance, rotation_tolerance)
             if not reached:
