@@ -142,6 +142,32 @@ def test_no_gap_while_a_1_mb_script_is_parsed(make_mock):
         sender.close()
 
 
+def test_no_gap_while_a_long_blended_path_is_planned(make_mock):
+    import math
+
+    from ur3dq.kinematics import forward_kinematics
+
+    j0 = (0.1, -1.2, 1.0, -1.4, 1.2, 0.3)
+    mock = make_mock(joints=j0)
+    p = forward_kinematics(j0, "UR3").to_pose_vector()
+    lines = []
+    for i in range(400):      # ~0.6 s of planning in one go (IK along every blended segment)
+        q = [p[0] + 0.05 * math.sin(i / 10), p[1], p[2] - 0.05 * math.cos(i / 10), *p[3:]]
+        lines.append("movel(p[%s], a=1.2, v=0.5, r=0.001)" % ",".join(repr(float(x)) for x in q))
+    program = ("def path():\n" + "\n".join(lines) + "\nend\n").encode()
+    watcher = connect(mock.host, 30002)
+    try:
+        with connect(mock.host, 30002) as sender:
+            sender.sendall(program)
+            w = StreamWatch([watcher])
+            w.run(2.0)
+        assert len(w.times[watcher.fileno()]) >= 15
+        assert w.max_gap(watcher.fileno()) < 0.5
+        assert mock.wait_for(lambda: mock.program_running, timeout=3)
+    finally:
+        watcher.close()
+
+
 @pytest.mark.parametrize("port", [30001, 30002, 30003, 29999])
 def test_random_bytes_on_any_port_do_not_hurt(make_mock, port):
     mock = make_mock()

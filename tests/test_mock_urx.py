@@ -237,7 +237,9 @@ def test_client_closes_first_then_mock_stops_quickly(make_mock):
     finally:
         t = time.monotonic()
         robot.close()
+        robot.rtmon.join(1.0)          # urx only flags its RT thread; it ends after the next packet
         assert time.monotonic() - t < 1.5
+        assert not robot.rtmon.is_alive()
     t = time.monotonic()
     mock.stop()
     assert time.monotonic() - t < 1.0

@@ -72,7 +72,8 @@ from .dashboard import GREETING, Dashboard
 from .server import DASHBOARD, MAX_LINE, PRIMARY, REALTIME, Server, is_loopback
 
 DEFAULT_JOINTS = (0.0, -math.pi / 2, 0.0, -math.pi / 2, 0.0, 0.0)
-SYNC_SUBMIT_LIMIT = 64 * 1024   # larger programs are handed to the machine off the I/O thread
+JOB_WAIT = 0.05        # s a state message waits for just-received programs to be submitted
+SAMPLE_WAIT = 0.03     # s the I/O thread waits for a fresh machine sample before using the last one
 POWER_STATES = ("on", "idle", "off")
 
 
@@ -164,6 +165,13 @@ class MockController:
         self._jobs: queue.SimpleQueue | None = None
         self._executor = None
         self._pending_jobs = 0
+        self._jobs_cond = threading.Condition()
+        self._sampler = None
+        self._latest = None
+        self._sample_seq = 0
+        self._sample_cond = threading.Condition()
+        self._sample_req = threading.Event()
+        self._workers_stop = threading.Event()
 
     # ------------------------------------------------------------------
     # life cycle
@@ -173,10 +181,16 @@ class MockController:
             return self
         self._t0 = self._clock()
         self._machine = self._new_machine(self._initial_joints)
+        self._machine.set_speed_fraction(self._speed_fraction)
+        self._latest = self._machine.sample()
+        self._workers_stop.clear()
         self._jobs = queue.SimpleQueue()
         self._executor = threading.Thread(target=self._run_jobs, name=f"ur3dq-mock-exec-{self.host}",
                                           daemon=True)
         self._executor.start()
+        self._sampler = threading.Thread(target=self._run_sampler, name=f"ur3dq-mock-sampler-{self.host}",
+                                         daemon=True)
+        self._sampler.start()
         server = Server(self.host, self, rt_period=self.firmware.rt_period)
         try:
             server.start()
@@ -199,11 +213,16 @@ class MockController:
 
     def _shutdown_workers(self, timeout):
         deadline = time.monotonic() + timeout
+        self._workers_stop.set()
+        self._sample_req.set()
         if self._jobs is not None:
             self._jobs.put(None)
-        if self._executor is not None:
-            self._executor.join(max(0.0, deadline - time.monotonic()))
-            self._executor = None
+        for attr in ("_executor", "_sampler"):
+            thread = getattr(self, attr)
+            if thread is not None:
+                thread.join(max(0.0, deadline - time.monotonic()))
+                setattr(self, attr, None)
+        self._jobs = None
         machine, self._machine = self._machine, None
         if machine is not None:
             self._initial_joints = tuple(machine.sample().q_actual)
@@ -289,7 +308,7 @@ class MockController:
                 and not self._estop and not self._pstop)
 
     def _any_program_running(self) -> bool:
-        s = self.sample()
+        s = self._fresh_sample()
         return bool(s is not None and s.program_running) or self._urp_state == "PLAYING"
 
     # ------------------------------------------------------------------
@@ -318,8 +337,12 @@ class MockController:
         if self._any_program_running():
             raise RuntimeError("cannot set the joints while a program is running")
         old = self._machine
-        self._machine = self._new_machine(q)
-        self._machine.set_speed_fraction(self._speed_fraction)
+        new = self._new_machine(q)
+        new.set_speed_fraction(self._speed_fraction)
+        with self._sample_cond:
+            self._machine = new
+            self._latest = new.sample()
+            self._sample_seq += 1
         old.close()
         self._emit("joints", joints=q)
 
@@ -327,8 +350,7 @@ class MockController:
         """The pendant's speed slider, 0..1 (targetSpeedFraction)."""
         f = min(1.0, max(0.0, float(fraction)))
         self._speed_fraction = f
-        if self._machine is not None:
-            self._machine.set_speed_fraction(f)
+        self._machine_do("set_speed_fraction", f)
 
     def set_power(self, state: str):
         """Force ``"on"`` (RUNNING), ``"idle"`` or ``"off"`` at once (no sequence)."""
@@ -336,8 +358,8 @@ class MockController:
             raise ValueError(f"power must be one of {', '.join(POWER_STATES)}")
         with self._lock:
             self._steps = []
-            if state != "on" and self._machine is not None:
-                self._machine.halt()
+            if state != "on":
+                self._machine_do("halt")
             self._set_mode({"on": P.MODE_RUNNING, "idle": P.MODE_IDLE, "off": P.MODE_POWER_OFF}[state])
 
     # ------------------------------------------------------------------
@@ -348,8 +370,7 @@ class MockController:
             self._arm("protective stop", after_motion_start, self.protective_stop)
             return
         with self._lock:
-            if self._machine is not None:
-                self._machine.halt()
+            self._machine_do("halt")
             self._pstop = True
             self._pstop_time = self._clock()
             self._set_safety(P.SAFETY_PROTECTIVE_STOP)
@@ -379,8 +400,7 @@ class MockController:
             self._arm("emergency stop", after_motion_start, self.emergency_stop)
             return
         with self._lock:
-            if self._machine is not None:
-                self._machine.halt()
+            self._machine_do("halt")
             self._estop = True
             self._steps = []
             self._urp_state = "STOPPED"
@@ -445,8 +465,8 @@ class MockController:
         if mode != self._robot_mode:
             old = self._robot_mode
             self._robot_mode = mode
-            if mode != P.MODE_RUNNING and self._machine is not None:
-                self._machine.halt()
+            if mode != P.MODE_RUNNING:
+                self._machine_do("halt")
             self._emit("robot_mode", old=P.ROBOT_MODES.get(old), new=P.ROBOT_MODES.get(mode))
 
     def _set_safety(self, mode):
@@ -498,11 +518,11 @@ class MockController:
 
     def _dashboard_stop(self, deceleration) -> bool:
         with self._lock:
-            s = self.sample()
+            s = self._fresh_sample()
             script = bool(s is not None and s.program_running)
             had = script or self._urp_state != "STOPPED" or self.loaded_program is not None
             if script:
-                self._machine.stopj(deceleration)
+                self._machine_do("stopj", deceleration)
             if self._urp_state != "STOPPED":
                 self._urp_state = "STOPPED"
                 self._emit("program_state", state="STOPPED", program=self.loaded_program)
@@ -548,7 +568,7 @@ class MockController:
         name = self.loaded_program.rsplit("/", 1)[-1] if self.loaded_program else "<unnamed>"
         state = self._urp_state
         if state == "STOPPED":
-            s = self.sample()
+            s = self._fresh_sample()
             if s is not None and s.program_running:
                 state = "PLAYING"
         return state, name
@@ -560,7 +580,7 @@ class MockController:
     # housekeeping (I/O thread, every 20 ms)
     def housekeeping(self, now_monotonic=None):
         now = self._clock()
-        s = self.sample()
+        s = self._fresh_sample()
         with self._lock:
             while self._steps and self._steps[0][0] <= now:
                 _, mode = self._steps.pop(0)
@@ -621,7 +641,7 @@ class MockController:
         return tuple(pose[:3]) + tuple(rv)
 
     def _frame(self, rt: bool = False) -> P.StateFrame:
-        s = self.sample()
+        s = self._fresh_sample()
         if s is None:
             q = qt = self._initial_joints
             qd = tcp = P.ZERO6
@@ -699,6 +719,10 @@ class MockController:
         frozen = self._frozen
         if frozen is not None:
             return frozen["state"]
+        if self._pending_jobs:
+            # a program just received: let it start so that this message reports it running
+            with self._jobs_cond:
+                self._jobs_cond.wait_for(lambda: self._pending_jobs == 0, JOB_WAIT)
         return self._encode_state()
 
     def rt_message(self, advance: bool = True) -> bytes:
@@ -765,30 +789,66 @@ class MockController:
         name = _def_name(text)
         if not text.lstrip().startswith("sec "):
             self._program_name = name
-        if len(text) <= SYNC_SUBMIT_LIMIT and self._pending_jobs == 0:
-            self._do_submit(text)
-        else:
-            self._pending_jobs += 1
-            self._jobs.put(text)
+        self._machine_do("submit", text)
 
-    def _do_submit(self, text):
-        m = self._machine
-        if m is None:
+    def _machine_do(self, method, *args):
+        """Call ``machine.<method>(*args)`` on the executor thread, in order.
+
+        The I/O thread never calls into the machine directly: planning a
+        long blended program can hold the machine for seconds, and the
+        streams must not pause.
+        """
+        if self._jobs is None:
             return
-        try:
-            m.submit(text)
-        except Exception as exc:  # the machine promises not to raise; be safe anyway
-            self._runtime_exception(f"internal error: {exc}")
+        with self._jobs_cond:
+            self._pending_jobs += 1
+        self._jobs.put((method, args))
 
     def _run_jobs(self):
         while True:
-            text = self._jobs.get()
-            if text is None:
+            job = self._jobs.get()
+            if job is None:
                 return
+            method, args = job
             try:
-                self._do_submit(text)
+                m = self._machine
+                if m is not None:
+                    getattr(m, method)(*args)
+            except Exception as exc:  # the machine promises not to raise; be safe anyway
+                self._runtime_exception(f"internal error of the mock: {exc!r}")
             finally:
-                self._pending_jobs -= 1
+                with self._jobs_cond:
+                    self._pending_jobs -= 1
+                    self._jobs_cond.notify_all()
+                self._sample_req.set()
+
+    def _run_sampler(self):
+        """Keep :attr:`_latest` fresh (on request, else every 50 ms) off the I/O thread."""
+        while not self._workers_stop.is_set():
+            self._sample_req.wait(0.05)
+            self._sample_req.clear()
+            m = self._machine
+            if m is None or self._workers_stop.is_set():
+                continue
+            try:
+                s = m.sample()
+            except Exception:
+                continue
+            with self._sample_cond:
+                if m is self._machine:
+                    self._latest = s
+                self._sample_seq += 1
+                self._sample_cond.notify_all()
+
+    def _fresh_sample(self, timeout=SAMPLE_WAIT):
+        """A machine sample taken after this call began, or the last one if the machine is busy."""
+        if self._sampler is None:
+            return self.sample()
+        with self._sample_cond:
+            seq = self._sample_seq
+            self._sample_req.set()
+            self._sample_cond.wait_for(lambda: self._sample_seq > seq, timeout)
+            return self._latest
 
     def _on_machine_message(self, kind, text):
         if kind == "runtime_exception":
