@@ -255,7 +255,6 @@ def test_can_move_turning_false_during_motion_halts_by_itself():
     m = Machine("UR3", HOME, can_move=lambda: allowed["value"])
     try:
         m.submit("movej([3,-1.5707963267948966,0,-1.5707963267948966,0,0], a=1, v=0.5)")   # ~7 s
-        time.sleep(0.0)
         allowed["value"] = False
         deadline = time.monotonic() + 3.0
         while m.sample().moving and time.monotonic() < deadline:
