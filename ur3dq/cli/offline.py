@@ -31,7 +31,7 @@ def _stdout_console():
 def _stderr_console():
     from rich.console import Console
 
-    return Console(stderr=True, highlight=False)
+    return Console(stderr=True, highlight=False, soft_wrap=True)
 
 
 def _emit_json(data):
@@ -128,6 +128,8 @@ def check(ctx, file, speed, acc, max_joint_move, as_json):
     Example:
       ur3dq check poses/pick_and_place.ur3dq --speed 1.05 --acc 1.4
     """
+    from rich.markup import escape
+
     from ur3dq import runner
     from ur3dq.check import check_poses
 
@@ -145,12 +147,12 @@ def check(ctx, file, speed, acc, max_joint_move, as_json):
         err.print(f"Estimated time of the moves between the poses: {report.total_duration:.1f} s.")
     for p in report.poses:
         if not p.reachable:
-            err.print(f"[red]Out of reach:[/] {report.path}:{p.line}: pose '{p.name}': {p.reason}.", markup=True,
-                      highlight=False)
+            err.print("[red]Out of reach:[/] " + escape(f"{report.path}:{p.line}: pose '{p.name}': {p.reason}."))
     for p in report.too_large:
-        err.print(f"[red]Move too large:[/] {p.move_from} → {p.name} turns the {p.leading_joint} joint by "
-                  f"{math.degrees(p.largest_move):.1f}°, more than {math.degrees(report.max_joint_move):.1f}°; "
-                  f"run would refuse it (add an intermediate pose or raise --max-joint-move).")
+        err.print("[red]Move too large:[/] " + escape(
+            f"{report.path}:{p.line}: {p.move_from} → {p.name} turns the {p.leading_joint} joint by "
+            f"{math.degrees(p.largest_move):.1f}°, more than {math.degrees(report.max_joint_move):.1f}°; "
+            f"run would refuse it (add an intermediate pose or raise --max-joint-move)."))
     return report.exit_code
 
 

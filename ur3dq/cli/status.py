@@ -217,7 +217,7 @@ def status(ctx, as_json, require_ready):
         click.echo(json.dumps(data, indent=2))
     else:
         Console(highlight=False, width=None if sys.stdout.isatty() else 120).print(_table(data))
-    err = Console(stderr=True, highlight=False)
+    err = Console(stderr=True, highlight=False, soft_wrap=True)
     if data["dashboard_error"]:
         err.print(f"Note: {data['dashboard_error']}", markup=False)
     if require_ready and not data["ready"]:
