@@ -185,8 +185,8 @@ class MockController:
         self._latest = self._machine.sample()
         self._workers_stop.clear()
         self._jobs = queue.SimpleQueue()
-        self._executor = threading.Thread(target=self._run_jobs, name=f"ur3dq-mock-exec-{self.host}",
-                                          daemon=True)
+        self._executor = threading.Thread(target=self._run_jobs, args=(self._jobs,),
+                                          name=f"ur3dq-mock-exec-{self.host}", daemon=True)
         self._executor.start()
         self._sampler = threading.Thread(target=self._run_sampler, name=f"ur3dq-mock-sampler-{self.host}",
                                          daemon=True)
@@ -804,9 +804,9 @@ class MockController:
             self._pending_jobs += 1
         self._jobs.put((method, args))
 
-    def _run_jobs(self):
+    def _run_jobs(self, jobs):
         while True:
-            job = self._jobs.get()
+            job = jobs.get()
             if job is None:
                 return
             method, args = job
