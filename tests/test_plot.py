@@ -1,0 +1,184 @@
+"""``ur3dq show`` and ``ur3dq.plot``: real PNGs of the requested size that show the arm where it is."""
+
+from __future__ import annotations
+
+import math
+import os
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from e2e_helpers import cli
+from ur3dq import plot, posefile
+from ur3dq.kinematics import forward_kinematics
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLE = ROOT / "poses" / "pick_and_place.ur3dq"
+HOME = [0.0, -math.pi / 2, 0.0, -math.pi / 2, 0.0, 0.0]
+
+
+def png_size(path):
+    """(width, height) from the PNG's IHDR chunk, read here without matplotlib."""
+    data = Path(path).read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n", "not a PNG file"
+    assert data[12:16] == b"IHDR"
+    return struct.unpack(">II", data[16:24])
+
+
+def pixels(path):
+    from PIL import Image
+
+    with Image.open(path) as im:
+        return np.asarray(im.convert("RGB"), dtype=int)
+
+
+def ink(img):
+    """Mask of pixels that are not (near) white."""
+    return np.any(img < 235, axis=2)
+
+
+def assert_not_blank(path):
+    img = pixels(path)
+    mask = ink(img)
+    assert 0.01 < mask.mean() < 0.8, f"{mask.mean():.3f} of the picture is drawn"
+    colours = {tuple(c) for c in img.reshape(-1, 3)[:: 7]}
+    assert len(colours) > 20
+
+
+def drawn_near(img, point, radius=3):
+    x, y = int(round(point[0])), int(round(point[1]))
+    patch = img[max(0, y - radius): y + radius + 1, max(0, x - radius): x + radius + 1]
+    return bool(ink(patch).any())
+
+
+def write_file(path, qs):
+    text = posefile.header_lines("UR3")
+    for name, q in qs:
+        text += posefile.format_pose_line(name, forward_kinematics(q), joints=q) + "\n"
+    Path(path).write_text(text)
+    return path
+
+
+def test_show_file_writes_png_of_requested_size(tmp_path):
+    out = tmp_path / "path.png"
+    res = cli("show", EXAMPLE, "-o", out, "--size", "640x480", "--json")
+    assert res.code == 0, res.err
+    assert png_size(out) == (640, 480)
+    assert_not_blank(out)
+    data = res.json()
+    assert data["kind"] == "poses" and (data["width"], data["height"]) == (640, 480)
+    assert [p["label"] for p in data["poses"]] == posefile.read(EXAMPLE).names()
+    # every tool point lies inside the picture and has ink on it
+    img = pixels(out)
+    for p in data["poses"]:
+        x, y = p["screen_px"]["tool"]
+        assert 0 <= x < 640 and 0 <= y < 480
+        assert drawn_near(img, (x, y))
+
+
+@pytest.mark.parametrize("args, size", [
+    (("--width", "500"), (500, round(500 * plot.DEFAULT_SIZE[1] / plot.DEFAULT_SIZE[0]))),
+    (("--width", "333", "--height", "257"), (333, 257)),
+    ((), plot.DEFAULT_SIZE),
+])
+def test_width_and_height_options(tmp_path, args, size):
+    out = tmp_path / "x.png"
+    res = cli("show", EXAMPLE, "-o", out, *args)
+    assert res.code == 0, res.err
+    assert png_size(out) == size
+
+
+def test_show_solutions(tmp_path):
+    out = tmp_path / "pick.png"
+    res = cli("show", EXAMPLE, "--solutions", "pick", "-o", out, "--size", "1200x600", "--json")
+    assert res.code == 0, res.err
+    assert png_size(out) == (1200, 600)
+    assert_not_blank(out)
+    data = res.json()
+    sols = data["solutions"]
+    assert data["kind"] == "solutions" and data["pose"] == "pick"
+    assert len(sols) == 8                                     # a generic pose: eight configurations
+    pose = posefile.read(EXAMPLE)["pick"].pose
+    for s in sols:                                            # each panel is a real solution of the pose
+        assert forward_kinematics(s["joints_rad"]).isclose(pose, atol=1e-9)
+        assert set(s["configuration"]) == {"shoulder", "elbow", "wrist"}
+    confs = {tuple(sorted(s["configuration"].items())) for s in sols}
+    assert len(confs) == 8                                    # all eight branches, each once
+    chosen = [s for s in sols if s["chosen"]]
+    assert len(chosen) == 1
+    checked = {p["name"]: p for p in cli("check", EXAMPLE, "--json").json()["poses"]}
+    assert chosen[0]["joints_rad"] == pytest.approx(checked["pick"]["joints_rad"], abs=1e-9)
+    assert chosen[0]["label"].startswith("★")
+    # panels side by side: the tool points of the first row sit left to right
+    xs = [s["screen_px"]["tool"][0] for s in sols[:4]]
+    assert xs == sorted(xs)
+
+
+def test_home_pose_is_drawn_upright(tmp_path):
+    out = tmp_path / "home.png"
+    pic = plot.draw_poses([HOME], ["home"], out, size=(400, 500))
+    assert png_size(out) == (400, 500)
+    arm = pic.arms[0]
+    s = arm.screen
+    # z up in the picture: the flange (0.69 m high) is well above the base, and so is the elbow
+    assert s[arm.FLANGE, 1] < s[arm.BASE, 1] - 100
+    assert s[arm.ELBOW, 1] < s[arm.SHOULDER, 1] < s[arm.BASE, 1]
+    # the upper arm and forearm are vertical: nearly the same screen x as the base
+    assert abs(s[arm.WRIST1, 0] - s[arm.SHOULDER, 0]) < 0.1 * abs(s[arm.FLANGE, 1] - s[arm.BASE, 1])
+    img = pixels(out)
+    for k in (arm.BASE, arm.SHOULDER, arm.ELBOW, arm.WRIST1, arm.FLANGE):
+        assert drawn_near(img, s[k]), f"nothing drawn at joint {k}"
+    # a point halfway up the vertical upper arm has ink; the picture's empty corner has none
+    mid = (s[arm.SHOULDER] + s[arm.ELBOW]) / 2
+    assert drawn_near(img, mid)
+    assert not drawn_near(img, (3, 3))
+
+
+def test_arm_pointing_down_is_drawn_below_the_base(tmp_path):
+    down = [0.0, math.pi / 2, 0.0, -math.pi / 2, 0.0, 0.0]   # upper arm straight down through the floor
+    pic = plot.draw_poses([down], ["down"], tmp_path / "down.png", size=(400, 500))
+    arm = pic.arms[0]
+    assert arm.points[arm.ELBOW, 2] < 0
+    assert arm.screen[arm.ELBOW, 1] > arm.screen[arm.SHOULDER, 1] + 50
+
+
+def test_unreachable_pose_left_out_exit_3(tmp_path):
+    src = write_file(tmp_path / "u.ur3dq", [("a", [0.5, -1.2, 1.1, -0.7, 0.9, 0.3])])
+    with open(src, "a") as f:
+        f.write("far  1 0 0 0  0 0.5 0 0\n")
+    out = tmp_path / "u.png"
+    res = cli("show", src, "-o", out, "--json")
+    assert res.code == 3
+    assert png_size(out) == plot.DEFAULT_SIZE
+    data = res.json()
+    assert data["skipped"] == ["far"] and [p["label"] for p in data["poses"]] == ["a"]
+    assert "far" in res.err
+    sol = cli("show", src, "--solutions", "far", "-o", tmp_path / "far.png")
+    assert sol.code == 3 and not (tmp_path / "far.png").exists()
+
+
+def test_bad_size_and_bad_output_are_usage_errors(tmp_path):
+    res = cli("show", EXAMPLE, "-o", tmp_path / "a.png", "--size", "wide")
+    assert res.code == 2 and "WIDTHxHEIGHT" in res.err
+    res = cli("show", EXAMPLE, "-o", tmp_path / "a.png", "--width", "10")
+    assert res.code == 2 and "pixels" in res.err
+    res = cli("show", EXAMPLE, "-o", tmp_path / "no" / "such" / "dir" / "a.png")
+    assert res.code == 2 and "does not exist" in res.err
+    res = cli("show", EXAMPLE, "--solutions", "nope", "-o", tmp_path / "b.png")
+    assert res.code == 2 and "nope" in res.err
+    assert not list(tmp_path.glob("*.png"))
+
+
+def test_missing_matplotlib_says_how_to_install(tmp_path):
+    code = ("import sys\nsys.modules['matplotlib'] = None\nfrom ur3dq.cli import main\n"
+            "main(sys.argv[1:])\n")
+    proc = subprocess.run([sys.executable, "-c", code, "show", str(EXAMPLE), "-o", str(tmp_path / "x.png")],
+                          capture_output=True, text=True, timeout=60, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert proc.returncode == 2
+    assert "pip install 'ur3dq[plot]'" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "x.png").exists()
