@@ -87,8 +87,12 @@ _H = math.sqrt(0.5)
 #: Rotation of the flange at the zero pose: +90° about x, ``(cos 45°, sin 45°, 0, 0)``.
 M_ROTATION = (_H, _H, 0.0, 0.0)
 
-#: Domain checks (shoulder cylinder, elbow reach) accept this much rounding, × reach (m).
+#: Domain checks (shoulder cylinder, elbow reach) accept this much rounding, × reach (m); solutions
+#: that needed it (beyond MERGE_TOLERANCE) are kept only if FK reproduces the pose within VERIFY_TOLERANCE.
 DOMAIN_TOLERANCE = 1e-9
+
+#: Largest pose error (m, rad) of a solution obtained through a tolerance (domain clamp, near-singular rebuild).
+VERIFY_TOLERANCE = 5e-13
 
 #: ``|sin(θ5/2)|`` (or ``|cos(θ5/2)|``) at or below this is the wrist singularity.
 WRIST_SINGULAR = 1e-13
@@ -106,6 +110,9 @@ MERGE_TOLERANCE = 1e-14
 
 #: A candidate within this (rad, every joint) of the reference *is* the reference (see :func:`choose`).
 CHOOSE_SNAP = 1e-9
+
+#: Joint values this little (rad) beyond a limit count as on it (and are clipped onto it).
+LIMIT_SLACK = 1e-9
 
 
 # ---------------------------------------------------------------------------
@@ -525,18 +532,19 @@ def _planar(g, vx, vz, t234):
     # 1 − c3 = (S² − L²)/(2 a2 a3), 1 + c3 = (L² − D²)/(2 a2 a3): no cancellation in c3 itself
     one_minus = (g.S2 - L2) / g.a2a3_2
     one_plus = (L2 - g.D2) / g.a2a3_2
+    clamped = L - g.S > g.merge or g.D - L > g.merge
     if g.S - L <= g.merge:
         one_minus = 0.0
     if L - g.D <= g.merge:
         one_plus = 0.0
     c3 = (one_plus - one_minus) * 0.5
     s3 = math.sqrt(one_minus * one_plus)
-    return (c3, s3, x4, z4), None
+    return (c3, s3, x4, z4, clamped), None
 
 
 def _arm(g, t1, t234, t5, t6, res):
     """The two θ3 branches as joint tuples for one (θ1, θ234, θ5, θ6)."""
-    c3, s3, x4, z4 = res
+    c3, s3, x4, z4, _ = res
     phi4 = math.atan2(z4, x4)
     out = []
     for s3i in (s3, -s3):
@@ -607,6 +615,7 @@ def _ik_core(g, c, ref):
         return sols, sing, [("cylinder", rho)], rho
     # within MERGE_TOLERANCE of the cylinder the two θ1 roots are one (double root)
     w = math.sqrt((rho - d4) * (rho + d4)) if rho - d4 > g.merge else 0.0
+    shoulder_clamped = d4 - rho > g.merge
     vz = p5z - g.d1
     ref6 = None if ref is None else ref[5]
     checked = []
@@ -645,13 +654,13 @@ def _ik_core(g, c, ref):
                 if t234 is None:
                     viol.append(res)
                     continue
-                found = (_arm(g, t1, t234, t5, t6 if ref6 is not None else _wrap(t6), res), True)
+                found = (_arm(g, t1, t234, t5, t6 if ref6 is not None else _wrap(t6), res), True, res[4])
             else:
                 t234 = P + Mi
                 t6 = _wrap(P - Mi)
                 res, v = _planar(g, vx, vz, t234)
                 if res is not None:
-                    found = (_arm(g, t1, t234, t5, t6, res), False)
+                    found = (_arm(g, t1, t234, t5, t6, res), False, res[4])
                 if nearsing and (ref6 is not None or res is None):
                     # θ234, θ6 are ill-conditioned here: try the member of the (almost) singular
                     # family nearest the reference θ6 (or the feasible θ234 nearest the computed
@@ -666,12 +675,18 @@ def _ik_core(g, c, ref):
                     if ft234 is not None:
                         cand = _arm(g, t1, ft234, t5, ft6 if ref6 is not None else _wrap(ft6), fres)
                         if all(_fk_error(g, s_, c) <= FALLBACK_TOLERANCE for s_ in cand):
-                            found = (cand, True)
+                            found = (cand, True, False)  # verified just now
                 if found is None:
                     viol.append(v)
             if found is None:
                 continue
-            pair, flag = found
+            pair, flag, clamped = found
+            if shoulder_clamped or clamped:
+                # a domain check was passed only thanks to its tolerance: keep what reproduces the pose
+                errs = [_fk_error(g, s_, c) for s_ in pair]
+                if max(errs) > VERIFY_TOLERANCE:
+                    viol.append(("cylinder", rho) if shoulder_clamped else ("far", max(errs)))
+                    continue
             sols[base], sols[base + 1] = pair
             sing[base] = sing[base + 1] = flag
     return sols, sing, viol, rho
@@ -921,6 +936,7 @@ def ik_batch(poses, robot="UR3", tcp=None, reference=None):
         one_plus = (L2 - g.D2) / g.a2a3_2
         L = np.sqrt(L2)
         ok3 = (L <= g.S + g.tol) & (L >= g.D - g.tol)
+        clamped = ok3 & ((L - g.S > g.merge) | (g.D - L > g.merge) | (d4 - rho > g.merge))
         one_minus = np.where(g.S - L <= g.merge, 0.0, one_minus)
         one_plus = np.where(L - g.D <= g.merge, 0.0, one_plus)
         c3 = 0.5 * (one_plus - one_minus)
@@ -948,6 +964,14 @@ def ik_batch(poses, robot="UR3", tcp=None, reference=None):
         valid = np.broadcast_to((ok3 & ok_rho & ~singular[:, None, :])[:, :, None, :], (2, 2, 2, N))
         sols = out.transpose(3, 0, 1, 2, 4).reshape(N, 8, 6)
         valid = valid.transpose(3, 0, 1, 2).reshape(N, 8).copy()
+        clamped8 = np.broadcast_to(clamped[:, :, None, :], (2, 2, 2, N)).transpose(3, 0, 1, 2).reshape(N, 8)
+        check = valid & clamped8
+        if np.any(check):
+            # passed a domain check only thanks to its tolerance: keep what reproduces the pose
+            rows, cols = np.nonzero(check)
+            dp, da = pose_error(fk_batch(sols[rows, cols], g.robot), cn[rows])
+            bad = np.maximum(dp, da) > VERIFY_TOLERANCE
+            valid[rows[bad], cols[bad]] = False
     # the few poses needing the scalar treatment: singular, or near-singular with a lost branch
     lost = ~np.all(valid, axis=1) if reference is None else True
     redo = np.any(singular, axis=0) | (np.any(nearsing, axis=0) & ok_rho & lost)
@@ -986,7 +1010,8 @@ def choose(solutions, reference, limits=None, snap=CHOOSE_SNAP):
     limits : array_like (6, 2), Robot or model name, optional
         Joint limits ``[lower, upper]`` (rad); default ±2π.
     snap : float
-        If the best candidate is within ``snap`` rad (every joint) of the
+        Candidates up to :data:`LIMIT_SLACK` beyond a limit are clipped onto
+        it.  If the best candidate is within ``snap`` rad (every joint) of the
         reference, the reference itself is returned, so that a pose recorded
         and replayed unchanged comes back to exactly the recorded joints.
 
@@ -1017,7 +1042,7 @@ def choose(solutions, reference, limits=None, snap=CHOOSE_SNAP):
     else:
         lim = np.asarray(limits, dtype=float).reshape(6, 2)
     lo, hi = lim[:, 0], lim[:, 1]
-    eps = 1e-12
+    eps = LIMIT_SLACK
     best = None
     best_d = math.inf
     for s in sol:
