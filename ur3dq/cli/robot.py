@@ -334,7 +334,8 @@ def _stdin_selectable():
 def _print_recorded(console, rec):
     p = rec.pose.translation
     console.print(f"Recorded [bold]{rec.name}[/] (line {rec.line}): position "
-                  f"{1000 * p[0]:.2f} {1000 * p[1]:.2f} {1000 * p[2]:.2f} mm, joints {_deg(rec.joints).strip()} deg")
+                  f"{1000 * p[0]:.2f} {1000 * p[1]:.2f} {1000 * p[2]:.2f} mm, joints "
+                  f"{' '.join(f'{math.degrees(float(v)):.2f}' for v in rec.joints)} deg")
 
 
 def _live_table(snapshot, recorded_count, message):
