@@ -404,3 +404,22 @@ def test_free_loopback_address_helper():
 
     host = free_loopback_address()
     assert is_loopback(host) and host != "127.0.0.1"
+
+
+def test_program_start_stop_key_messages_and_textmsg_on_30001_only(make_mock):
+    mock = make_mock(joints=(0.1, -1.2, 1.0, -1.4, 1.2, 0.3))
+    with connect(mock.host, 30001) as prim, connect(mock.host, 30002) as sec:
+        sec.sendall(b'def hello():\n  textmsg("moving")\n  movej([0.2,-1.2,1.0,-1.4,1.2,0.3], a=2, v=1)\nend\n')
+
+        def robot_messages(b):
+            return [W.decode_robot_message(m) for t, m in W.split_messages(b)[0] if t == 20]
+
+        buf = recv_until(prim, lambda b: any(m.get("title") == "PROGRAM_XXX_STOPPED" for m in robot_messages(b)),
+                         timeout=4)
+        msgs = robot_messages(buf)
+        seen = [(m["robotMessageType"], m.get("title"), m.get("text")) for m in msgs[1:]]
+        assert seen == [(7, "PROGRAM_XXX_STARTED", "hello"), (0, None, "moving"),
+                        (7, "PROGRAM_XXX_STOPPED", "hello")]
+        sec_buf = recv_until(sec, lambda b: False, timeout=0.3)
+        assert [t for t, _ in W.split_messages(sec_buf)[0]] and all(
+            t == 16 for t, _ in W.split_messages(sec_buf)[0][1:])   # only state after the version

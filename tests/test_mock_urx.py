@@ -299,3 +299,14 @@ def test_set_joints_teleports_the_standing_arm(make_mock, make_urx):
     mock.set_joints((0.0, -1.0, 0.5, -1.0, 0.5, 0.0))
     assert mock.wait_for(lambda: robot.getj() == [0.0, -1.0, 0.5, -1.0, 0.5, 0.0], timeout=2)
     np.testing.assert_array_equal(mock.joints, (0.0, -1.0, 0.5, -1.0, 0.5, 0.0))
+
+
+@pytest.mark.parametrize("power,mode", [("off", 3), ("idle", 5)])
+def test_powered_off_or_idle_start_is_not_running_for_urx(make_mock, make_urx, power, mode):
+    mock = make_mock(joints=J0, power=power)
+    robot = make_urx(mock)
+    assert robot.is_running() is False
+    assert robot.secmon.get_all_data()["RobotModeData"]["robotMode"] == mode
+    robot.send_program("movej([0.6,-1.2,1.0,-1.4,1.2,0.3], a=1, v=1)")
+    assert mock.wait_for(lambda: any(k == "runtime_exception" for k, _ in mock.sent_messages), timeout=2)
+    assert mock.joints == J0                                # refused: no motion

@@ -149,8 +149,10 @@ class MockController:
         self._pose_cache = None
         self._rotvec_prev = None
         self._was_running = False
-        self._program_name = None
         self._started_name = None
+        self._started_seq = -1
+        self._held = None                # robot messages held back while a program is submitted
+        self._held_thread = None
 
         # recording
         self.received_programs: list[ReceivedProgram] = []
@@ -580,7 +582,7 @@ class MockController:
     # housekeeping (I/O thread, every 20 ms)
     def housekeeping(self, now_monotonic=None):
         now = self._clock()
-        s = self._fresh_sample()
+        seq, s = self._fresh_sample(with_seq=True)
         with self._lock:
             while self._steps and self._steps[0][0] <= now:
                 _, mode = self._steps.pop(0)
@@ -597,20 +599,23 @@ class MockController:
         for _, _, _, action, args in due:
             action(*args)
         running = bool(s is not None and s.program_running)
-        if running and not self._was_running:
-            self._started_name = self._program_name
-            if self._started_name:
-                self._send_robot_message("key", f"PROGRAM_XXX_STARTED {self._started_name}",
-                                         P.key_message("PROGRAM_XXX_STARTED", self._started_name,
-                                                       time_s=self._now()))
-            self._emit("program_running", running=True)
-        elif not running and self._was_running:
-            if self._started_name:
-                self._send_robot_message("key", f"PROGRAM_XXX_STOPPED {self._started_name}",
-                                         P.key_message("PROGRAM_XXX_STOPPED", self._started_name,
-                                                       time_s=self._now()))
-            self._emit("program_running", running=False)
-        self._was_running = running
+        with self._lock:
+            if seq <= self._started_seq:
+                return          # this sample may predate the program the executor just started
+            if running and not self._was_running:
+                self._emit("program_running", running=True)
+            elif not running and self._was_running:
+                self._key_stopped()
+                self._emit("program_running", running=False)
+            self._was_running = running
+
+    def _key(self, title, name):
+        self._send_robot_message("key", f"{title} {name}", P.key_message(title, name, time_s=self._now()))
+
+    def _key_stopped(self):
+        if self._started_name:
+            self._key("PROGRAM_XXX_STOPPED", self._started_name)
+            self._started_name = None
 
     # ------------------------------------------------------------------
     # encoding
@@ -786,10 +791,38 @@ class MockController:
     # ------------------------------------------------------------------
     # programs
     def _submit(self, text: str):
-        name = _def_name(text)
-        if not text.lstrip().startswith("sec "):
-            self._program_name = name
         self._machine_do("submit", text)
+
+    def _run_submit(self, m, text):
+        """Submit on the executor; KEY PROGRAM_XXX_STARTED goes out before the program's own messages."""
+        self._held, self._held_thread = [], threading.get_ident()
+        try:
+            m.submit(text)
+        finally:
+            held, self._held, self._held_thread = self._held, None, None
+        if text.lstrip().startswith("sec "):
+            for args in held:
+                self._send_robot_message(*args)
+            return
+        running = bool(m.sample().program_running)
+        failed = any(kind == "runtime_exception" for kind, _, _ in held)
+        name = _def_name(text)
+        with self._lock:
+            self._key_stopped()            # a new main program aborts the one running
+            started = bool(name) and (running or not failed)
+            if started:
+                self._key("PROGRAM_XXX_STARTED", name)
+            for args in held:
+                self._send_robot_message(*args)
+            if started and not running:
+                self._key("PROGRAM_XXX_STOPPED", name)
+            elif started:
+                self._started_name = name
+            if running:
+                if not self._was_running:
+                    self._emit("program_running", running=True)
+                self._was_running = True
+                self._started_seq = self._sample_seq + 1
 
     def _machine_do(self, method, *args):
         """Call ``machine.<method>(*args)`` on the executor thread, in order.
@@ -812,7 +845,9 @@ class MockController:
             method, args = job
             try:
                 m = self._machine
-                if m is not None:
+                if m is not None and method == "submit":
+                    self._run_submit(m, *args)
+                elif m is not None:
                     getattr(m, method)(*args)
             except Exception as exc:  # the machine promises not to raise; be safe anyway
                 self._runtime_exception(f"internal error of the mock: {exc!r}")
@@ -840,15 +875,19 @@ class MockController:
                 self._sample_seq += 1
                 self._sample_cond.notify_all()
 
-    def _fresh_sample(self, timeout=SAMPLE_WAIT):
-        """A machine sample taken after this call began, or the last one if the machine is busy."""
+    def _fresh_sample(self, timeout=SAMPLE_WAIT, with_seq=False):
+        """A machine sample taken after this call began, or the last one if the machine is busy.
+
+        With ``with_seq``: ``(sequence number, sample)``; samples are numbered in the order taken.
+        """
         if self._sampler is None:
-            return self.sample()
+            s = self.sample()
+            return (self._sample_seq, s) if with_seq else s
         with self._sample_cond:
             seq = self._sample_seq
             self._sample_req.set()
             self._sample_cond.wait_for(lambda: self._sample_seq > seq, timeout)
-            return self._latest
+            return (self._sample_seq, self._latest) if with_seq else self._latest
 
     def _on_machine_message(self, kind, text):
         if kind == "runtime_exception":
@@ -864,6 +903,9 @@ class MockController:
                                  P.runtime_exception_message(text, line, column, self._now()))
 
     def _send_robot_message(self, kind, text, data):
+        if self._held is not None and threading.get_ident() == self._held_thread:
+            self._held.append((kind, text, data))
+            return
         self.sent_messages.append((kind, text))
         self._emit("message", kind=kind, text=text)
         server = self._server
