@@ -1,0 +1,245 @@
+"""Offline kinematics commands: ``ur3dq fk`` and ``ur3dq ik``.
+
+Thin: they parse numbers, call :mod:`ur3dq.kinematics` and render the
+result, a rich table for people or JSON on stdout with ``--json`` (SI units,
+the unit in the key).  Negative numbers are arguments, not options
+(``ur3dq fk 0 -1.5708 0 -1.5708 0 0`` works).  Bad numbers are a usage error
+(exit 2); a pose without any solution is exit 3.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+
+import click
+
+from ur3dq.cli import COMMANDS
+from ur3dq.errors import UnreachableError, UsageError
+
+_NUMBERS = {"ignore_unknown_options": True, "help_option_names": ["-h", "--help"]}
+_SPLIT = re.compile(r"[\s,;]+")
+
+
+def _robot(ctx):
+    obj = ctx.find_root().obj
+    return getattr(obj, "robot", None) or "UR3"
+
+
+def _floats(values, count, what):
+    """The positional numbers (given as strings so that ``-1.5`` is not an option)."""
+    out = []
+    for v in values:
+        try:
+            out.append(float(v))
+        except ValueError:
+            raise UsageError(f"{what}: {v!r} is not a number (or not a known option)") from None
+    if len(out) != count:
+        raise UsageError(f"{what}: expected {count} numbers, got {len(out)}")
+    bad = [v for v in out if not math.isfinite(v)]
+    if bad:
+        raise UsageError(f"{what}: expected finite numbers, got {bad[0]!r}")
+    return out
+
+
+def _vector_option(text, count, what):
+    """``--near "0 -1.57 0 -1.57 0 0"`` (spaces or commas) -> list of floats, or None."""
+    if text is None:
+        return None
+    parts = [p for p in _SPLIT.split(text.strip()) if p]
+    return _floats(parts, count, what)
+
+
+def _console():
+    import sys
+
+    from rich.console import Console
+
+    return Console(highlight=False, width=None if sys.stdout.isatty() else 200)
+
+
+def _e(text):
+    from rich.markup import escape
+
+    return escape(str(text))
+
+
+def _fmt(values, digits=9):
+    return " ".join(f"{float(v) + 0.0:.{digits}g}" for v in values)
+
+
+def _fmt_fixed(values, digits=6):
+    return " ".join(f"{float(v) + 0.0:.{digits}f}" for v in values)
+
+
+# --------------------------------------------------------------------------
+# fk
+
+
+@click.command(short_help=COMMANDS["fk"][1], context_settings=_NUMBERS)
+@click.argument("joints", nargs=-1, metavar="J1 J2 J3 J4 J5 J6")
+@click.option("--method", type=click.Choice(["aa", "dh"]), default="aa", show_default=True,
+              help="aa: product of axis-angle dual quaternions; dh: DH matrices converted to dual quaternions.")
+@click.option("--deg", is_flag=True, help="The joint angles are in degrees (default radians).")
+@click.option("--tcp", metavar='"X Y Z RX RY RZ"', default=None,
+              help="TCP offset in the flange frame (m, rotation vector in rad), as on the pendant.")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON on stdout (SI units).")
+@click.pass_context
+def fk(ctx, joints, method, deg, tcp, as_json):
+    """Forward kinematics: the flange (or TCP) pose of six joint angles.
+
+    Prints the unit dual quaternion (rw rx ry rz dw dx dy dz, with rw >= 0
+    as in pose files), the thesis's pair form ([w + xi + yj + zk], <x, y,
+    z>), the position in m and mm and the rotation vector (rad), i.e. UR's
+    p[x, y, z, rx, ry, rz].
+
+    Example: ur3dq fk 0 -1.5708 0 -1.5708 0 0
+    """
+    from ur3dq.kinematics import forward_kinematics
+    from ur3dq.robots import get_robot
+
+    robot = get_robot(_robot(ctx))
+    q = _floats(joints, 6, "joints")
+    q_rad = [math.radians(v) for v in q] if deg else q
+    offset = _vector_option(tcp, 6, "--tcp")
+    pose = forward_kinematics(q_rad, robot, method=method, tcp=offset).canonical()
+    c = pose.coefficients
+    t = pose.translation
+    rv = pose.rotation_vector()
+    if as_json:
+        click.echo(json.dumps({
+            "robot": robot.name,
+            "method": method,
+            "frame": "base -> tcp" if offset else "base -> flange",
+            "tcp": offset,
+            "joints_rad": q_rad,
+            "dual_quaternion": c.tolist(),
+            "pair": {"rotation": c[:4].tolist(), "translation_m": t.tolist()},
+            "position_m": t.tolist(),
+            "rotation_vector_rad": rv.tolist(),
+            "pose_vector": t.tolist() + rv.tolist(),
+        }, indent=2))
+        return
+    from rich.table import Table
+
+    table = Table(title=_e(f"{robot.name} forward kinematics ({method}), {'TCP' if offset else 'flange'} in the base frame"),
+                  show_header=False)
+    table.add_column("what", style="bold")
+    table.add_column("value")
+    rows = [
+        ("joints [rad]", _fmt_fixed(q_rad)),
+        ("joints [deg]", _fmt_fixed([math.degrees(v) for v in q_rad], 3)),
+        ("dual quaternion", _fmt(c)),
+        ("  real (rotation)", _fmt(c[:4])),
+        ("  dual", _fmt(c[4:])),
+        ("pair (q, p)", repr(pose)),
+        ("position [m]", _fmt_fixed(t, 6)),
+        ("position [mm]", _fmt_fixed(t * 1000.0, 3)),
+        ("rotation vector [rad]", _fmt_fixed(rv, 6)),
+        ("rotation angle [deg]", f"{math.degrees(float((rv @ rv) ** 0.5)):.3f}"),
+    ]
+    for label, value in rows:
+        table.add_row(_e(label), _e(value))
+    _console().print(table)
+
+
+# --------------------------------------------------------------------------
+# ik
+
+
+@click.command(short_help=COMMANDS["ik"][1], context_settings=_NUMBERS)
+@click.argument("coefficients", nargs=-1, metavar="RW RX RY RZ DW DX DY DZ")
+@click.option("--near", metavar='"J1 .. J6"', default=None,
+              help="Reference joints (rad, or degrees with --deg): the chosen solution is the one closest to "
+                   "them (2π shifts within the joint limits); at a wrist singularity θ6 is taken from them. "
+                   "Default: all zeros.")
+@click.option("--deg", is_flag=True, help="--near is in degrees (solutions are always shown in both units).")
+@click.option("--tcp", metavar='"X Y Z RX RY RZ"', default=None,
+              help="The pose is a TCP pose with this offset in the flange frame (m, rad).")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON on stdout (SI units).")
+@click.pass_context
+def ik(ctx, coefficients, near, deg, tcp, as_json):
+    """Inverse kinematics: every joint solution of a dual-quaternion pose.
+
+    The pose is the 8 coefficients rw rx ry rz dw dx dy dz of a unit dual
+    quaternion (flange, or TCP with --tcp, in the base frame), as printed by
+    `ur3dq fk` and stored in pose files.  Each solution is shown with its
+    forward-kinematics check and configuration; the one `ur3dq run` would
+    choose (closest to --near) is marked.  Exit code 3 when there is none.
+    """
+    import numpy as np
+
+    from ur3dq.dualquat import DualQuaternion
+    from ur3dq.kinematics import choose, configuration, fk_batch, pose_error, solve
+    from ur3dq.robots import get_robot
+
+    robot = get_robot(_robot(ctx))
+    values = _floats(coefficients, 8, "pose")
+    pose = DualQuaternion.from_coefficients(values, name="pose")
+    ref = _vector_option(near, 6, "--near")
+    if ref is not None and deg:
+        ref = [math.radians(v) for v in ref]
+    offset = _vector_option(tcp, 6, "--tcp")
+    reference = np.zeros(6) if ref is None else np.array(ref)
+    res = solve(pose, robot, reference=reference, tcp=offset)
+    sols = res.solutions
+    chosen = None
+    chosen_joints = None
+    if len(sols):
+        target = np.repeat(pose.coefficients[None], len(sols), axis=0)
+        dp, da = pose_error(fk_batch(sols, robot, tcp=offset), target)
+        try:
+            chosen_joints = choose(sols, reference, robot.joint_limits)
+        except UnreachableError:
+            chosen_joints = None
+        if chosen_joints is not None:
+            from ur3dq.kinematics import wrap_angle
+
+            d = np.abs(wrap_angle(sols - chosen_joints)).max(axis=1)
+            chosen = int(np.argmin(d))
+    configs = [configuration(s, robot) for s in sols]
+    if as_json:
+        click.echo(json.dumps({
+            "robot": robot.name,
+            "pose": values,
+            "tcp": offset,
+            "near_rad": None if ref is None else list(ref),
+            "solutions": [
+                {
+                    "joints_rad": sols[i].tolist(),
+                    "fk_position_error_m": float(dp[i]),
+                    "fk_rotation_error_rad": float(da[i]),
+                    "singular": bool(res.singular[i]),
+                    "configuration": configs[i],
+                    "chosen": i == chosen,
+                }
+                for i in range(len(sols))
+            ],
+            "chosen": chosen,
+            "chosen_joints_rad": None if chosen_joints is None else chosen_joints.tolist(),
+            "reason": res.reason,
+        }, indent=2))
+    else:
+        from rich.table import Table
+
+        title = f"{robot.name} inverse kinematics: {len(sols)} solution{'s' if len(sols) != 1 else ''}"
+        table = Table(title=title)
+        for header, justify in (("#", "right"), ("", "left"), ("joints [rad]", "left"), ("joints [deg]", "left"),
+                                ("shoulder", "left"), ("elbow", "left"), ("wrist", "left"),
+                                ("FK error [m]", "right"), ("FK error [rad]", "right"), ("singular", "left")):
+            table.add_column(_e(header), justify=justify, no_wrap=header.startswith("joints"))
+        for i, s in enumerate(sols):
+            table.add_row(str(i + 1), "chosen" if i == chosen else "", _fmt_fixed(s), _fmt_fixed(np.degrees(s), 3),
+                          configs[i]["shoulder"], configs[i]["elbow"], configs[i]["wrist"],
+                          f"{dp[i]:.1e}", f"{da[i]:.1e}", "yes" if res.singular[i] else "")
+        console = _console()
+        if len(sols):
+            console.print(table)
+            if chosen_joints is not None:
+                console.print(_e(f"chosen (closest to {'--near' if ref is not None else 'all zeros'}): "
+                                 f"{_fmt_fixed(chosen_joints)} rad"))
+    if not len(sols):
+        raise UnreachableError(f"the pose is out of reach: {res.reason}", reason=res.reason)
+    if chosen_joints is None:
+        raise UnreachableError("no solution lies within the joint limits", reason="outside the joint limits")
