@@ -71,7 +71,7 @@ def test_show_file_writes_png_of_requested_size(tmp_path):
     assert_not_blank(out)
     data = res.json()
     assert data["kind"] == "poses" and (data["width"], data["height"]) == (640, 480)
-    assert [p["label"] for p in data["poses"]] == posefile.read(EXAMPLE).names()
+    assert [p["name"] for p in data["poses"]] == posefile.read(EXAMPLE).names()
     # every tool point lies inside the picture and has ink on it
     img = pixels(out)
     for p in data["poses"]:
@@ -155,7 +155,7 @@ def test_unreachable_pose_left_out_exit_3(tmp_path):
     assert res.code == 3
     assert png_size(out) == plot.DEFAULT_SIZE
     data = res.json()
-    assert data["skipped"] == ["far"] and [p["label"] for p in data["poses"]] == ["a"]
+    assert data["skipped"] == ["far"] and [p["name"] for p in data["poses"]] == ["a"]
     assert "far" in res.err
     sol = cli("show", src, "--solutions", "far", "-o", tmp_path / "far.png")
     assert sol.code == 3 and not (tmp_path / "far.png").exists()

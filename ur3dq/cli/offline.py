@@ -166,9 +166,9 @@ def _solution_label(q, configuration, chosen):
     return f"{'★ ' if chosen else ''}{conf}\n{deg} deg"
 
 
-def _arm_json(arm):
+def _arm_json(arm, key="name"):
     return {
-        "label": arm.label,
+        key: arm.label,
         "joints_rad": [float(x) for x in arm.joints],
         "tool_point_m": [float(x) for x in arm.points[-1]],
         "screen_px": {"base": [float(x) for x in arm.screen[arm.BASE]],
@@ -239,7 +239,7 @@ def show(ctx, file, output, solutions_of, size, width, height, elev, azim, as_js
             title=f"{pose.name}: {len(sols)} inverse-kinematics solutions ({report.robot.name})", highlight=chosen)
         data = {"file": report.path, "output": picture.path, "width": picture.width, "height": picture.height,
                 "kind": "solutions", "pose": pose.name,
-                "solutions": [dict(_arm_json(arm), configuration=c, chosen=i == chosen)
+                "solutions": [dict(_arm_json(arm, "label"), configuration=c, chosen=i == chosen)
                               for i, (arm, c) in enumerate(zip(picture.arms, confs))],
                 "skipped": []}
         message = f"Wrote {picture.path}: {len(sols)} solutions of pose '{pose.name}'."
