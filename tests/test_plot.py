@@ -182,3 +182,16 @@ def test_missing_matplotlib_says_how_to_install(tmp_path):
     assert "pip install 'ur3dq[plot]'" in proc.stderr
     assert "Traceback" not in proc.stderr
     assert not (tmp_path / "x.png").exists()
+
+
+def test_fk_plot_draws_one_configuration(tmp_path):
+    out = tmp_path / "fk.png"
+    res = cli("fk", "0", "-90", "0", "-90", "0", "0", "--deg", "--plot", out, "--json")
+    assert res.code == 0, res.err
+    assert res.json()["position_m"][2] == pytest.approx(0.69415, abs=1e-9)   # the fk result is still printed
+    assert png_size(out) == plot.DEFAULT_SIZE
+    assert_not_blank(out)
+    # the same picture as plot.draw_configuration draws: the upright home pose
+    pic = plot.draw_configuration(HOME, tmp_path / "again.png")
+    assert pic.arms[0].screen[pic.arms[0].FLANGE, 1] < pic.arms[0].screen[pic.arms[0].BASE, 1]
+    assert (pixels(out) == pixels(tmp_path / "again.png")).all()

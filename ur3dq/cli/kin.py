@@ -85,8 +85,10 @@ def _fmt_fixed(values, digits=6):
 @click.option("--tcp", metavar='"X Y Z RX RY RZ"', default=None,
               help="TCP offset in the flange frame (m, rotation vector in rad), as on the pendant.")
 @click.option("--json", "as_json", is_flag=True, help="Print JSON on stdout (SI units).")
+@click.option("--plot", "plot_path", metavar="PATH.png", type=click.Path(dir_okay=False), default=None,
+              help="Also draw this configuration into a PNG (needs the plot extra: pip install 'ur3dq[plot]').")
 @click.pass_context
-def fk(ctx, joints, method, deg, tcp, as_json):
+def fk(ctx, joints, method, deg, tcp, as_json, plot_path):
     """Forward kinematics: the flange (or TCP) pose of six joint angles.
 
     Prints the unit dual quaternion (rw rx ry rz dw dx dy dz, with rw >= 0
@@ -107,6 +109,11 @@ def fk(ctx, joints, method, deg, tcp, as_json):
     c = pose.coefficients
     t = pose.translation
     rv = pose.rotation_vector()
+    if plot_path is not None:
+        from ur3dq import plot
+
+        plot.draw_configuration(q_rad, plot_path, robot=robot, tcp=offset)
+        click.echo(f"Wrote {plot_path}.", err=True)
     if as_json:
         click.echo(json.dumps({
             "robot": robot.name,
