@@ -382,7 +382,7 @@ class MockController:
         self._emit("fault", fault="protective stop")
 
     def _arm(self, name, delay, action, *args):
-        """Run ``action(*args)`` ``delay`` s after the next motion starts (checked every 20 ms)."""
+        """Run ``action(*args)`` ``delay`` s after the next motion starts (checked every 50 ms)."""
         with self._lock:
             self._armed.append([float(delay), None, name, action, args])
         self._emit("fault", fault=f"{name} armed", after_motion_start=float(delay))
@@ -579,7 +579,7 @@ class MockController:
         self.dashboard_log.append(text)
 
     # ------------------------------------------------------------------
-    # housekeeping (I/O thread, every 20 ms)
+    # housekeeping (I/O thread, every 50 ms)
     def housekeeping(self, now_monotonic=None):
         now = self._clock()
         seq, s = self._fresh_sample(with_seq=True)

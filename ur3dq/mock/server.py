@@ -15,7 +15,7 @@ Timing (the loop's timers are absolute, so the period does not drift):
 - the real-time packet every ``firmware.rt_period`` (0.008 s or 0.002 s)
   while a client is connected to 30003; a late loop catches up (at most 10
   packets), so the packet Time advances by exactly one period per packet;
-- a housekeeping tick every 0.02 s (power sequence, armed faults).
+- a housekeeping tick every 0.05 s (power sequence, armed faults).
 
 Write faults: ``fragment`` splits every message into chunks of that many
 bytes, each sent with its own ``send`` call (TCP_NODELAY is set);
@@ -44,7 +44,7 @@ from collections import deque
 PRIMARY, SECONDARY, REALTIME, DASHBOARD = 30001, 30002, 30003, 29999
 PORTS = (PRIMARY, SECONDARY, REALTIME, DASHBOARD)
 STATE_PERIOD = 0.1
-HOUSEKEEPING_PERIOD = 0.02
+HOUSEKEEPING_PERIOD = 0.05
 MAX_BACKLOG = 256 * 1024
 MAX_LINE = 64 * 1024
 
