@@ -213,3 +213,14 @@ def test_check_imports_neither_urx_nor_matplotlib(tmp_path):
                           env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert "LOADED [] 0" in proc.stderr, proc.stderr
     json.loads(proc.stdout)
+
+
+def test_tcp_poses_are_solved_for_the_flange(tmp_path):
+    tcp = [0.0, 0.0, 0.15, 0.0, 0.0, 0.0]
+    path = write(tmp_path / "tcp.ur3dq", [("a", GENERIC, True), ("b", [1.0, -1.2, 1.1, -0.7, 0.9, 0.3], False)],
+                 tcp=tcp)
+    data = cli("check", path, "--json").json()
+    assert data["tcp"] == tcp and data["all_reachable"]
+    for p, q in zip(data["poses"], (GENERIC, [1.0, -1.2, 1.1, -0.7, 0.9, 0.3])):
+        assert forward_kinematics(p["joints_rad"], tcp=tcp).isclose(forward_kinematics(q, tcp=tcp), atol=1e-9)
+    assert data["poses"][1]["reference"] == "previous"

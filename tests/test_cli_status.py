@@ -115,3 +115,20 @@ def test_sim_status_works_out_of_the_box():
     assert data["host"].startswith("127.")
     # the simulator starts at the home pose 0 -90 0 -90 0 0 deg
     assert np.allclose(data["joints_deg"], [0, -90, 0, -90, 0, 0], atol=1e-9)
+
+
+def test_fk_uses_the_controllers_active_tcp_offset(make_mock):
+    from ur3dq.link import Link
+
+    mock = make_mock(joints=Q, firmware="3.15")
+    offset = [0.0, 0.0, 0.12, 0.0, 0.0, 0.3]
+    with Link.connect(mock.host) as link:
+        link.set_tcp(offset)
+    data = cli("--host", mock.host, "status", "--json").json()
+    assert data["tcp_offset_m_rad"] == pytest.approx(offset, abs=1e-12)
+    expected = forward_kinematics(Q, tcp=offset).to_pose_vector()
+    assert data["tcp_pose_m_rad"][:3] == pytest.approx(expected[:3].tolist(), abs=1e-9)
+    assert data["fk_tcp_pose_m_rad"][:3] == pytest.approx(expected[:3].tolist(), abs=1e-12)
+    flange = forward_kinematics(Q).translation
+    assert np.linalg.norm(np.array(data["tcp_pose_m_rad"][:3]) - flange) == pytest.approx(0.12, abs=1e-9)
+    assert data["fk_position_difference_mm"] < 1e-6

@@ -195,3 +195,16 @@ def test_fk_plot_draws_one_configuration(tmp_path):
     pic = plot.draw_configuration(HOME, tmp_path / "again.png")
     assert pic.arms[0].screen[pic.arms[0].FLANGE, 1] < pic.arms[0].screen[pic.arms[0].BASE, 1]
     assert (pixels(out) == pixels(tmp_path / "again.png")).all()
+
+
+def test_tool_point_follows_the_files_tcp(tmp_path):
+    tcp = [0.0, 0.0, 0.2, 0.0, 0.0, 0.0]
+    text = posefile.header_lines("UR3", tcp=tcp)
+    q = [0.5, -1.2, 1.1, -0.7, 0.9, 0.3]
+    text += posefile.format_pose_line("a", forward_kinematics(q, tcp=tcp), joints=q) + "\n"
+    src = tmp_path / "tcp.ur3dq"
+    src.write_text(text)
+    data = cli("show", src, "-o", tmp_path / "t.png", "--size", "300x300", "--json").json()
+    pose = data["poses"][0]
+    assert pose["tool_point_m"] == pytest.approx(forward_kinematics(q, tcp=tcp).translation.tolist(), abs=1e-12)
+    assert pose["screen_px"]["tool"] != pose["screen_px"]["flange"]
