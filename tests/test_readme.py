@@ -1,0 +1,42 @@
+"""The README's promises: its first code block and its Python example work."""
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+README = (ROOT / "README.md").read_text(encoding="utf-8")
+
+
+def code_blocks(lang):
+    return re.findall(rf"```{lang}\n(.*?)```", README, flags=re.S)
+
+
+def test_first_code_block_holds_the_two_setup_commands():
+    first = re.search(r"```\w*\n(.*?)```", README, flags=re.S).group(1).strip().splitlines()
+    assert first[0].startswith("pip install . && ur3dq run poses/")
+    assert "--sim" in first[0] and "--yes" in first[0]
+    assert first[1] == "pip install '.[test,plot]' && pytest"
+    example = first[0].split("ur3dq run ", 1)[1].split()[0]
+    assert (ROOT / example).is_file(), f"the README's example {example} is missing"
+
+
+def test_ci_runs_the_readme_test_command():
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
+    assert "pip install '.[test,plot]' && pytest" in ci
+
+
+@pytest.mark.timeout(120)
+def test_python_example_runs_and_records_then_replays(tmp_path):
+    (block,) = code_blocks("python")
+    done = subprocess.run([sys.executable, "-c", block], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=110)
+    assert done.returncode == 0, done.stderr
+    lines = [line for line in (tmp_path / "taught.ur3dq").read_text().splitlines() if not line.startswith("#")]
+    assert len(lines) == 1 and lines[0].split()[0] == "p1"
+    # the last printed line is the replayed pose and its position error [mm]
+    name, error_mm = done.stdout.strip().splitlines()[-1].split()
+    assert name == "p1" and float(error_mm) < 0.1
