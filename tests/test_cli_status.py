@@ -132,3 +132,21 @@ def test_fk_uses_the_controllers_active_tcp_offset(make_mock):
     flange = forward_kinematics(Q).translation
     assert np.linalg.norm(np.array(data["tcp_pose_m_rad"][:3]) - flange) == pytest.approx(0.12, abs=1e-9)
     assert data["fk_position_difference_mm"] < 1e-6
+
+
+def test_a_silent_dashboard_leaves_version_empty_but_still_reports(make_mock):
+    from ur3dq.cli.status import collect
+    from ur3dq.errors import ConnectionFailure
+    from ur3dq.link import Link
+
+    mock = make_mock(joints=Q)
+    with Link.connect(mock.host) as link:
+        def no_dashboard(command, timeout=2.0):
+            raise ConnectionFailure(f"The dashboard server at {mock.host}:29999 did not answer {command!r}.")
+
+        link.dashboard = no_dashboard
+        data = collect(link)
+    assert data["controller_version"] is None and data["program_state"] is None
+    assert "PolyscopeVersion" in data["dashboard_error"] and "programState" in data["dashboard_error"]
+    assert data["robot_mode"] == "RUNNING"
+    assert data["joints_rad"] == pytest.approx(list(Q), abs=1e-12)
