@@ -86,8 +86,9 @@ def documented_fields():
 
 def test_json_doc_lists_each_field_once():
     tables = documented_fields()
-    assert {"check", "check.poses", "status", "show", "show.poses", "show-solutions",
-            "show-solutions.solutions"} <= set(tables)
+    assert {"check", "check.poses", "status", "show", "show.poses", "show-solutions", "show-solutions.solutions",
+            "fk", "ik", "ik.solutions", "run", "run.plan", "run.plan.steps", "run.results", "record",
+            "record.poses"} <= set(tables)
     for name, fields in tables.items():
         assert fields and len(fields) == len(set(fields)), name
 
@@ -122,3 +123,50 @@ def test_show_json_matches_the_doc(tmp_path):
     _same_keys(data, tables["show-solutions"], "show-solutions")
     for sol in data["solutions"]:
         _same_keys(sol, tables["show-solutions.solutions"], "show-solutions.solutions")
+
+
+def test_fk_and_ik_json_match_the_doc():
+    tables = documented_fields()
+    fk = cli("fk", "0.5", "-1.2", "1.1", "-0.7", "0.9", "0.3", "--json")
+    assert fk.code == 0, fk.err
+    _same_keys(fk.json(), tables["fk"], "fk")
+    ik = cli("ik", *map(str, fk.json()["dual_quaternion"]), "--json")
+    assert ik.code == 0, ik.err
+    _same_keys(ik.json(), tables["ik"], "ik")
+    assert len(ik.json()["solutions"]) == 8
+    for sol in ik.json()["solutions"]:
+        _same_keys(sol, tables["ik.solutions"], "ik.solutions")
+
+
+def _small_file(tmp_path):
+    from ur3dq import posefile
+    from ur3dq.kinematics import forward_kinematics
+
+    text = posefile.header_lines("UR3")
+    for name, q in (("a", [0.5, -1.2, 1.1, -0.7, 0.9, 0.3]), ("b", [0.55, -1.2, 1.1, -0.7, 0.9, 0.3])):
+        text += posefile.format_pose_line(name, forward_kinematics(q), joints=q) + "\n"
+    path = tmp_path / "small.ur3dq"
+    path.write_text(text)
+    return path
+
+
+def test_run_and_record_json_match_the_doc(tmp_path, make_mock):
+    tables = documented_fields()
+    path = _small_file(tmp_path)
+    dry = cli("run", path, "--dry-run", "--json")
+    assert dry.code == 0, dry.err
+    assert set(dry.json()) == {"plan", "dry_run"}
+    _same_keys(dry.json()["plan"], tables["run.plan"], "run.plan")
+    for step in dry.json()["plan"]["steps"]:
+        _same_keys(step, tables["run.plan.steps"], "run.plan.steps")
+    mock = make_mock(joints=[0.5, -1.2, 1.1, -0.7, 0.9, 0.3])
+    run = cli("--host", mock.host, "run", path, "--yes", "--json", "--speed", "3", "--acc", "20")
+    assert run.code == 0, run.err
+    _same_keys(run.json(), tables["run"], "run")
+    for result in run.json()["results"]:
+        _same_keys(result, tables["run.results"], "run.results")
+    rec = cli("--host", mock.host, "record", tmp_path / "rec.ur3dq", "--count", "1", "--json", "--wait", "5")
+    assert rec.code == 0, rec.err
+    _same_keys(rec.json(), tables["record"], "record")
+    for pose in rec.json()["poses"]:
+        _same_keys(pose, tables["record.poses"], "record.poses")
