@@ -56,8 +56,9 @@ def test_status_table_shows_mm_and_degrees(make_mock):
     assert re.search(r"FK − controller\s*│\s*0\.000 mm", out)
 
 
-def test_protective_stop_is_reported_not_refused(make_mock):
-    mock = make_mock(joints=Q)
+@pytest.mark.parametrize("firmware", ["3.4", "3.15", "5.x"])
+def test_protective_stop_is_reported_not_refused(make_mock, firmware):
+    mock = make_mock(joints=Q, firmware=firmware)
     mock.protective_stop()
     assert mock.wait_for(lambda: mock.is_protective_stopped, timeout=2.0)
     res = cli("--host", mock.host, "status", "--json")
@@ -74,8 +75,9 @@ def test_protective_stop_is_reported_not_refused(make_mock):
     assert mock.is_protective_stopped
 
 
-def test_powered_off_robot(make_mock):
-    mock = make_mock(power="off")
+@pytest.mark.parametrize("firmware", ["3.4", "3.15", "5.x"])
+def test_powered_off_robot(make_mock, firmware):
+    mock = make_mock(power="off", firmware=firmware)
     res = cli("--host", mock.host, "status", "--json")
     assert res.code == 0, res.err
     data = res.json()
