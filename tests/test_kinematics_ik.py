@@ -112,9 +112,13 @@ def test_property_generator_found_with_reference(q, name):
     # sorted by distance to the reference; the first is the generator itself when regular
     dist = np.linalg.norm(sols - q, axis=1)
     assert np.all(np.diff(dist) >= -1e-15)
-    # choose brings back the recorded joints exactly (2π shifts allowed by ±2π limits)
+    # choose brings back the recorded joints (2π shifts allowed by ±2π limits) ...
     chosen = choose(sols, q, ROBOTS[name].joint_limits)
-    assert np.max(np.abs(chosen - q)) <= 1e-5
+    assert np.all(np.abs(chosen) <= 2 * PI)
+    assert_all_solutions_exact(chosen, pose.coefficients, name)
+    if np.all(2 * PI - np.abs(q) > 1e-6):
+        # ... unless a joint sits on a limit, where the solution ~1e-8 past it is not allowed
+        assert np.max(np.abs(chosen - q)) <= 1e-5
 
 
 def test_recorded_pose_replays_to_exactly_the_recorded_joints():

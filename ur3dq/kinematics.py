@@ -100,6 +100,7 @@ WRIST_SINGULAR = 1e-13
 #: Below this ``|sin(θ5/2)|`` / ``|cos(θ5/2)|`` θ234 and θ6 are ill-conditioned and the singular-family
 #: member nearest the reference is tried too (kept only if it reproduces the pose within FALLBACK_TOLERANCE).
 NEAR_SINGULAR = 1e-6
+_NEAR_SINGULAR2 = NEAR_SINGULAR * NEAR_SINGULAR
 
 #: Near-singular family members are kept only if FK reproduces the pose this well (m and rad).
 FALLBACK_TOLERANCE = 1e-13
@@ -423,7 +424,8 @@ def joint_positions(q, robot="UR3"):
 class _Geometry:
     """Per-robot constants of the IK, precomputed once."""
 
-    __slots__ = ("d1", "a2", "a3", "d4", "d5", "d6", "S", "D", "S2", "D2", "a2a3_2", "a22a32", "tol", "merge", "limits", "robot")
+    __slots__ = ("d1", "a2", "a3", "d4", "d5", "d6", "S", "D", "S2", "D2", "a2a3_2", "a22a32", "tol", "merge", "limits",
+                 "robot", "fast")
 
     def __init__(self, rob):
         self.robot = rob
@@ -436,6 +438,8 @@ class _Geometry:
         self.a22a32 = self.a2 * self.a2 + self.a3 * self.a3
         self.tol = DOMAIN_TOLERANCE * rob.reach
         self.merge = MERGE_TOLERANCE * rob.reach
+        self.fast = (self.d1, self.a2, self.a3, self.d4, self.d5, self.d6, self.S2, self.D2, self.a2a3_2,
+                     self.D + self.merge, self.S - self.merge, self.tol, self.merge)
         self.limits = rob.joint_limits
 
 
@@ -443,11 +447,37 @@ _GEOMETRY = {}
 
 
 def _geometry(robot):
-    rob = get_robot(robot)
-    g = _GEOMETRY.get(rob)
+    try:
+        g = _GEOMETRY.get(robot)
+    except TypeError:  # unhashable
+        g = None
     if g is None:
-        g = _GEOMETRY[rob] = _Geometry(rob)
+        rob = get_robot(robot)
+        g = _GEOMETRY.get(rob)
+        if g is None:
+            g = _GEOMETRY[rob] = _Geometry(rob)
+        if isinstance(robot, str):
+            _GEOMETRY[robot] = g
     return g
+
+
+def _coefficient_list(pose):
+    """The 8 coefficients of a pose as a list of floats, validated (fast path of :func:`check_dual_quaternion`)."""
+    if type(pose) is DualQuaternion:
+        lst = pose._c.tolist()
+    else:
+        arr = np.asarray(pose, dtype=float) if not isinstance(pose, DualQuaternion) else pose.coefficients
+        if arr.shape != (8,):
+            check_dual_quaternion(arr)  # raises for a wrong shape or bad values
+            raise UsageError(f"pose: expected 8 coefficients, got shape {arr.shape}; use ik_batch for many")
+        lst = arr.tolist()
+    rw, rx, ry, rz, dw, dx, dy, dz = lst
+    n2 = rw * rw + rx * rx + ry * ry + rz * rz
+    dot = rw * dw + rx * dx + ry * dy + rz * dz
+    if not (math.isfinite(rw + rx + ry + rz + dw + dx + dy + dz) and abs(math.sqrt(n2) - 1.0) <= 1e-6
+            and abs(dot) <= 1e-6):
+        check_dual_quaternion(lst)  # raises with the precise message
+    return lst
 
 
 def _flange_coefficients(pose, tcp):
@@ -578,118 +608,193 @@ def _family(g, vx, vz, fixed, t6_want, near_zero):
     return t234, t6, res
 
 
-def _ik_core(g, c, ref):
+def _branch_general(g, c, ref6, i1, i5, t1, vx, vz, P, Mm, B, sB, cB, un, rho, shoulder_clamped, sols, sing, viol):
+    """One (θ1, θ5-sign) branch with every special case: singular wrist, near-singular, domain clamps, merges."""
+    near_zero = sB < cB
+    singular = min(sB, cB) <= WRIST_SINGULAR * un
+    nearsing = min(sB, cB) < NEAR_SINGULAR * un
+    t5 = 2.0 * B if i5 == 0 else -2.0 * B
+    Mi = Mm if i5 == 0 else Mm + PI
+    base = 4 * i1 + 2 * i5
+    fixed = 2.0 * P if near_zero else 2.0 * Mi
+    found = None
+    if singular:
+        t234, t6, res = _family(g, vx, vz, fixed, 0.0 if ref6 is None else ref6, near_zero)
+        if t234 is None:
+            viol.append(res)
+            return
+        found = (_arm(g, t1, t234, t5, t6 if ref6 is not None else _wrap(t6), res), True, res[4])
+    else:
+        t234 = P + Mi
+        t6 = _wrap(P - Mi)
+        res, v = _planar(g, vx, vz, t234)
+        if res is not None:
+            found = (_arm(g, t1, t234, t5, t6, res), False, res[4])
+        if nearsing and (ref6 is not None or res is None):
+            # θ234, θ6 are ill-conditioned here: try the member of the (almost) singular
+            # family nearest the reference θ6 (or the feasible θ234 nearest the computed
+            # one); keep it only if it reproduces the pose within FALLBACK_TOLERANCE.
+            if ref6 is not None:
+                t6w = ref6
+            elif near_zero:
+                t6w = fixed - t234
+            else:
+                t6w = t234 - fixed
+            ft234, ft6, fres = _family(g, vx, vz, fixed, t6w, near_zero)
+            if ft234 is not None:
+                cand = _arm(g, t1, ft234, t5, ft6 if ref6 is not None else _wrap(ft6), fres)
+                if all(_fk_error(g, s_, c) <= FALLBACK_TOLERANCE for s_ in cand):
+                    found = (cand, True, False)  # verified just now
+        if found is None:
+            viol.append(v)
+            return
+    pair, flag, clamped = found
+    if shoulder_clamped or clamped:
+        # a domain check was passed only thanks to its tolerance: keep what reproduces the pose
+        errs = [_fk_error(g, s_, c) for s_ in pair]
+        if max(errs) > VERIFY_TOLERANCE:
+            viol.append(("cylinder", rho) if shoulder_clamped else ("far", max(errs)))
+            return
+    sols[base], sols[base + 1] = pair
+    sing[base] = sing[base + 1] = flag
+
+
+def _ik_core(g, c, ref, sqrt=math.sqrt, atan2=math.atan2, sin=math.sin, cos=math.cos):
     """All 8 IK branches of one flange pose (8 floats).  See the module docstring for the layout.
 
-    Returns (solutions, singular, violations, rho): ``solutions`` a list of 8
-    tuples or None, ``singular`` a list of 8 bools, ``violations`` the
-    reasons of infeasible branches.  Every returned solution reproduces the
-    pose (regular ones by construction; singular ones are checked).
+    Returns (solutions, singular, violations, rho, flat, special):
+    ``solutions`` a list of 8 tuples or None, ``singular`` a list of 8
+    bools, ``violations`` the reasons of infeasible branches; ``flat`` the
+    regular solutions' angles in one list and ``special`` False when every
+    branch took the regular path (then ``flat`` holds all solutions, none
+    repeated).  Every returned solution reproduces the pose (regular ones
+    by construction; the others are checked).
+
+    Plain ``math`` on floats: the regular case is inlined for speed, every
+    special case goes through :func:`_branch_general`.
     """
     rw, rx, ry, rz, dw, dx, dy, dz = c
-    n = math.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
-    if n != 1.0:
-        rw, rx, ry, rz, dw, dx, dy, dz = (v / n for v in c)
+    n2 = rw * rw + rx * rx + ry * ry + rz * rz
+    if n2 != 1.0:
+        inv = 1.0 / sqrt(n2)
+        rw, rx, ry, rz, dw, dx, dy, dz = rw * inv, rx * inv, ry * inv, rz * inv, dw * inv, dx * inv, dy * inv, dz * inv
     # translation t = 2 d ⊗ r* (vector part)
-    tx = 2.0 * (-dw * rx + dx * rw - dy * rz + dz * ry)
-    ty = 2.0 * (-dw * ry + dx * rz + dy * rw - dz * rx)
-    tz = 2.0 * (-dw * rz - dx * ry + dy * rx + dz * rw)
+    tx = 2.0 * (dx * rw - dw * rx - dy * rz + dz * ry)
+    ty = 2.0 * (dy * rw - dw * ry + dx * rz - dz * rx)
+    tz = 2.0 * (dz * rw - dw * rz - dx * ry + dy * rx)
     # q = r ⊗ M⁻¹, M⁻¹ = (h, −h, 0, 0)
     qw = _H * (rw + rx)
     qx = _H * (rx - rw)
     qy = _H * (ry - rz)
     qz = _H * (ry + rz)
     # step 1: wrist-2 point p5 = t + d6 · R(q)·y
-    d6 = g.d6
-    p5x = tx + d6 * 2.0 * (qx * qy - qw * qz)
+    d1, a2, a3, d4, d5, d6, S2, D2, k3, L_lo, L_hi, tol, merge = g.fast
+    p5x = tx + 2.0 * d6 * (qx * qy - qw * qz)
     p5y = ty + d6 * (1.0 - 2.0 * (qx * qx + qz * qz))
-    p5z = tz + d6 * 2.0 * (qy * qz + qw * qx)
+    p5z = tz + 2.0 * d6 * (qy * qz + qw * qx)
     sols = [None] * 8
     sing = [False] * 8
     viol = []
+    flat = []
     # step 2: θ1
-    d4 = g.d4
     rho2 = p5x * p5x + p5y * p5y
-    rho = math.sqrt(rho2)
-    if rho < d4 - g.tol:
-        return sols, sing, [("cylinder", rho)], rho
+    rho = sqrt(rho2)
+    if rho < d4 - tol:
+        return sols, sing, [("cylinder", rho)], rho, flat, True
     # within MERGE_TOLERANCE of the cylinder the two θ1 roots are one (double root)
-    w = math.sqrt((rho - d4) * (rho + d4)) if rho - d4 > g.merge else 0.0
-    shoulder_clamped = d4 - rho > g.merge
-    vz = p5z - g.d1
+    w = sqrt((rho - d4) * (rho + d4)) if rho - d4 > merge else 0.0
+    shoulder_clamped = d4 - rho > merge
+    special = w == 0.0
+    vz = p5z - d1
     ref6 = None if ref is None else ref[5]
-    checked = []
-    for i1 in range(2):
+    for i1 in (0, 1):
+        if i1 and w == 0.0:
+            # double root: the second θ1 is the first
+            sols[4:8] = sols[0:4]
+            sing[4:8] = sing[0:4]
+            break
         sw = w if i1 == 0 else -w
         # θ1 = φ + atan2(d4, sw): c1, s1 without trigonometry
         c1 = (p5x * sw - p5y * d4) / rho2
         s1 = (p5y * sw + p5x * d4) / rho2
-        t1 = math.atan2(s1, c1)
-        vx = sw  # = c1 p5x + s1 p5y by construction
+        t1 = atan2(s1, c1)
+        # half angles of θ1 (either sign of q1 will do)
+        if c1 >= 0.0:
+            ch = sqrt(0.5 * (1.0 + c1))
+            sh = 0.5 * s1 / ch
+        else:
+            sh = sqrt(0.5 * (1.0 - c1))
+            ch = 0.5 * s1 / sh
         # step 3: u = q1⁻¹ ⊗ q
-        ch = math.cos(0.5 * t1)
-        sh = math.sin(0.5 * t1)
         uw = ch * qw + sh * qz
         ux = ch * qx + sh * qy
         uy = ch * qy - sh * qx
         uz = ch * qz - sh * qw
         # step 4/5: θ5, A + C, A − C
-        sB = math.hypot(ux, uz)
-        cB = math.hypot(uw, uy)
-        un = math.hypot(sB, cB)
-        B = math.atan2(sB, cB)
-        P = math.atan2(-uy, uw)  # A + C
-        Mm = math.atan2(ux, -uz)  # A − C (θ5 ≥ 0 branch)
-        near_zero = sB < cB
-        singular = min(sB, cB) <= WRIST_SINGULAR * un
-        nearsing = min(sB, cB) < NEAR_SINGULAR * un
-        for i5 in range(2):
-            t5 = 2.0 * B if i5 == 0 else -2.0 * B
-            Mi = Mm if i5 == 0 else Mm + PI
-            base = 4 * i1 + 2 * i5
-            fixed = 2.0 * P if near_zero else 2.0 * Mi
-            found = None
-            if singular:
-                t234, t6, res = _family(g, vx, vz, fixed, 0.0 if ref6 is None else ref6, near_zero)
-                if t234 is None:
-                    viol.append(res)
-                    continue
-                found = (_arm(g, t1, t234, t5, t6 if ref6 is not None else _wrap(t6), res), True, res[4])
-            else:
-                t234 = P + Mi
-                t6 = _wrap(P - Mi)
-                res, v = _planar(g, vx, vz, t234)
-                if res is not None:
-                    found = (_arm(g, t1, t234, t5, t6, res), False, res[4])
-                if nearsing and (ref6 is not None or res is None):
-                    # θ234, θ6 are ill-conditioned here: try the member of the (almost) singular
-                    # family nearest the reference θ6 (or the feasible θ234 nearest the computed
-                    # one); keep it only if it reproduces the pose within FALLBACK_TOLERANCE.
-                    if ref6 is not None:
-                        t6w = ref6
-                    elif near_zero:
-                        t6w = fixed - t234
-                    else:
-                        t6w = t234 - fixed
-                    ft234, ft6, fres = _family(g, vx, vz, fixed, t6w, near_zero)
-                    if ft234 is not None:
-                        cand = _arm(g, t1, ft234, t5, ft6 if ref6 is not None else _wrap(ft6), fres)
-                        if all(_fk_error(g, s_, c) <= FALLBACK_TOLERANCE for s_ in cand):
-                            found = (cand, True, False)  # verified just now
-                if found is None:
-                    viol.append(v)
-            if found is None:
+        sB2 = ux * ux + uz * uz
+        cB2 = uw * uw + uy * uy
+        sB = sqrt(sB2)
+        cB = sqrt(cB2)
+        B = atan2(sB, cB)
+        P = atan2(-uy, uw)  # A + C
+        Mm = atan2(ux, -uz)  # A − C (θ5 ≥ 0 branch)
+        if shoulder_clamped or (sB2 if sB2 < cB2 else cB2) < _NEAR_SINGULAR2 * (sB2 + cB2):
+            special = True
+            un = sqrt(sB2 + cB2)
+            for i5 in (0, 1):
+                _branch_general(g, c, ref6, i1, i5, t1, sw, vz, P, Mm, B, sB, cB, un, rho, shoulder_clamped,
+                                sols, sing, viol)
+            continue
+        t234 = P + Mm
+        t6 = P - Mm
+        if t6 >= PI:
+            t6 -= TWO_PI
+        elif t6 < -PI:
+            t6 += TWO_PI
+        s234 = sin(t234)
+        c234 = cos(t234)
+        t5 = 2.0 * B
+        for i5 in (0, 1):
+            if i5:
+                s234 = -s234
+                c234 = -c234
+                t234 += PI
+                t6 = t6 - PI if t6 >= 0.0 else t6 + PI
+                t5 = -t5
+            x4 = sw - d5 * s234
+            z4 = vz + d5 * c234
+            L2 = x4 * x4 + z4 * z4
+            L = sqrt(L2)
+            if not (L_lo < L < L_hi):
+                special = True
+                _branch_general(g, c, ref6, i1, i5, t1, sw, vz, P, Mm, B, sB, cB, sqrt(sB2 + cB2), rho, False,
+                                sols, sing, viol)
                 continue
-            pair, flag, clamped = found
-            if shoulder_clamped or clamped:
-                # a domain check was passed only thanks to its tolerance: keep what reproduces the pose
-                errs = [_fk_error(g, s_, c) for s_ in pair]
-                if max(errs) > VERIFY_TOLERANCE:
-                    viol.append(("cylinder", rho) if shoulder_clamped else ("far", max(errs)))
-                    continue
-            sols[base], sols[base + 1] = pair
-            sing[base] = sing[base + 1] = flag
-    return sols, sing, viol, rho
+            one_minus = (S2 - L2) / k3
+            one_plus = (L2 - D2) / k3
+            c3 = 0.5 * (one_plus - one_minus)
+            s3 = sqrt(one_minus * one_plus)
+            t3 = atan2(s3, c3)
+            phi4 = atan2(z4, x4)
+            beta = atan2(a3 * s3, a2 + a3 * c3)
+            t2a = phi4 - beta
+            t2b = phi4 + beta
+            if t2a >= PI:
+                t2a -= TWO_PI
+            elif t2a < -PI:
+                t2a += TWO_PI
+            if t2b >= PI:
+                t2b -= TWO_PI
+            elif t2b < -PI:
+                t2b += TWO_PI
+            t4a = (t234 - t2a - t3 + PI) % TWO_PI - PI
+            t4b = (t234 - t2b + t3 + PI) % TWO_PI - PI
+            base = 4 * i1 + 2 * i5
+            sols[base] = ra = (t1, t2a, t3, t4a, t5, t6)
+            sols[base + 1] = rb = (t1, t2b, -t3, t4b, t5, t6)
+            flat += ra
+            flat += rb
+    return sols, sing, viol, rho, flat, special
 
 
 def _reason(g, viol, rho):
@@ -775,13 +880,17 @@ def solve(pose, robot="UR3", reference=None, tcp=None):
     'beyond reach by 0.454 m'
     """
     g = _geometry(robot)
-    c = _flange_coefficients(pose, tcp)
+    c = _coefficient_list(pose) if tcp is None else _flange_coefficients(pose, tcp).tolist()
     ref = None if reference is None else _joints(reference, "reference")
     return _solve_core(g, c, ref)
 
 
 def _solve_core(g, c, ref):
-    sols, sing, viol, rho = _ik_core(g, tuple(float(v) for v in c), None if ref is None else tuple(ref))
+    sols, sing, viol, rho, flat, special = _ik_core(g, c, None if ref is None else tuple(ref.tolist()))
+    if not special and ref is None:
+        k = len(flat) // 6
+        return IKResult(np.fromiter(flat, float, len(flat)).reshape(k, 6), np.zeros(k, dtype=bool),
+                        None if k else _reason(g, viol, rho))
     rows = []
     flags = []
     seen = set()
@@ -836,6 +945,14 @@ def inverse_kinematics(pose, robot="UR3", near=None, tcp=None):
     >>> sols.shape, bool(np.abs(sols[0] - q).max() < 1e-12)
     ((8, 6), True)
     """
+    if near is None and tcp is None:
+        # the fast path: plain floats all the way, one array at the end
+        g = _geometry(robot)
+        c = _coefficient_list(pose)
+        sols, sing, viol, rho, flat, special = _ik_core(g, c, None)
+        if not special:
+            return np.fromiter(flat, float, len(flat)).reshape(len(flat) // 6, 6)
+        return _solve_core(g, c, None).solutions
     return solve(pose, robot, reference=near, tcp=tcp).solutions
 
 
@@ -984,7 +1101,7 @@ def ik_batch(poses, robot="UR3", tcp=None, reference=None):
                 valid[i] = False
                 continue
             r_i = None if ref is None else tuple(ref[i])
-            ss, ff, _, _ = _ik_core(g, tuple(ci), r_i)
+            ss, ff, _, _, _, _ = _ik_core(g, ci.tolist(), r_i)
             for k in range(8):
                 if ss[k] is not None:
                     sols[i, k] = ss[k]
