@@ -356,17 +356,24 @@ def test_fragmented_and_slow_writes_still_frame_correctly(make_mock):
     mock.fragment_writes(16)
     with connect(mock.host, 30002) as s:
         s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        sizes = []
         buf = b""
         deadline = time.monotonic() + 3
         while len(W.split_messages(buf)[0]) < 4 and time.monotonic() < deadline:
-            chunk = s.recv(65536)
-            sizes.append(len(chunk))
-            buf += chunk
+            buf += s.recv(65536)
         msgs, _ = W.split_messages(buf)
         assert [t for t, _ in msgs[:4]] == [20, 16, 16, 16]
         assert all(len(m) == STATE for t, m in msgs[1:4])
-        assert min(sizes) <= 16
+    # how the pieces are queued (what arrives per recv() depends on the load of the machine)
+    from ur3dq.mock.server import Client
+
+    dummy = Client(socket.socket(), 30002, ("127.0.0.1", 0))
+    try:
+        mock._server._queue(dummy, bytes(STATE), False)
+        pieces = [bytes(entry[1]) for entry in dummy.out]
+        assert len(pieces) == -(-STATE // 16) and all(len(p) <= 16 for p in pieces)
+        assert b"".join(pieces) == bytes(STATE)
+    finally:
+        dummy.sock.close()
     mock.fragment_writes(0)
     mock.slow_writes(0.01)
     with connect(mock.host, 30002) as s:

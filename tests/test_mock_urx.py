@@ -255,8 +255,9 @@ def test_movel_lands_on_the_commanded_pose(make_mock, make_urx):
     target[2] = round(target[2] + 0.05, 6)
     got = robot.movel(target, acc=0.5, vel=0.1, wait=True)
     assert got == pytest.approx(target, abs=1e-6)
-    assert robot.getl() == pytest.approx(target, abs=1e-6)
+    assert robot.getl() == target           # exactly the commanded representation (pose hint)
     assert robot.is_program_running() is False
+    np.testing.assert_allclose(mock._pose(mock.joints, (0,) * 6)[:3], target[:3], atol=1e-9)
 
 
 def test_set_tcp_is_reflected_in_cartesian_info(make_mock, make_urx):

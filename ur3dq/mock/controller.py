@@ -52,9 +52,13 @@ Decisions where the protocol document says *[unconfirmed]*:
   SAFETY_MODE on protective and emergency stops.
 - ``set_joints`` (a test helper, not a controller feature) replaces the
   simulated arm, so the active TCP and payload go back to zero.
-- Reported TCP rotation vectors are kept continuous: of the two equivalent
-  vectors ``θ·k`` and ``(θ − 2π)·k`` the one nearer to the previous report
-  is sent (so ``getl()`` after a ``movel`` to a ``getl()`` pose matches).
+- Reported TCP poses: while the arm stands exactly where a Cartesian target
+  put it, the pose vector as commanded (the machine's ``pose_hint``), so a
+  client sees its own rotation-vector representation back; otherwise FK
+  with the rotation vector kept continuous (of the equivalent ``θ·k`` and
+  ``(θ − 2π)·k`` the one nearer to the previous report).
+- RobotModeData timestamp: the time of the machine sample it reports (µs
+  since start).
 """
 
 from __future__ import annotations
@@ -647,15 +651,19 @@ class MockController:
 
     def _frame(self, rt: bool = False) -> P.StateFrame:
         s = self._fresh_sample()
+        hint = None
         if s is None:
             q = qt = self._initial_joints
             qd = tcp = P.ZERO6
             running = False
             dout, scaling = 0, 1.0
+            t = self._now()
         else:
             q, qt, qd, tcp = tuple(s.q_actual), tuple(s.q_target), tuple(s.qd_actual), tuple(s.tcp)
             running, dout, scaling = bool(s.program_running), int(s.digital_out), float(s.speed_scaling)
-        key = (q, qt, qd, tcp)
+            hint = getattr(s, "pose_hint", None)
+            t = s.time - self._t0 if getattr(s, "time", None) is not None else self._now()
+        key = (q, qt, qd, tcp, hint)
         cache = self._pose_cache
         if cache is None or cache[0] != key:
             if qt != q:
@@ -664,6 +672,9 @@ class MockController:
                 pose_t = self._continuous(pose_t, near=pose[3:])
             else:
                 pose = pose_t = self._continuous(self._pose(q, tcp))
+            if hint is not None:       # the commanded representation of the pose the arm stands at
+                pose = pose_t = tuple(float(x) for x in hint)
+                self._rotvec_prev = pose[3:]
             cache = [key, pose, pose_t, None]
             self._pose_cache = cache
         pose, pose_t = cache[1], cache[2]
@@ -677,7 +688,7 @@ class MockController:
                       P.MODE_POWER_ON: P.JOINT_IDLE}.get(mode, P.JOINT_POWER_OFF)
         urp = self._urp_state
         return P.StateFrame(
-            time=self._now(), robot_mode=mode, safety_mode=self._safety_mode,
+            time=t, robot_mode=mode, safety_mode=self._safety_mode,
             power_on=mode in (P.MODE_POWER_ON, P.MODE_IDLE, P.MODE_RUNNING),
             emergency_stopped=self._estop, protective_stopped=self._pstop,
             program_running=running or urp == "PLAYING", program_paused=urp == "PAUSED",
