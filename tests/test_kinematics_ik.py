@@ -76,6 +76,7 @@ def test_batch_fk_of_ik_and_completeness_thousands(name):
     dp, dr = fk_errors(sols[valid], rep, name)
     assert dp.max() <= 1e-12 and dr.max() <= 1e-12
     assert np.isnan(sols[~valid]).all()
+    assert np.abs(sols[valid]).max() <= PI  # wrapped
     # completeness modulo 2π
     d = np.nanmin(np.where(valid, wrapped_distance(sols, q[:, None, :]), np.inf), axis=1)
     assert np.mean(d <= 1e-9) >= 0.999 and d.max() <= 1e-5
@@ -92,6 +93,8 @@ def test_solve_matches_batch_and_finds_the_generator(name):
     for i in range(len(q)):
         res = solve(poses[i], name)
         assert isinstance(res, IKResult) and res.reason is None
+        assert np.abs(res.solutions).max() <= PI
+        assert np.array_equal(inverse_kinematics(poses[i], name), res.solutions)
         assert_all_solutions_exact(res.solutions, poses[i], name)
         assert wrapped_distance(res.solutions, q[i]).min() <= 1e-9
         # the same set as ik_batch's valid rows

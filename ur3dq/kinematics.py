@@ -325,6 +325,20 @@ def fk_batch(q, robot="UR3", tcp=None):
     q = np.asarray(q, dtype=float)
     if q.shape[-1:] != (6,):
         raise UsageError(f"joints: expected an array of shape (N, 6), got shape {q.shape}")
+    if q.ndim == 2 and q.shape[0] > _CHUNK:
+        out = np.empty((q.shape[0], 8))
+        for start in range(0, q.shape[0], _CHUNK):
+            out[start:start + _CHUNK] = _fk_closed(q[start:start + _CHUNK], rob)
+    else:
+        out = _fk_closed(q, rob)
+    off = _tcp_dq(tcp)
+    if off is not None:
+        out = dq_multiply(out, off)
+    return out
+
+
+def _fk_closed(q, rob):
+    """The closed form of :func:`fk_batch` for ``(..., 6)`` joints (no checks)."""
     d1, a2, a3, d4, d5, d6 = rob.d1, rob.a2, rob.a3, rob.d4, rob.d5, rob.d6
     t1, t2, t3, t4, t5, t6 = (q[..., i] for i in range(6))
     t23 = t2 + t3
@@ -381,9 +395,6 @@ def fk_batch(q, robot="UR3", tcp=None):
     out[..., 5] = 0.5 * (tx * rw + ty * rz - tz * ry)
     out[..., 6] = 0.5 * (-tx * rz + ty * rw + tz * rx)
     out[..., 7] = 0.5 * (tx * ry - ty * rx + tz * rw)
-    off = _tcp_dq(tcp)
-    if off is not None:
-        out = dq_multiply(out, off)
     return out
 
 
@@ -751,6 +762,10 @@ def _ik_core(g, c, ref, sqrt=math.sqrt, atan2=math.atan2, sin=math.sin, cos=math
             t6 -= TWO_PI
         elif t6 < -PI:
             t6 += TWO_PI
+        if t234 >= PI:
+            t234 -= TWO_PI
+        elif t234 < -PI:
+            t234 += TWO_PI
         s234 = sin(t234)
         c234 = cos(t234)
         t5 = 2.0 * B
@@ -758,7 +773,7 @@ def _ik_core(g, c, ref, sqrt=math.sqrt, atan2=math.atan2, sin=math.sin, cos=math
             if i5:
                 s234 = -s234
                 c234 = -c234
-                t234 += PI
+                t234 = t234 - PI if t234 >= 0.0 else t234 + PI
                 t6 = t6 - PI if t6 >= 0.0 else t6 + PI
                 t5 = -t5
             x4 = sw - d5 * s234
@@ -787,8 +802,21 @@ def _ik_core(g, c, ref, sqrt=math.sqrt, atan2=math.atan2, sin=math.sin, cos=math
                 t2b -= TWO_PI
             elif t2b < -PI:
                 t2b += TWO_PI
-            t4a = (t234 - t2a - t3 + PI) % TWO_PI - PI
-            t4b = (t234 - t2b + t3 + PI) % TWO_PI - PI
+            # θ234, θ2 ∈ [−π, π), θ3 ∈ [0, π]: θ4 ∈ (−3π, 3π), at most two turns to wrap
+            t4a = t234 - t2a - t3
+            if t4a < -PI:
+                t4a += TWO_PI
+                if t4a < -PI:
+                    t4a += TWO_PI
+            elif t4a >= PI:
+                t4a -= TWO_PI
+            t4b = t234 - t2b + t3
+            if t4b >= PI:
+                t4b -= TWO_PI
+                if t4b >= PI:
+                    t4b -= TWO_PI
+            elif t4b < -PI:
+                t4b += TWO_PI
             base = 4 * i1 + 2 * i5
             sols[base] = ra = (t1, t2a, t3, t4a, t5, t6)
             sols[base + 1] = rb = (t1, t2b, -t3, t4b, t5, t6)
@@ -1002,114 +1030,134 @@ def ik_batch(poses, robot="UR3", tcp=None, reference=None):
     if off is not None:
         c = dq_multiply(c, dq_conjugate(dq_normalize(off)))
     N = c.shape[0]
-    d1, a2, a3, d4, d5, d6 = g.d1, g.a2, g.a3, g.d4, g.d5, g.d6
+    ref = None if reference is None else np.broadcast_to(np.asarray(reference, dtype=float), (N, 6))
+    sols = np.empty((N, 8, 6))
+    valid = np.empty((N, 8), dtype=bool)
     with np.errstate(invalid="ignore", divide="ignore"):
-        n = np.sqrt(np.einsum("ij,ij->i", c[:, :4], c[:, :4]))
-        cn = c / n[:, None]
-        rw, rx, ry, rz, dw, dx, dy, dz = cn.T
-        tx = 2.0 * (-dw * rx + dx * rw - dy * rz + dz * ry)
-        ty = 2.0 * (-dw * ry + dx * rz + dy * rw - dz * rx)
-        tz = 2.0 * (-dw * rz - dx * ry + dy * rx + dz * rw)
-        qw = _H * (rw + rx)
-        qx = _H * (rx - rw)
-        qy = _H * (ry - rz)
-        qz = _H * (ry + rz)
-        p5x = tx + (2.0 * d6) * (qx * qy - qw * qz)
-        p5y = ty + d6 * (1.0 - 2.0 * (qx * qx + qz * qz))
-        p5z = tz + (2.0 * d6) * (qy * qz + qw * qx)
-        rho2 = p5x * p5x + p5y * p5y
-        rho = np.sqrt(rho2)
-        ok_rho = rho >= d4 - g.tol
-        w = np.where(rho - d4 > g.merge, np.sqrt(np.maximum((rho - d4) * (rho + d4), 0.0)), 0.0)
-        vz = p5z - d1
-        # two θ1 branches stacked: shape (2, N)
-        sw = np.stack([w, -w])
-        c1 = (p5x * sw - p5y * d4) / rho2
-        s1 = (p5y * sw + p5x * d4) / rho2
-        t1 = np.arctan2(s1, c1)
-        h = 0.5 * t1
-        ch, sh = np.cos(h), np.sin(h)
-        uw = ch * qw + sh * qz
-        ux = ch * qx + sh * qy
-        uy = ch * qy - sh * qx
-        uz = ch * qz - sh * qw
-        sB = np.hypot(ux, uz)
-        cB = np.hypot(uw, uy)
-        un = np.hypot(sB, cB)
-        B = np.arctan2(sB, cB)
-        P = np.arctan2(-uy, uw)
-        Mm = np.arctan2(ux, -uz)
-        singular = (sB <= WRIST_SINGULAR * un) | (cB <= WRIST_SINGULAR * un)
-        nearsing = np.minimum(sB, cB) < NEAR_SINGULAR * un
-        t234 = P + Mm  # θ5 ≥ 0 branch; the other branch adds π
-        t6 = P - Mm
-        s234, c234 = np.sin(t234), np.cos(t234)
-        # planar part for both θ5 branches: (2, 2, N) = (i1, i5, N)
-        sgn = np.array([1.0, -1.0])[None, :, None]
-        x4 = sw[:, None, :] - d5 * (sgn * s234[:, None, :])
-        z4 = vz + d5 * (sgn * c234[:, None, :])
-        L2 = x4 * x4 + z4 * z4
-        one_minus = (g.S2 - L2) / g.a2a3_2
-        one_plus = (L2 - g.D2) / g.a2a3_2
-        L = np.sqrt(L2)
-        ok3 = (L <= g.S + g.tol) & (L >= g.D - g.tol)
-        clamped = ok3 & ((L - g.S > g.merge) | (g.D - L > g.merge) | (d4 - rho > g.merge))
-        one_minus = np.where(g.S - L <= g.merge, 0.0, one_minus)
-        one_plus = np.where(L - g.D <= g.merge, 0.0, one_plus)
-        c3 = 0.5 * (one_plus - one_minus)
-        s3 = np.sqrt(one_minus * one_plus)
-        t3 = np.arctan2(s3, c3)
-        phi4 = np.arctan2(z4, x4)
-        beta = np.arctan2(a3 * s3, a2 + a3 * c3)
-        t2p = phi4 - beta
-        t2m = phi4 + beta  # s3 → −s3 flips beta's sign
-        t234b = t234[:, None, :] + np.array([0.0, PI])[None, :, None]
-        t6b = t6[:, None, :] - np.array([0.0, PI])[None, :, None]
-        t5b = 2.0 * B[:, None, :] * sgn
-        out = np.empty((2, 2, 2, N, 6))
-        out[..., 0] = t1[:, None, None, :]
-        out[:, :, 0, :, 1] = t2p
-        out[:, :, 1, :, 1] = t2m
-        out[:, :, 0, :, 2] = t3
-        out[:, :, 1, :, 2] = -t3
-        out[:, :, 0, :, 3] = t234b - t2p - t3
-        out[:, :, 1, :, 3] = t234b - t2m + t3
-        out[..., 4] = t5b[:, :, None, :]
-        out[..., 5] = t6b[:, :, None, :]
-        for j in (1, 3, 5):
-            out[..., j] = (out[..., j] + PI) % TWO_PI - PI
-        valid = np.broadcast_to((ok3 & ok_rho & ~singular[:, None, :])[:, :, None, :], (2, 2, 2, N))
-        sols = out.transpose(3, 0, 1, 2, 4).reshape(N, 8, 6)
-        valid = valid.transpose(3, 0, 1, 2).reshape(N, 8).copy()
-        clamped8 = np.broadcast_to(clamped[:, :, None, :], (2, 2, 2, N)).transpose(3, 0, 1, 2).reshape(N, 8)
-        check = valid & clamped8
-        if np.any(check):
-            # passed a domain check only thanks to its tolerance: keep what reproduces the pose
-            rows, cols = np.nonzero(check)
-            dp, da = pose_error(fk_batch(sols[rows, cols], g.robot), cn[rows])
-            bad = np.maximum(dp, da) > VERIFY_TOLERANCE
-            valid[rows[bad], cols[bad]] = False
-    # the few poses needing the scalar treatment: singular, or near-singular with a lost branch
-    lost = ~np.all(valid, axis=1) if reference is None else True
-    redo = np.any(singular, axis=0) | (np.any(nearsing, axis=0) & ok_rho & lost)
-    redo |= ~np.isfinite(n)
-    if np.any(redo):
-        ref = None if reference is None else np.broadcast_to(np.asarray(reference, dtype=float), (N, 6))
-        for i in np.flatnonzero(redo):
-            ci = cn[i]
-            if not np.all(np.isfinite(ci)):
-                valid[i] = False
-                continue
-            r_i = None if ref is None else tuple(ref[i])
-            ss, ff, _, _, _, _ = _ik_core(g, ci.tolist(), r_i)
-            for k in range(8):
-                if ss[k] is not None:
-                    sols[i, k] = ss[k]
-                    valid[i, k] = True
-                else:
-                    valid[i, k] = False
-    sols[~valid] = np.nan
+        for start in range(0, N, _CHUNK):
+            stop = min(N, start + _CHUNK)
+            _ik_chunk(g, c[start:stop], None if ref is None else ref[start:stop],
+                      sols[start:stop], valid[start:stop])
     return sols, valid
+
+
+#: Poses per chunk in the batch kernels: the temporaries stay in the CPU cache.
+_CHUNK = 2048
+_SIGN2 = np.array([1.0, -1.0])
+_SHIFT2 = np.array([0.0, PI])
+
+
+def _wrap_array(x):
+    """Angles wrapped to ``[−π, π]`` (round to the nearest turn)."""
+    return x - TWO_PI * np.round(x * (1.0 / TWO_PI))
+
+
+def _ik_chunk(g, c, ref, out_sols, out_valid):
+    """:func:`ik_batch` for one chunk; writes ``out_sols`` (n, 8, 6) and ``out_valid`` (n, 8)."""
+    n = c.shape[0]
+    d1, a2, a3, d4, d5, d6 = g.d1, g.a2, g.a3, g.d4, g.d5, g.d6
+    nr = np.sqrt(np.einsum("ij,ij->i", c[:, :4], c[:, :4]))
+    cn = c / nr[:, None]
+    rw, rx, ry, rz, dw, dx, dy, dz = cn.T
+    tx = 2.0 * (dx * rw - dw * rx - dy * rz + dz * ry)
+    ty = 2.0 * (dy * rw - dw * ry + dx * rz - dz * rx)
+    tz = 2.0 * (dz * rw - dw * rz - dx * ry + dy * rx)
+    qw = _H * (rw + rx)
+    qx = _H * (rx - rw)
+    qy = _H * (ry - rz)
+    qz = _H * (ry + rz)
+    p5x = tx + (2.0 * d6) * (qx * qy - qw * qz)
+    p5y = ty + d6 * (1.0 - 2.0 * (qx * qx + qz * qz))
+    p5z = tz + (2.0 * d6) * (qy * qz + qw * qx)
+    rho2 = p5x * p5x + p5y * p5y
+    rho = np.sqrt(rho2)
+    ok_rho = rho >= d4 - g.tol
+    w = np.sqrt(np.maximum((rho - d4) * (rho + d4), 0.0))
+    w[rho - d4 <= g.merge] = 0.0
+    vz = p5z - d1
+    # θ1 level, (n, 2)
+    sw = w[:, None] * _SIGN2
+    inv = 1.0 / rho2
+    c1 = (p5x * inv)[:, None] * sw - (p5y * (d4 * inv))[:, None]
+    s1 = (p5y * inv)[:, None] * sw + (p5x * (d4 * inv))[:, None]
+    t1 = np.arctan2(s1, c1)
+    h = 0.5 * t1
+    ch, sh = np.cos(h), np.sin(h)
+    qw2, qx2, qy2, qz2 = qw[:, None], qx[:, None], qy[:, None], qz[:, None]
+    uw = ch * qw2 + sh * qz2
+    ux = ch * qx2 + sh * qy2
+    uy = ch * qy2 - sh * qx2
+    uz = ch * qz2 - sh * qw2
+    sB2 = ux * ux + uz * uz
+    cB2 = uw * uw + uy * uy
+    B = np.arctan2(np.sqrt(sB2), np.sqrt(cB2))
+    P = np.arctan2(-uy, uw)
+    Mm = np.arctan2(ux, -uz)
+    m2 = np.minimum(sB2, cB2)
+    tot = sB2 + cB2
+    singular = m2 <= (WRIST_SINGULAR * WRIST_SINGULAR) * tot
+    nearsing = m2 < _NEAR_SINGULAR2 * tot
+    t234 = _wrap_array(P + Mm)
+    t6 = _wrap_array(P - Mm)
+    s234, c234 = np.sin(t234), np.cos(t234)
+    # θ5 level, (n, 2, 2): [i1, i5]
+    x4 = sw[:, :, None] - (d5 * s234)[:, :, None] * _SIGN2
+    z4 = vz[:, None, None] + (d5 * c234)[:, :, None] * _SIGN2
+    L2 = x4 * x4 + z4 * z4
+    L = np.sqrt(L2)
+    one_minus = (g.S2 - L2) * (1.0 / g.a2a3_2)
+    one_plus = (L2 - g.D2) * (1.0 / g.a2a3_2)
+    one_minus[g.S - L <= g.merge] = 0.0
+    one_plus[L - g.D <= g.merge] = 0.0
+    ok3 = (L <= g.S + g.tol) & (L >= g.D - g.tol)
+    clamped = ok3 & ((L - g.S > g.merge) | (g.D - L > g.merge) | (d4 - rho > g.merge)[:, None, None])
+    c3 = 0.5 * (one_plus - one_minus)
+    s3 = np.sqrt(one_minus * one_plus)
+    t3 = np.arctan2(s3, c3)
+    phi4 = np.arctan2(z4, x4)
+    beta = np.arctan2(a3 * s3, a2 + a3 * c3)
+    t234b = t234[:, :, None] + _SHIFT2
+    # output (n, 2, 2, 2, 6): [i1, i5, i3, joint]
+    out = out_sols.reshape(n, 2, 2, 2, 6)
+    out[..., 0] = t1[:, :, None, None]
+    t2a = _wrap_array(phi4 - beta)
+    t2b = _wrap_array(phi4 + beta)
+    out[:, :, :, 0, 1] = t2a
+    out[:, :, :, 1, 1] = t2b
+    out[:, :, :, 0, 2] = t3
+    out[:, :, :, 1, 2] = -t3
+    out[:, :, :, 0, 3] = _wrap_array(t234b - t2a - t3)
+    out[:, :, :, 1, 3] = _wrap_array(t234b - t2b + t3)
+    out[..., 4] = ((2.0 * B)[:, :, None] * _SIGN2)[..., None]
+    out[..., 5] = _wrap_array(t6[:, :, None] - _SHIFT2)[..., None]
+    ok = ok3 & ok_rho[:, None, None] & ~singular[:, :, None]
+    vout = out_valid.reshape(n, 2, 2, 2)
+    vout[...] = ok[..., None]
+    if np.any(clamped & ok):
+        # passed a domain check only thanks to its tolerance: keep what reproduces the pose
+        check = np.broadcast_to(clamped[..., None], (n, 2, 2, 2)).reshape(n, 8) & out_valid
+        rows, cols = np.nonzero(check)
+        dp, da = pose_error(fk_batch(out_sols[rows, cols], g.robot), cn[rows])
+        bad = np.maximum(dp, da) > VERIFY_TOLERANCE
+        out_valid[rows[bad], cols[bad]] = False
+    # the few poses needing the scalar treatment: singular, or near-singular with a lost branch
+    lost = ~np.all(out_valid, axis=1) if ref is None else True
+    redo = np.any(singular, axis=1) | (np.any(nearsing, axis=1) & ok_rho & lost) | ~np.isfinite(nr)
+    for i in np.flatnonzero(redo):
+        ci = cn[i]
+        if not np.all(np.isfinite(ci)):
+            out_valid[i] = False
+            continue
+        r_i = None if ref is None else tuple(ref[i].tolist())
+        ss = _ik_core(g, ci.tolist(), r_i)[0]
+        for k in range(8):
+            if ss[k] is not None:
+                out_sols[i, k] = ss[k]
+                out_valid[i, k] = True
+            else:
+                out_valid[i, k] = False
+    if not out_valid.all():
+        out_sols[~out_valid] = np.nan
 
 
 # ---------------------------------------------------------------------------
