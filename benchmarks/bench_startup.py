@@ -77,8 +77,8 @@ def main(argv=None):
         results.append((label, med, lo, hi, "" if ur3dq_args is None else heavy_modules(ur3dq_args)))
     base = results[0][1]
     print(f"start-up, median of {args.runs} runs ({sys.version.split()[0]}, {os.cpu_count()} cores)\n")
-    print(f"| command | median [s] | min [s] | max [s] | × python -c pass | heavy modules loaded |")
-    print(f"|---|---:|---:|---:|---:|---|")
+    print("| command | median [s] | min [s] | max [s] | × python -c pass | heavy modules loaded |")
+    print("|---|---:|---:|---:|---:|---|")
     for label, med, lo, hi, heavy in results:
         print(f"| `{label}` | {med:.3f} | {lo:.3f} | {hi:.3f} | {med / base:.2f} | {heavy or '-'} |")
     help_median = results[1][1]

@@ -224,3 +224,13 @@ def test_tcp_poses_are_solved_for_the_flange(tmp_path):
     for p, q in zip(data["poses"], (GENERIC, [1.0, -1.2, 1.1, -0.7, 0.9, 0.3])):
         assert forward_kinematics(p["joints_rad"], tcp=tcp).isclose(forward_kinematics(q, tcp=tcp), atol=1e-9)
     assert data["poses"][1]["reference"] == "previous"
+
+
+def test_empty_file_and_wrong_robot_are_exit_2(tmp_path):
+    empty = tmp_path / "empty.ur3dq"
+    empty.write_text(posefile.header_lines("UR3"))
+    res = cli("check", empty)
+    assert res.code == 2 and "no poses" in res.err
+    path = write(tmp_path / "a.ur3dq", [("a", GENERIC, True)])
+    res = cli("--robot", "UR5", "check", path)
+    assert res.code == 2 and "UR5" in res.err

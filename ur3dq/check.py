@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ur3dq import kinematics, runner
-from ur3dq.errors import EXIT_OK, EXIT_UNREACHABLE, EXIT_USAGE, UnreachableError
+from ur3dq.errors import EXIT_OK, EXIT_UNREACHABLE, EXIT_USAGE, UnreachableError, UsageError
 
 __all__ = ["SINGULAR_TOLERANCE", "PoseCheck", "CheckReport", "singularities", "check_poses"]
 
@@ -282,8 +282,6 @@ def check_poses(posefile_or_path, robot=None, speed=runner.DEFAULT_SPEED, acc=ru
     inf = math.inf
     # Options and the robot are validated by the planner (UsageError) before any pose.
     if not (isinstance(max_joint_move, (int, float)) and max_joint_move > 0):   # inf: no limit; NaN fails
-        from ur3dq.errors import UsageError
-
         raise UsageError(f"--max-joint-move must be a positive angle in rad, not {max_joint_move!r}.")
     checks = []
     reachable = []

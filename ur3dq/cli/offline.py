@@ -16,13 +16,12 @@ import math
 import click
 
 from ur3dq.cli import COMMANDS
-from ur3dq.errors import UsageError
 
 
 def _stdout_console():
-    from rich.console import Console
-
     import sys
+
+    from rich.console import Console
 
     # A table on a pipe or file is not cut to 80 columns.
     return Console(highlight=False, width=None if sys.stdout.isatty() else 200)
