@@ -450,7 +450,7 @@ class _Geometry:
         self.tol = DOMAIN_TOLERANCE * rob.reach
         self.merge = MERGE_TOLERANCE * rob.reach
         self.fast = (self.d1, self.a2, self.a3, self.d4, self.d5, self.d6, self.S2, self.D2, self.a2a3_2,
-                     self.D + self.merge, self.S - self.merge, self.tol, self.merge)
+                     self.D + self.merge, self.S - self.merge, self.tol, self.merge, self.S, self.D)
         self.limits = rob.joint_limits
 
 
@@ -699,7 +699,7 @@ def _ik_core(g, c, ref, sqrt=math.sqrt, atan2=math.atan2, sin=math.sin, cos=math
     qy = _H * (ry - rz)
     qz = _H * (ry + rz)
     # step 1: wrist-2 point p5 = t + d6 · R(q)·y
-    d1, a2, a3, d4, d5, d6, S2, D2, k3, L_lo, L_hi, tol, merge = g.fast
+    d1, a2, a3, d4, d5, d6, S2, D2, k3, L_lo, L_hi, tol, merge, S, D = g.fast
     p5x = tx + 2.0 * d6 * (qx * qy - qw * qz)
     p5y = ty + d6 * (1.0 - 2.0 * (qx * qx + qz * qz))
     p5z = tz + 2.0 * d6 * (qy * qz + qw * qx)
@@ -711,7 +711,7 @@ def _ik_core(g, c, ref, sqrt=math.sqrt, atan2=math.atan2, sin=math.sin, cos=math
     rho2 = p5x * p5x + p5y * p5y
     rho = sqrt(rho2)
     if rho < d4 - tol:
-        return sols, sing, [("cylinder", rho)], rho, flat, True
+        return sols, sing, [("cylinder", rho)], rho, flat, False
     # within MERGE_TOLERANCE of the cylinder the two θ1 roots are one (double root)
     w = sqrt((rho - d4) * (rho + d4)) if rho - d4 > merge else 0.0
     shoulder_clamped = d4 - rho > merge
@@ -781,6 +781,12 @@ def _ik_core(g, c, ref, sqrt=math.sqrt, atan2=math.atan2, sin=math.sin, cos=math
             L2 = x4 * x4 + z4 * z4
             L = sqrt(L2)
             if not (L_lo < L < L_hi):
+                if L > S + tol:
+                    viol.append(("far", L - S))
+                    continue
+                if L < D - tol:
+                    viol.append(("near", D - L))
+                    continue
                 special = True
                 _branch_general(g, c, ref6, i1, i5, t1, sw, vz, P, Mm, B, sB, cB, sqrt(sB2 + cB2), rho, False,
                                 sols, sing, viol)

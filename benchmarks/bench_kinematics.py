@@ -1,0 +1,247 @@
+"""Speed and accuracy of ur3dq's kinematics beside two baselines, measured in the same run.
+
+    .venv/bin/python benchmarks/bench_kinematics.py            # N = 100000
+    .venv/bin/python benchmarks/bench_kinematics.py --n 20000 --robot UR5e
+
+Rows:
+
+* ``ur3dq``: ``inverse_kinematics`` on one DualQuaternion (all solutions),
+  ``ik_batch`` / ``fk_batch`` on (N, 8) / (N, 6) arrays.
+* ``pyquaternion per pose``: a straightforward implementation of the same
+  closed form with pyquaternion objects, one pose at a time (the thesis's
+  way), written below; its "batch" is a Python loop.
+* ``ur-analytic-ik`` (PyPI, C++; only if importable; not a dependency of
+  ur3dq): ``inverse_kinematics(4x4)``; its "batch" is a Python loop.
+
+Columns: median time of one single-pose IK (µs), IK and FK throughput
+(poses/s, median of repeats), the worst FK(IK) error over the random poses
+(max of position error in m and rotation-matrix element error), and how
+many poses made by FK at the shoulder singularity and at the wrist
+singularity (θ5 = 0) each solver declares unreachable.
+
+Timings are medians of several repeats; the machine may be shared, so
+compare the rows of one run, not runs with each other.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from pyquaternion import Quaternion
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from ur3dq.dualquat import DualQuaternion, dq_to_matrix  # noqa: E402
+from ur3dq.kinematics import fk_batch, ik_batch, inverse_kinematics  # noqa: E402
+from ur3dq.robots import get_robot  # noqa: E402
+
+PI = math.pi
+
+
+# ---------------------------------------------------------------------------
+# baseline: the closed form with pyquaternion objects, one pose at a time
+# ---------------------------------------------------------------------------
+
+class PyquaternionUR:
+    """The thesis's method, written plainly with pyquaternion (no care for speed or singularities)."""
+
+    def __init__(self, robot):
+        r = get_robot(robot)
+        self.r = r
+        self.omega = [np.array(v, float) for v in ([0, 0, 1], [0, -1, 0], [0, -1, 0], [0, -1, 0], [0, 0, -1], [0, -1, 0])]
+        self.link = [np.array(v, float) for v in ([0, 0, r.d1], [r.a2, 0, 0], [r.a3, -r.d4, 0], [0, 0, -r.d5],
+                                                  [0, -r.d6, 0], [0, 0, 0])]
+        self.M = Quaternion(axis=[1, 0, 0], angle=PI / 2)
+
+    def fk(self, q):
+        rot = Quaternion()
+        pos = np.zeros(3)
+        for th, w, o in zip(q, self.omega, self.link):
+            qi = Quaternion(axis=w, angle=th)
+            pos = pos + rot.rotate(qi.rotate(o))
+            rot = rot * qi
+        return rot * self.M, pos
+
+    def ik(self, rot, pos):
+        r = self.r
+        q = rot * self.M.inverse
+        p5 = pos + r.d6 * np.array(q.rotate([0.0, 1.0, 0.0]))
+        rho = math.hypot(p5[0], p5[1])
+        if rho < r.d4:
+            return []
+        phi = math.atan2(p5[1], p5[0])
+        out = []
+        for t1 in (phi + math.asin(r.d4 / rho), phi + PI - math.asin(r.d4 / rho)):
+            u = Quaternion(axis=[0, 0, 1], angle=t1).inverse * q
+            w_, x_, y_, z_ = u.elements
+            B = math.atan2(math.hypot(x_, z_), math.hypot(w_, y_))
+            for sgn in (1.0, -1.0):
+                sB = sgn * math.sin(B)
+                if abs(sB) < 1e-12:
+                    continue
+                apc = math.atan2(-y_, w_)
+                amc = math.atan2(x_ / sB, -z_ / sB)
+                t234, t6, t5 = apc + amc, apc - amc, 2 * sgn * B
+                v = Quaternion(axis=[0, 0, 1], angle=-t1).rotate(p5 - np.array([0, 0, r.d1]))
+                x4 = v[0] - r.d5 * math.sin(t234)
+                z4 = v[2] + r.d5 * math.cos(t234)
+                c3 = (x4 * x4 + z4 * z4 - r.a2 ** 2 - r.a3 ** 2) / (2 * r.a2 * r.a3)
+                if abs(c3) > 1:
+                    continue
+                for t3 in (math.acos(c3), -math.acos(c3)):
+                    t2 = math.atan2(z4, x4) - math.atan2(r.a3 * math.sin(t3), r.a2 + r.a3 * math.cos(t3))
+                    out.append([t1, t2, t3, t234 - t2 - t3, t5, t6])
+        return out
+
+
+# ---------------------------------------------------------------------------
+# helpers
+# ---------------------------------------------------------------------------
+
+def median_time(fn, repeat=5):
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def per_call_us(fn, items, repeat=5):
+    """Median over repeats of (time of calling fn on every item) / len(items), in µs."""
+    return median_time(lambda: [fn(x) for x in items], repeat) / len(items) * 1e6
+
+
+def fk_error(robot, sols, mats):
+    """Worst position (m) / rotation-matrix element error of joint vectors (k, 6) against 4x4 targets (k, 4, 4)."""
+    if len(sols) == 0:
+        return 0.0
+    got = dq_to_matrix(fk_batch(np.asarray(sols), robot))
+    return float(max(np.abs(got[:, :3, 3] - mats[:, :3, 3]).max(), np.abs(got[:, :3, :3] - mats[:, :3, :3]).max()))
+
+
+def singular_sets(robot, n, rng):
+    """Joint vectors at the shoulder singularity (v_x = 0) and at the wrist singularity (θ5 = 0)."""
+    r = get_robot(robot)
+    q = rng.uniform(-PI, PI, size=(4 * n, 6))
+    a = r.a2 * np.cos(q[:, 1]) + r.a3 * np.cos(q[:, 1] + q[:, 2])
+    ok = np.abs(a) < r.d5
+    sh = q[ok][:n].copy()
+    sh[:, 3] = np.arcsin(-a[ok][:n] / r.d5) - sh[:, 1] - sh[:, 2]
+    wr = rng.uniform(-PI, PI, size=(n, 6))
+    wr[:, 4] = 0.0
+    return sh, wr
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int, default=100_000, help="poses for the batch rows (default 100000)")
+    ap.add_argument("--single", type=int, default=2000, help="poses for the single-pose timing (default 2000)")
+    ap.add_argument("--robot", default="UR3")
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args(argv)
+    robot = get_robot(args.robot)
+    rng = np.random.default_rng(args.seed)
+
+    q = rng.uniform(-PI, PI, size=(args.n, 6))
+    poses = fk_batch(q, robot)
+    mats = dq_to_matrix(poses)
+    singles = [DualQuaternion.from_coefficients(p, check=False) for p in poses[: args.single]]
+    shoulder_q, wrist_q = singular_sets(robot, 2000, rng)
+    sing_poses = {"shoulder": fk_batch(shoulder_q, robot), "wrist": fk_batch(wrist_q, robot)}
+    rows = []
+
+    # --- ur3dq ------------------------------------------------------------
+    single_us = per_call_us(lambda p: inverse_kinematics(p, robot), singles)
+    ik_batch(poses[:1000], robot)  # warm up
+    t_ik = median_time(lambda: ik_batch(poses, robot))
+    t_fk = median_time(lambda: fk_batch(q, robot))
+    sols, valid = ik_batch(poses, robot)
+    idx = np.nonzero(valid)
+    err = fk_error(robot, sols[idx], mats[idx[0]])
+    err_single = 0.0
+    for i, p in enumerate(singles[:500]):
+        s = inverse_kinematics(p, robot)
+        err_single = max(err_single, fk_error(robot, s, np.repeat(mats[i:i + 1], len(s), axis=0)))
+    unreach = {k: int((~ik_batch(v, robot)[1].any(axis=1)).sum()) for k, v in sing_poses.items()}
+    rows.append(("ur3dq", single_us, args.n / t_ik, args.n / t_fk, max(err, err_single), unreach))
+
+    # --- pyquaternion per pose ------------------------------------------
+    base = PyquaternionUR(robot)
+    pairs = [(Quaternion(*p[:4]), DualQuaternion.from_coefficients(p, check=False).translation) for p in poses[: args.single]]
+    pq_single = per_call_us(lambda rp: base.ik(*rp), pairs[:500], repeat=3)
+    m = min(args.n, 5000)
+    sub = [(Quaternion(*p[:4]), DualQuaternion.from_coefficients(p, check=False).translation) for p in poses[:m]]
+    t_pq_ik = median_time(lambda: [base.ik(*rp) for rp in sub], repeat=1)
+    t_pq_fk = median_time(lambda: [base.fk(x) for x in q[:m]], repeat=1)
+    worst = 0.0
+    for i, rp in enumerate(sub[:2000]):
+        s = base.ik(*rp)
+        worst = max(worst, fk_error(robot, s, np.repeat(mats[i:i + 1], len(s), axis=0)))
+    pq_unreach = {}
+    for k, v in sing_poses.items():
+        pq_unreach[k] = sum(1 for p in v if not base.ik(Quaternion(*p[:4]), DualQuaternion.from_coefficients(p, check=False).translation))
+    rows.append(("pyquaternion per pose", pq_single, m / t_pq_ik, m / t_pq_fk, worst, pq_unreach))
+
+    # --- ur-analytic-ik ---------------------------------------------------
+    try:
+        import ur_analytic_ik as uaik
+    except ImportError:
+        uaik = None
+    if uaik is not None and hasattr(uaik, robot.name.lower()):
+        mod = getattr(uaik, robot.name.lower())
+        cm = [np.ascontiguousarray(x) for x in mats[: args.single]]
+        # interleave the two single-pose timings so that both see the same machine load
+        ours, theirs = [], []
+        for _ in range(7):
+            ours.append(per_call_us(lambda p: inverse_kinematics(p, robot), singles, repeat=1))
+            theirs.append(per_call_us(mod.inverse_kinematics, cm, repeat=1))
+        single_us = statistics.median(ours)
+        rows[0] = (rows[0][0], single_us) + rows[0][2:]
+        ua_single = statistics.median(theirs)
+        mm = [np.ascontiguousarray(x) for x in mats[: min(args.n, 20000)]]
+        t_ua_ik = median_time(lambda: [mod.inverse_kinematics(x) for x in mm], repeat=3)
+        qq = q[: len(mm)].tolist()
+        t_ua_fk = median_time(lambda: [mod.forward_kinematics(*x) for x in qq], repeat=3)
+        worst = 0.0
+        for i, x in enumerate(mm[:5000]):
+            s = mod.inverse_kinematics(x)
+            worst = max(worst, fk_error(robot, np.array(s).reshape(-1, 6), np.repeat(mats[i:i + 1], len(s), axis=0)))
+        ua_unreach = {}
+        for k, v in sing_poses.items():
+            ms = dq_to_matrix(v)
+            ua_unreach[k] = sum(1 for x in ms if len(mod.inverse_kinematics(np.ascontiguousarray(x))) == 0)
+        rows.append(("ur-analytic-ik", ua_single, len(mm) / t_ua_ik, len(mm) / t_ua_fk, worst, ua_unreach))
+    else:
+        ua_single = None
+
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"{robot.name} kinematics, N = {args.n} random poses (batch rows), medians")
+    for h in ("solver", "single-pose IK [µs]", "IK [poses/s]", "FK [poses/s]", "worst FK(IK) error",
+              "unreachable: shoulder-singular", "unreachable: θ5 = 0"):
+        table.add_column(h, justify="left" if h == "solver" else "right")
+    for name, s_us, ik_ps, fk_ps, e, un in rows:
+        table.add_row(name, f"{s_us:.2f}", f"{ik_ps:,.0f}", f"{fk_ps:,.0f}", f"{e:.1e}",
+                      f"{un['shoulder']} / {len(shoulder_q)}", f"{un['wrist']} / {len(wrist_q)}")
+    console = Console(width=160)
+    console.print(table)
+    console.print("pyquaternion / ur-analytic-ik 'batch' rows are Python loops over single poses "
+                  f"({m} and {min(args.n, 20000)} poses).")
+    print()
+    print("targets: single-pose IK <= 0.5 x ur-analytic-ik; ik_batch >= 1e6 poses/s; fk_batch >= 2e6 poses/s")
+    if ua_single is not None:
+        print(f"  single-pose IK: {single_us:.2f} us = {single_us / ua_single:.2f} x ur-analytic-ik ({ua_single:.2f} us)")
+    print(f"  ik_batch: {args.n / t_ik:,.0f} poses/s ({args.n / t_ik / 1e6:.2f} x target)")
+    print(f"  fk_batch: {args.n / t_fk:,.0f} poses/s ({args.n / t_fk / 2e6:.2f} x target)")
+
+
+if __name__ == "__main__":
+    main()
