@@ -129,8 +129,15 @@ _MODE_FIELDS_46 = (
 #: on the first hiccup of a loaded machine; staleness is judged separately).
 READ_TIMEOUT = 2.0
 #: how long a sent program may take to show up as running (real controllers
-#: need "several tenths of a second").
-START_WINDOW = 2.0
+#: need "several tenths of a second").  A program the controller rejects
+#: (compile error, runtime exception: reported on port 30001 only) is noticed
+#: by this window, so it stays below the 2 s in which every fault must end
+#: the command (issue 6).
+START_WINDOW = 1.5
+#: after the TCP connection, how long the first robot state may take (a
+#: controller sends one at once, then streams at 10 Hz); a controller that
+#: accepts and stays silent is a failure within this window, not a hang.
+FIRST_STATE_WINDOW = 1.5
 #: after the program ended, how long the joints may take to settle on target.
 SETTLE_WINDOW = 0.5
 
@@ -553,6 +560,9 @@ class Link:
     def connect(cls, host, robot="UR3", timeout=5.0, stale_after=0.5) -> "Link":
         """Connect to the controller at ``host`` (port 30002) within ``timeout`` s.
 
+        The first robot state must follow the TCP connection within
+        :data:`FIRST_STATE_WINDOW` s (or ``timeout``, when shorter).
+
         Raises
         ------
         ConnectionFailure
@@ -567,6 +577,8 @@ class Link:
         deadline = time.monotonic() + timeout
         sock = _open(host, SECONDARY_PORT, timeout)
         sock.settimeout(READ_TIMEOUT)
+        window = min(float(timeout), FIRST_STATE_WINDOW)
+        deadline = min(deadline, time.monotonic() + window)
         mon = None
         try:
             mon = _SecondaryMonitor(host, sock)
@@ -578,7 +590,7 @@ class Link:
                         break
                     ev.wait(min(left, 0.1))
             if ev.count == 0:
-                why = f"received no robot state within {timeout:g} s"
+                why = f"received no robot state within {window:g} s"
                 if mon.failure is not None:
                     why = f"the connection ended before any robot state arrived ({mon.failure})"
                 raise ConnectionFailure(f"Connected to {host}:{SECONDARY_PORT} but {why}.")
