@@ -450,7 +450,7 @@ class _Geometry:
         self.tol = DOMAIN_TOLERANCE * rob.reach
         self.merge = MERGE_TOLERANCE * rob.reach
         self.fast = (self.d1, self.a2, self.a3, self.d4, self.d5, self.d6, self.S2, self.D2, self.a2a3_2,
-                     self.D + self.merge, self.S - self.merge, self.tol, self.merge, self.S, self.D)
+                     (self.D + self.merge) ** 2, (self.S - self.merge) ** 2, self.tol, self.merge, self.S, self.D)
         self.limits = rob.joint_limits
 
 
@@ -699,7 +699,7 @@ def _ik_core(g, c, ref, sqrt=math.sqrt, atan2=math.atan2, sin=math.sin, cos=math
     qy = _H * (ry - rz)
     qz = _H * (ry + rz)
     # step 1: wrist-2 point p5 = t + d6 · R(q)·y
-    d1, a2, a3, d4, d5, d6, S2, D2, k3, L_lo, L_hi, tol, merge, S, D = g.fast
+    d1, a2, a3, d4, d5, d6, S2, D2, k3, L_lo2, L_hi2, tol, merge, S, D = g.fast
     p5x = tx + 2.0 * d6 * (qx * qy - qw * qz)
     p5y = ty + d6 * (1.0 - 2.0 * (qx * qx + qz * qz))
     p5z = tz + 2.0 * d6 * (qy * qz + qw * qx)
@@ -744,13 +744,13 @@ def _ik_core(g, c, ref, sqrt=math.sqrt, atan2=math.atan2, sin=math.sin, cos=math
         # step 4/5: θ5, A + C, A − C
         sB2 = ux * ux + uz * uz
         cB2 = uw * uw + uy * uy
-        sB = sqrt(sB2)
-        cB = sqrt(cB2)
-        B = atan2(sB, cB)
         P = atan2(-uy, uw)  # A + C
         Mm = atan2(ux, -uz)  # A − C (θ5 ≥ 0 branch)
         if shoulder_clamped or (sB2 if sB2 < cB2 else cB2) < _NEAR_SINGULAR2 * (sB2 + cB2):
             special = True
+            sB = sqrt(sB2)
+            cB = sqrt(cB2)
+            B = atan2(sB, cB)
             un = sqrt(sB2 + cB2)
             for i5 in (0, 1):
                 _branch_general(g, c, ref6, i1, i5, t1, sw, vz, P, Mm, B, sB, cB, un, rho, shoulder_clamped,
@@ -768,7 +768,8 @@ def _ik_core(g, c, ref, sqrt=math.sqrt, atan2=math.atan2, sin=math.sin, cos=math
             t234 += TWO_PI
         s234 = sin(t234)
         c234 = cos(t234)
-        t5 = 2.0 * B
+        # θ5 = 2·atan2(sB, cB) = atan2(2 sB cB, cB² − sB²): accurate at 0 and π alike
+        t5 = atan2(2.0 * sqrt(sB2 * cB2), cB2 - sB2)
         for i5 in (0, 1):
             if i5:
                 s234 = -s234
@@ -779,8 +780,8 @@ def _ik_core(g, c, ref, sqrt=math.sqrt, atan2=math.atan2, sin=math.sin, cos=math
             x4 = sw - d5 * s234
             z4 = vz + d5 * c234
             L2 = x4 * x4 + z4 * z4
-            L = sqrt(L2)
-            if not (L_lo < L < L_hi):
+            if not (L_lo2 < L2 < L_hi2):
+                L = sqrt(L2)
                 if L > S + tol:
                     viol.append(("far", L - S))
                     continue
@@ -788,27 +789,24 @@ def _ik_core(g, c, ref, sqrt=math.sqrt, atan2=math.atan2, sin=math.sin, cos=math
                     viol.append(("near", D - L))
                     continue
                 special = True
-                _branch_general(g, c, ref6, i1, i5, t1, sw, vz, P, Mm, B, sB, cB, sqrt(sB2 + cB2), rho, False,
-                                sols, sing, viol)
+                _branch_general(g, c, ref6, i1, i5, t1, sw, vz, P, Mm, atan2(sqrt(sB2), sqrt(cB2)), sqrt(sB2),
+                                sqrt(cB2), sqrt(sB2 + cB2), rho, False, sols, sing, viol)
                 continue
             one_minus = (S2 - L2) / k3
             one_plus = (L2 - D2) / k3
             c3 = 0.5 * (one_plus - one_minus)
             s3 = sqrt(one_minus * one_plus)
             t3 = atan2(s3, c3)
-            phi4 = atan2(z4, x4)
-            beta = atan2(a3 * s3, a2 + a3 * c3)
-            t2a = phi4 - beta
-            t2b = phi4 + beta
-            if t2a >= PI:
-                t2a -= TWO_PI
-            elif t2a < -PI:
-                t2a += TWO_PI
-            if t2b >= PI:
-                t2b -= TWO_PI
-            elif t2b < -PI:
-                t2b += TWO_PI
-            # θ234, θ2 ∈ [−π, π), θ3 ∈ [0, π]: θ4 ∈ (−3π, 3π), at most two turns to wrap
+            # θ2 = atan2(z4, x4) − atan2(yb, xb) as one atan2 (the difference of the two angles)
+            xb = a2 + a3 * c3
+            yb = a3 * s3
+            zx = z4 * xb
+            xy = x4 * yb
+            xx = x4 * xb
+            zy = z4 * yb
+            t2a = atan2(zx - xy, xx + zy)
+            t2b = atan2(zx + xy, xx - zy)
+            # θ234 ∈ [−π, π), θ2 ∈ [−π, π], θ3 ∈ [0, π]: θ4 ∈ [−3π, 3π), at most two turns to wrap
             t4a = t234 - t2a - t3
             if t4a < -PI:
                 t4a += TWO_PI
@@ -893,7 +891,7 @@ def solve(pose, robot="UR3", reference=None, tcp=None):
         them when feasible; the solutions are sorted by distance to them
         (each solution shifted by multiples of 2π within the joint limits
         to be nearest).  Without a reference, angles are wrapped to
-        ``[−π, π)`` and a singular θ6 is the feasible value nearest 0.
+        ``[−π, π]`` and a singular θ6 is the feasible value nearest 0.
     tcp : optional TCP offset (see :func:`forward_kinematics`).
 
     Returns
@@ -1010,7 +1008,7 @@ def ik_batch(poses, robot="UR3", tcp=None, reference=None):
     -------
     solutions : ndarray (N, 8, 6)
         The 8 branches (layout in the module docstring), angles in
-        ``[−π, π)``; rows where ``valid`` is False hold NaN.
+        ``[−π, π]``; rows where ``valid`` is False hold NaN.
     valid : ndarray (N, 8) of bool
 
     Notes
