@@ -404,9 +404,10 @@ def joint_positions(q, robot="UR3"):
     Row 0 is the base origin ``(0, 0, 0)``; row ``i`` (1…6) the origin of DH
     frame ``i`` (after ``A_1 ⋯ A_i``): 1 the shoulder centre (base axis ∩
     shoulder axis, height d1), 2 on the elbow axis, 3 on the wrist-1 axis
-    (in the plane of the upper arm), 4 the wrist-2 point (wrist-1 axis ∩
-    wrist-2 axis), 5 the wrist-3 point (wrist-2 axis ∩ wrist-3 axis), 6 the
-    flange origin.  Base frame, metres, shape (7, 3).
+    (in the plane of the upper arm), 4 wrist-1 axis ∩ wrist-2 axis, 5
+    wrist-2 axis ∩ wrist-3 axis (the "wrist-2 point" ``p5`` of
+    kinematics.md §4, d6 behind the flange), 6 the flange origin.  Base
+    frame, metres, shape (7, 3).
 
     >>> joint_positions([0, -np.pi / 2, 0, -np.pi / 2, 0, 0]).round(5) + 0.0
     array([[ 0.     ,  0.     ,  0.     ],
