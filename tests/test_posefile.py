@@ -373,17 +373,20 @@ def test_append_tcp_file(tmp_path):
 
 def test_append_fsyncs_every_line(tmp_path, monkeypatch):
     path = tmp_path / "f.ur3dq"
-    synced_sizes = []
+    synced = []
     real_fsync = os.fsync
 
     def spy(fd):
         real_fsync(fd)
-        if os.path.samestat(os.fstat(fd), os.stat(path)):
-            synced_sizes.append(os.fstat(fd).st_size)
+        st = os.fstat(fd)
+        synced.append((st.st_dev, st.st_ino, st.st_size))
 
     monkeypatch.setattr(os, "fsync", spy)
     for _ in range(3):
         append(path, dq())
+    # (a new file is written and fsynced under a temporary name, then linked: same inode)
+    final = os.stat(path)
+    synced_sizes = [size for dev, ino, size in synced if (dev, ino) == (final.st_dev, final.st_ino)]
     # one fsync per appended line, each covering the whole file as it then was
     assert len(synced_sizes) == 3 and synced_sizes[-1] == len(path.read_bytes())
     assert synced_sizes[0] < synced_sizes[1] < synced_sizes[2]

@@ -611,6 +611,37 @@ def _lock(fd):
         pass
 
 
+def _create_whole(path, data: bytes) -> bool:
+    """Create ``path`` holding exactly ``data`` (fsynced) in one step; False if it exists already.
+
+    The text goes to a hidden temporary file in the same folder, which is
+    then hard-linked to ``path`` (atomic, never replaces an existing file)
+    and removed.  A crash can leave only that temporary file behind.
+    """
+    folder = os.path.dirname(os.path.abspath(path))
+    tmp = None
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".ur3dq-", suffix=".tmp", dir=folder)
+        try:
+            os.fchmod(fd, 0o644)
+            written = 0
+            while written < len(data):
+                written += os.write(fd, data[written:])
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.link(tmp, path)
+    except FileExistsError:
+        return False
+    except OSError as exc:
+        raise _write_error(path, exc, "nothing was written" if tmp is None else "no file was left behind") from None
+    finally:
+        if tmp is not None:
+            _unlink_quietly(tmp)
+    _fsync_dir(path)
+    return True
+
+
 def append(path, pose, name=None, joints=None, robot="UR3", tcp=None) -> str:
     """Append one pose to a pose file, creating the file (with header) if needed.
 
@@ -656,16 +687,21 @@ def append(path, pose, name=None, joints=None, robot="UR3", tcp=None) -> str:
         raise UsageError(
             f"bad pose name {name!r}: a name starts with a letter or '_' and holds only letters, digits, '_', '.', '-'."
         )
-    created = False
     existing = b""
-    try:
+    while True:
         try:
             fd = os.open(path, os.O_RDWR | os.O_APPEND)
+            break
         except FileNotFoundError:
-            fd = os.open(path, os.O_RDWR | os.O_APPEND | os.O_CREAT | os.O_EXCL, 0o644)
-            created = True
-    except OSError as exc:
-        raise _write_error(path, exc) from None
+            # A new file appears whole (header and first pose) or not at all: a
+            # crash between creating it and writing it must not leave an empty
+            # file that every later read refuses.
+            first = name or "p1"
+            if _create_whole(path, (header_lines(rob, t) + format_pose_line(first, c, q)).encode("utf-8")):
+                return first
+            # another process created it meanwhile: append to theirs
+        except OSError as exc:
+            raise _write_error(path, exc) from None
     try:
         _lock(fd)
         if os.fstat(fd).st_size:
@@ -699,17 +735,9 @@ def append(path, pose, name=None, joints=None, robot="UR3", tcp=None) -> str:
                 os.fsync(fd)
             except OSError:
                 pass
-            if created:
-                _unlink_quietly(path)
-            raise _write_error(path, exc, "the file is unchanged" if existing else "no file was left behind") from None
-    except BaseException:
-        if created and not existing and os.path.exists(path) and os.path.getsize(path) == 0:
-            _unlink_quietly(path)
-        raise
+            raise _write_error(path, exc, "the file is unchanged") from None
     finally:
         os.close(fd)
-    if created:
-        _fsync_dir(path)
     return name
 
 
