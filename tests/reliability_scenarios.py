@@ -1,0 +1,610 @@
+"""Fault, Ctrl-C and SIGKILL trials of issue 6, shared by the tests and the report.
+
+``tests/test_reliability_*.py`` run these with reduced counts (scaled by the
+environment variable ``UR3DQ_TRIALS``, default 1); ``benchmarks/
+reliability_report.py`` runs them at full counts and prints the figures.
+
+Every trial drives the real command line (``python -m ur3dq``) as a
+subprocess against a :class:`~ur3dq.mock.MockController` started in this
+process on its own loopback address (``loopback.next_address()``), and
+judges the outcome from what the mock received.  Each trial returns an
+outcome object whose ``problems`` list is empty when every promise held:
+
+* :func:`run_fault` - one fault scenario of :data:`SCENARIOS` for one
+  firmware flavour: exit code of design.md within :data:`FAULT_DEADLINE` s
+  of the fault (measured), ``stopj`` received whenever the connection still
+  allowed it, nothing moved after the fault, the message names what
+  happened and the last pose reached, and ``run --start-at <next>``
+  resumes to the end.
+* :func:`sigint_trial` - SIGINT at a random moment of ``run`` (or at the
+  confirmation prompt on a pseudo-terminal): exit 130, no traceback,
+  ``stopj`` after the last motion program whenever motion had started.
+* :func:`sigkill_record_trial` - ``record --count N`` killed with SIGKILL at
+  a random moment: the file reads back valid, holds every pose the command
+  reported as written, each with the joints the arm had, and the lines
+  that were there before are unchanged byte for byte.
+
+Times are wall-clock seconds (``time.time()``, the clock of the mock's
+event log); joints in rad.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+
+from e2e_helpers import CONFIGS, movej_targets, write_taught_file  # noqa: E402
+from loopback import next_address  # noqa: E402
+
+from ur3dq.mock import MockController  # noqa: E402
+
+FIRMWARES = ("3.4", "3.15", "5.x")
+#: The exit must follow the fault within this many seconds (issue 6).
+FAULT_DEADLINE = 2.0
+#: Allowance on a loaded 2-core machine (process teardown, scheduling) [s].
+TOLERANCE = 0.5
+#: Speeds of the faulted run and of the resuming run [rad/s, rad/s²].
+RUN_SPEED = ("--speed", "2.0", "--acc", "8")
+RESUME_SPEED = ("--speed", "3.0", "--acc", "20")
+#: No trial may take longer than this; a hang is a failure, never a wait.
+HANG_LIMIT = 30.0
+
+NAMES = ("p1", "p2", "p3")
+_LAST = re.compile(r"last pose reached was '([^']+)'")
+_NONE_REACHED = "no pose was reached yet"
+
+
+def trials(base: int) -> int:
+    """``base`` scaled by ``UR3DQ_TRIALS`` (default 1; the CI count)."""
+    try:
+        k = float(os.environ.get("UR3DQ_TRIALS", "1"))
+    except ValueError:
+        k = 1.0
+    return max(1, int(round(base * k)))
+
+
+def cli_env() -> dict:
+    env = dict(os.environ)
+    for key in ("UR3DQ_HOST", "UR3DQ_DEBUG"):
+        env.pop(key, None)
+    env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return env
+
+
+class CliProcess:
+    """``python -m ur3dq ARGS`` with stdout/stderr collected by threads and the exit time noted."""
+
+    def __init__(self, *args, stdin=None, start_new_session=False):
+        self.args = [str(a) for a in args]
+        self.started = time.time()
+        self.proc = subprocess.Popen([sys.executable, "-m", "ur3dq", *self.args], cwd=str(ROOT), env=cli_env(),
+                                     stdin=subprocess.DEVNULL if stdin is None else stdin,
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     start_new_session=start_new_session)
+        self._out, self._err = bytearray(), bytearray()
+        self.exit_time = None
+        self._readers = [threading.Thread(target=self._pump, args=(self.proc.stdout, self._out), daemon=True),
+                         threading.Thread(target=self._pump, args=(self.proc.stderr, self._err), daemon=True)]
+        for t in self._readers:
+            t.start()
+        self._waiter = threading.Thread(target=self._wait, daemon=True)
+        self._waiter.start()
+
+    @staticmethod
+    def _pump(stream, buf):
+        fd = stream.fileno()
+        while True:
+            try:
+                chunk = os.read(fd, 65536)
+            except OSError:
+                return
+            if not chunk:
+                return
+            buf.extend(chunk)
+
+    def _wait(self):
+        self.proc.wait()
+        self.exit_time = time.time()
+
+    @property
+    def pid(self):
+        return self.proc.pid
+
+    @property
+    def err(self) -> str:
+        return bytes(self._err).decode("utf-8", "replace")
+
+    @property
+    def out(self) -> str:
+        return bytes(self._out).decode("utf-8", "replace")
+
+    def running(self) -> bool:
+        return self.exit_time is None
+
+    def wait(self, timeout=HANG_LIMIT):
+        """The exit code, or None after killing a process that did not end within ``timeout`` s."""
+        self._waiter.join(timeout)
+        if self._waiter.is_alive():
+            self.kill()
+            self._waiter.join(5)
+            for t in self._readers:
+                t.join(2)
+            return None
+        for t in self._readers:
+            t.join(5)
+        return self.proc.returncode
+
+    def kill(self):
+        if self.proc.poll() is None:
+            try:
+                self.proc.kill()
+            except OSError:
+                pass
+
+    def signal(self, sig):
+        if self.proc.poll() is None:
+            try:
+                self.proc.send_signal(sig)
+                return True
+            except OSError:
+                return False
+        return False
+
+
+def poll_until(predicate, timeout, interval=0.002, stop=None):
+    """Poll ``predicate()`` until truthy (returned), ``stop()`` is truthy or the deadline (None)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        if stop is not None and stop():
+            return None
+        time.sleep(interval)
+    return None
+
+
+def is_stopj(text: str) -> bool:
+    return text.strip().startswith("stopj")
+
+
+def stopj_after_last_motion(texts) -> bool:
+    """True when a stopj follows the last motion program of ``texts`` (or stopj is there and no motion)."""
+    last_motion = max((i for i, t in enumerate(texts) if not is_stopj(t)), default=-1)
+    return any(is_stopj(t) for t in texts[last_motion + 1:])
+
+
+def motion_count(mock) -> int:
+    return sum(1 for t in mock.programs_on() if not is_stopj(t))
+
+
+def fraction_to(mock, start, target) -> float:
+    """How far the arm has come from ``start`` to ``target`` (largest joint change, 0..1)."""
+    q = mock.joints
+    span = max(abs(b - a) for a, b in zip(start, target))
+    left = max(abs(b - x) for x, b in zip(q, target))
+    return 1.0 - left / span if span > 0 else 1.0
+
+
+class RejectingMock(MockController):
+    """A mock whose compiler rejects motion programs on request (a RUNTIME_EXCEPTION, nothing runs).
+
+    ``reject_from`` = k rejects the k-th received motion program (1-based)
+    and every later one until :meth:`accept_again`; ``stopj`` always
+    compiles.  ``rejected_at`` is the ``time.time()`` of the first rejection.
+    """
+
+    def __init__(self, *args, reject_from=None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.reject_from = reject_from
+        self.rejected_at = None
+        self.rejected_index = 0     # programs received up to and including the first rejected one
+        self._motions_seen = 0
+
+    def accept_again(self):
+        self.reject_from = None
+
+    def _submit(self, text):
+        if not is_stopj(text):
+            self._motions_seen += 1
+            if self.reject_from is not None and self._motions_seen >= self.reject_from:
+                if self.rejected_at is None:
+                    self.rejected_index = len(self.received_programs)
+                    self.rejected_at = time.time()
+                self._runtime_exception("1:1: compile_error: the controller rejected the program (test fault)")
+                return
+        super()._submit(text)
+
+
+class SilentController:
+    """Listens on the four mock ports of ``host``, accepts every connection and never sends a byte."""
+
+    def __init__(self, host, ports=(30001, 30002, 30003, 29999)):
+        import socket
+
+        self.host = host
+        self.accepted = []          # (time.time(), port)
+        self._socks, self._conns = [], []
+        for port in ports:
+            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            s.bind((host, port))
+            s.listen(8)
+            self._socks.append((port, s))
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        import select
+
+        ports = {s: port for port, s in self._socks}
+        while not self._stop.is_set():
+            readable, _, _ = select.select(list(ports), [], [], 0.05)
+            for s in readable:
+                try:
+                    c, _ = s.accept()
+                except OSError:
+                    continue
+                self.accepted.append((time.time(), ports[s]))
+                self._conns.append(c)
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(2)
+        for c in self._conns:
+            c.close()
+        for _, s in self._socks:
+            s.close()
+
+
+# --------------------------------------------------------------------------
+# fault scenarios
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One fault: when it strikes, what the command must do, how the operator recovers.
+
+    ``when``: ``"before"`` (present when the command starts), or a trigger
+    during the move p1 → p2: ``"start"`` (the movej was received),
+    ``"middle"`` (half way), ``"end"`` (90 % of the way, still moving).
+    ``code``: the expected exit code; ``words``: regular expressions the
+    error message must match; ``stopj``: the controller must receive
+    stopj after the fault; ``last``: the last pose reached the message must
+    name (None: "no pose was reached yet"); ``resume``: False for faults
+    that must not disturb the run at all (``code`` 0).
+    """
+
+    name: str
+    when: str
+    code: int
+    words: tuple
+    stopj: bool
+    last: str | None = "p1"
+    resume: bool = True
+    description: str = ""
+    may_move: bool = False
+
+
+SCENARIOS = (
+    Scenario("protective_stop_start", "start", 4, (r"protective stop",), True,
+             description="protective stop as the move to p2 starts"),
+    Scenario("protective_stop_middle", "middle", 4, (r"protective stop",), True,
+             description="protective stop half way to p2"),
+    Scenario("protective_stop_end", "end", 4, (r"protective stop",), True,
+             description="protective stop at 90 % of the move to p2"),
+    Scenario("emergency_stop", "middle", 4, (r"emergency-stopped",), True,
+             description="emergency stop half way to p2"),
+    Scenario("drop_secondary", "middle", 1, (r"[Ll]ost the connection|connection",), True,
+             description="the connection on port 30002 (the one ur3dq uses) reset mid-move"),
+    Scenario("drop_all", "middle", 1, (r"[Ll]ost the connection|connection",), True,
+             description="every connection on all four ports reset mid-move"),
+    Scenario("drop_other_ports", "middle", 0, (), False, resume=False,
+             description="connections on 30001, 30003 and 29999 reset mid-move (ur3dq does not use them)"),
+    Scenario("controller_gone", "middle", 1, (r"[Ll]ost the connection|connection",), False,
+             description="the controller vanishes mid-move (all ports closed; stopj cannot be delivered)"),
+    Scenario("stream_frozen", "middle", 1, (r"stale",), True,
+             description="the state stream repeats the same packet (stale data) mid-move"),
+    Scenario("stream_silent", "middle", 1, (r"stale",), True,
+             description="the state stream stops (silence) mid-move"),
+    Scenario("power_off_at_start", "before", 4, (r"POWER_OFF",), False, last=None,
+             description="the arm is powered off when run starts"),
+    Scenario("idle_at_start", "before", 4, (r"IDLE",), False, last=None,
+             description="the arm is powered but idle (brakes on) when run starts"),
+    Scenario("slow_writes", "before", 0, (), False, resume=False,
+             description="the controller writes 100-byte pieces 5 ms apart"),
+    Scenario("fragmented_writes", "before", 0, (), False, resume=False,
+             description="every message in 7-byte pieces, each its own send"),
+    Scenario("slow_fragmented_writes", "before", 0, (), False, resume=False,
+             description="16-byte pieces, each held 1 ms (a state message takes most of its 100 ms period)"),
+    Scenario("starved_stream", "before", 1, (r"stale",), True, last=None, may_move=True,
+             description="3-byte pieces each held 1 ms: state arrives late and rarely; no motion on it"),
+    Scenario("never_sends", "before", 1, (r"no robot state|before any robot state",), False, last=None,
+             description="a controller that accepts the connection and never sends anything"),
+    Scenario("program_rejected", "start", 1, (r"did not run the movej",), True,
+             description="the controller rejects the movej to p2 (runtime exception, nothing runs)"),
+)
+BY_NAME = {s.name: s for s in SCENARIOS}
+
+
+@dataclass
+class FaultOutcome:
+    scenario: str
+    firmware: str
+    code: int | None = None
+    latency: float | None = None      # s from the fault to the exit
+    stopj: bool = False               # stopj received after the fault
+    moved_after: int = 0              # motion programs received after the fault
+    resumed: bool | None = None
+    message: str = ""
+    problems: list = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+def _error_line(err: str) -> str:
+    lines = [ln for ln in err.splitlines() if ln.startswith("Error:")]
+    return lines[-1] if lines else err.strip().splitlines()[-1] if err.strip() else ""
+
+
+def _restart_mock(mock):
+    """Start a stopped mock again on the same address (ports may linger a moment)."""
+    deadline = time.monotonic() + 5
+    while True:
+        try:
+            mock.start()
+            return
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
+
+
+def run_fault(scenario, firmware, workdir) -> FaultOutcome:
+    """Run one fault scenario for one firmware flavour; see the module docstring."""
+    sc = BY_NAME[scenario] if isinstance(scenario, str) else scenario
+    out = FaultOutcome(sc.name, firmware)
+    workdir = Path(workdir)
+    path = workdir / f"{sc.name}-{firmware}.ur3dq"
+    if path.exists():
+        path.unlink()
+    write_taught_file(path, CONFIGS[:3])
+    host = next_address()
+    if sc.name == "never_sends":
+        return _run_never_sends(sc, out, host, path)
+
+    kwargs = dict(host=host, joints=CONFIGS[0], firmware=firmware)
+    if sc.name == "power_off_at_start":
+        kwargs["power"] = "off"
+    elif sc.name == "idle_at_start":
+        kwargs["power"] = "idle"
+    if sc.name == "program_rejected":
+        mock = RejectingMock(reject_from=2, **kwargs)
+    else:
+        mock = MockController(**kwargs)
+    mock.start()
+    proc = None
+    try:
+        if sc.name == "slow_writes":
+            mock.slow_writes(0.005)
+        elif sc.name == "fragmented_writes":
+            mock.fragment_writes(7)
+        elif sc.name == "slow_fragmented_writes":
+            mock.fragment_writes(16)
+            mock.slow_writes(0.001)
+        elif sc.name == "starved_stream":
+            mock.fragment_writes(3)
+            mock.slow_writes(0.001)
+        proc = CliProcess("--host", host, "run", path, "--yes", *RUN_SPEED)
+        fault_time, programs_at_fault = None, 0
+        if sc.when == "before":
+            t = poll_until(lambda: next((e[0] for e in list(mock.events) if e[1] == "connect"), None), 15,
+                           stop=lambda: not proc.running())
+            fault_time = t
+        else:
+            fault_time, programs_at_fault = _strike(sc, mock, proc)
+            if fault_time is None:
+                out.problems.append(f"the fault never struck (the run ended first, exit {proc.wait(5)}): "
+                                    f"{_error_line(proc.err)}")
+                return out
+        code = proc.wait()
+        err = proc.err
+        out.code = code
+        out.message = _error_line(err)
+        if code is None:
+            out.problems.append(f"hang: still running after {HANG_LIMIT:g} s")
+            return out
+        if fault_time is not None:
+            out.latency = proc.exit_time - fault_time
+        if "Traceback" in err:
+            out.problems.append("a traceback was printed")
+        if code != sc.code:
+            out.problems.append(f"exit {code}, expected {sc.code}: {out.message}")
+        if sc.code != 0 and out.latency is not None and out.latency > FAULT_DEADLINE + TOLERANCE:
+            out.problems.append(f"exit {out.latency:.2f} s after the fault (limit {FAULT_DEADLINE:g} s)")
+        for pattern in sc.words:
+            if not re.search(pattern, out.message):
+                out.problems.append(f"the message does not say {pattern!r}: {out.message}")
+        if sc.code != 0:
+            m = _LAST.search(out.message)
+            if sc.last is None:
+                if _NONE_REACHED not in out.message:
+                    out.problems.append(f"the message does not say that no pose was reached: {out.message}")
+            elif not m or m.group(1) != sc.last:
+                out.problems.append(f"the message does not name the last pose reached ({sc.last!r}): {out.message}")
+        if sc.name != "controller_gone":
+            texts = mock.programs_on()
+            after = texts[programs_at_fault:]
+            if sc.stopj:
+                ok = mock.wait_for(lambda: stopj_after_last_motion(mock.programs_on()[programs_at_fault:]), 1.0)
+                out.stopj = bool(ok)
+                if not ok:
+                    out.problems.append("no stopj reached the controller after the fault (and the last motion)")
+            else:
+                out.stopj = any(is_stopj(t) for t in after)
+            out.moved_after = sum(1 for t in after if not is_stopj(t))
+            if sc.code != 0 and out.moved_after and not sc.may_move:
+                out.problems.append(f"{out.moved_after} motion program(s) were sent after the fault")
+        if sc.code == 0:
+            if movej_targets(mock)[-1:] != [tuple(CONFIGS[2])]:
+                out.problems.append("the run did not end with the move to p3")
+            if max(abs(a - b) for a, b in zip(mock.joints, CONFIGS[2])) > 1e-6:
+                out.problems.append("the arm is not at p3 after a successful run")
+        if sc.resume and not out.problems:
+            out.resumed = _resume(sc, mock, path, out)
+        return out
+    finally:
+        if proc is not None:
+            proc.kill()
+            proc.wait(5)
+        mock.stop()
+
+
+def _strike(sc, mock, proc):
+    """Wait for the trigger during the move p1 → p2 and inject the fault; (time, programs before)."""
+    p1, p2 = CONFIGS[0], CONFIGS[1]
+
+    def second_move_received():
+        return len(movej_targets(mock)) >= 2
+
+    if sc.when == "start":
+        trigger = second_move_received
+    elif sc.when == "middle":
+        trigger = lambda: second_move_received() and fraction_to(mock, p1, p2) >= 0.5  # noqa: E731
+    else:
+        trigger = lambda: (second_move_received() and mock.program_running  # noqa: E731
+                           and fraction_to(mock, p1, p2) >= 0.9)
+    if sc.name == "program_rejected":
+        # the mock itself rejects the second motion program
+        t = poll_until(lambda: mock.rejected_at, 20, stop=lambda: not proc.running())
+        return t, mock.rejected_index
+    if not poll_until(trigger, 20, interval=0.001, stop=lambda: not proc.running()):
+        return None, 0
+    n = len(mock.programs_on())
+    t = time.time()
+    if sc.name.startswith("protective_stop"):
+        mock.protective_stop()
+    elif sc.name == "emergency_stop":
+        mock.emergency_stop()
+    elif sc.name == "drop_secondary":
+        mock.drop_connections(ports=(30002,))
+    elif sc.name == "drop_all":
+        mock.drop_connections()
+    elif sc.name == "drop_other_ports":
+        mock.drop_connections(ports=(30001, 30003, 29999))
+    elif sc.name == "controller_gone":
+        mock.stop()
+    elif sc.name == "stream_frozen":
+        mock.freeze_stream()
+    elif sc.name == "stream_silent":
+        mock.freeze_stream(silent=True)
+    else:
+        raise ValueError(sc.name)
+    return t, n
+
+
+def _recover(sc, mock):
+    """What the operator does at the pendant before resuming."""
+    if sc.name.startswith("protective_stop"):
+        mock.clear_protective_stop()
+    elif sc.name == "emergency_stop":
+        mock.release_emergency_stop()
+        mock.set_power("on")
+    elif sc.name == "controller_gone":
+        _restart_mock(mock)
+    elif sc.name in ("stream_frozen", "stream_silent"):
+        mock.unfreeze_stream()
+    elif sc.name in ("power_off_at_start", "idle_at_start"):
+        mock.set_power("on")
+    elif sc.name == "program_rejected":
+        mock.accept_again()
+    elif sc.name == "starved_stream":
+        mock.fragment_writes(0)
+        mock.slow_writes(0)
+
+
+def _resume(sc, mock, path, out) -> bool:
+    """``run --start-at <the pose after the last reached>`` must reach p3."""
+    _recover(sc, mock)
+    mock.wait_for(lambda: not mock.program_running, 3)
+    nxt = NAMES[0] if sc.last is None else NAMES[NAMES.index(sc.last) + 1]
+    before = len(mock.programs_on())
+    proc = CliProcess("--host", mock.host, "run", path, "--yes", "--start-at", nxt, *RESUME_SPEED)
+    code = proc.wait()
+    if code != 0:
+        out.problems.append(f"run --start-at {nxt} after recovering: exit {code}: {_error_line(proc.err)}")
+        return False
+    targets = [t for t in movej_targets_from(mock.programs_on()[before:])]
+    want = [tuple(c) for c in CONFIGS[NAMES.index(nxt):3]]
+    if targets != want:
+        out.problems.append(f"run --start-at {nxt} sent {len(targets)} movej, not the {len(want)} from {nxt}")
+        return False
+    if max(abs(a - b) for a, b in zip(mock.joints, CONFIGS[2])) > 1e-6:
+        out.problems.append(f"run --start-at {nxt} did not end at p3")
+        return False
+    return True
+
+
+_MOVEJ = re.compile(r"^movej\(\[([^\]]*)\]")
+
+
+def movej_targets_from(texts):
+    for text in texts:
+        m = _MOVEJ.match(text.strip())
+        if m:
+            yield tuple(float(x) for x in m.group(1).split(","))
+
+
+def _run_never_sends(sc, out, host, path):
+    ctl = SilentController(host)
+    proc = None
+    try:
+        proc = CliProcess("--host", host, "run", path, "--yes", *RUN_SPEED)
+        code = proc.wait()
+        out.code = code
+        out.message = _error_line(proc.err)
+        if code is None:
+            out.problems.append(f"hang: still running after {HANG_LIMIT:g} s")
+            return out
+        if not ctl.accepted:
+            out.problems.append("the command never connected")
+            return out
+        out.latency = proc.exit_time - ctl.accepted[0][0]
+        if code != sc.code:
+            out.problems.append(f"exit {code}, expected {sc.code}: {out.message}")
+        if out.latency > FAULT_DEADLINE + TOLERANCE:
+            out.problems.append(f"exit {out.latency:.2f} s after connecting (limit {FAULT_DEADLINE:g} s)")
+        if "Traceback" in proc.err:
+            out.problems.append("a traceback was printed")
+        for pattern in sc.words:
+            if not re.search(pattern, out.message):
+                out.problems.append(f"the message does not say {pattern!r}: {out.message}")
+        if host not in out.message:
+            out.problems.append(f"the message does not name the controller {host}: {out.message}")
+    finally:
+        if proc is not None:
+            proc.kill()
+            proc.wait(5)
+        ctl.close()
+    if not out.problems:
+        # the operator fixes the controller: a real one at that address must then work
+        with MockController(host=host, joints=CONFIGS[0]) as mock:
+            out.resumed = _resume(sc, mock, path, out)
+    return out
