@@ -608,3 +608,276 @@ def _run_never_sends(sc, out, host, path):
         with MockController(host=host, joints=CONFIGS[0]) as mock:
             out.resumed = _resume(sc, mock, path, out)
     return out
+
+
+# --------------------------------------------------------------------------
+# Ctrl-C (SIGINT) trials
+
+SIGINT_PHASES = ("planning", "confirmation", "mid-move", "between moves", "random")
+#: A long smooth path (p1 → p2 in small steps, no recorded joints) so that planning takes a while.
+PLANNING_POSES = 300
+
+
+@dataclass
+class SigintOutcome:
+    phase: str                 # the phase asked for
+    observed: str = ""         # what the mock saw at the signal: no motion / moving / standing after motion
+    code: int | None = None
+    latency: float | None = None
+    motion: int = 0            # motion programs received in all
+    stopj: bool = False        # a stopj followed the last motion program
+    problems: list = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+    @property
+    def counted(self) -> bool:
+        """False when the run had already ended before the signal (not a Ctrl-C trial)."""
+        return self.observed not in ("", "finished before the signal")
+
+
+def _planning_file(path):
+    import numpy as np
+
+    from ur3dq.kinematics import forward_kinematics
+    from ur3dq.posefile import format_pose_line, header_lines
+    from ur3dq.robots import get_robot
+
+    a, b = np.array(CONFIGS[0]), np.array(CONFIGS[1])
+    text = header_lines(get_robot("UR3"), np.zeros(6))
+    for k in range(PLANNING_POSES):
+        q = a + (b - a) * k / (PLANNING_POSES - 1)
+        text += format_pose_line(f"q{k}", forward_kinematics(q).coefficients, None)
+    Path(path).write_text(text)
+    return path
+
+
+def _first_event(mock, kind):
+    return next((e[0] for e in list(mock.events) if e[1] == kind), None)
+
+
+def sigint_trial(phase, workdir, rng=None, firmware="3.4") -> SigintOutcome:
+    """SIGINT during ``phase`` of ``run`` (see :data:`SIGINT_PHASES`); judge the outcome."""
+    rng = rng or random.Random()
+    out = SigintOutcome(phase)
+    workdir = Path(workdir)
+    path = workdir / f"sigint-{phase.replace(' ', '_')}-{rng.randrange(10**9)}.ur3dq"
+    if phase == "planning":
+        _planning_file(path)
+    else:
+        write_taught_file(path, CONFIGS)
+    host = next_address()
+    master = slave = None
+    proc = None
+    with MockController(host=host, joints=CONFIGS[0], firmware=firmware) as mock:
+        try:
+            if phase == "confirmation":
+                import pty
+
+                master, slave = pty.openpty()
+                proc = CliProcess("--host", host, "run", path, *RUN_SPEED, stdin=slave)
+                os.close(slave)
+                slave = None
+                ready = poll_until(lambda: "Move the robot through" in proc.err, 20, stop=lambda: not proc.running())
+                if not ready:
+                    out.problems.append(f"no confirmation prompt (exit {proc.wait(5)}): {proc.err[-300:]}")
+                    return out
+                time.sleep(rng.uniform(0.0, 0.3))
+            else:
+                proc = CliProcess("--host", host, "run", path, "--yes", *RUN_SPEED)
+                connected = poll_until(lambda: _first_event(mock, "connect"), 20, stop=lambda: not proc.running())
+                if not connected:
+                    out.problems.append(f"the command never connected (exit {proc.wait(5)}): {proc.err[-300:]}")
+                    return out
+                if phase == "planning":
+                    time.sleep(rng.uniform(0.0, 0.4))
+                elif phase == "random":
+                    time.sleep(rng.uniform(0.0, 4.0))
+                elif phase == "mid-move":
+                    k = rng.choice((2, 3, 4))
+                    start, target = CONFIGS[k - 2], CONFIGS[k - 1]
+                    frac = rng.uniform(0.0, 0.9)
+                    if not poll_until(lambda: len(movej_targets(mock)) >= k and mock.program_running
+                                      and fraction_to(mock, start, target) >= frac, 20, interval=0.001,
+                                      stop=lambda: not proc.running()):
+                        out.problems.append(f"move {k} never ran (exit {proc.wait(5)}): {_error_line(proc.err)}")
+                        return out
+                elif phase == "between moves":
+                    k = rng.choice((1, 2, 3))
+                    target = CONFIGS[k - 1]
+                    if not poll_until(lambda: len(movej_targets(mock)) == k and not mock.program_running
+                                      and max(abs(a - b) for a, b in zip(mock.joints, target)) < 1e-9,
+                                      20, interval=0.001, stop=lambda: not proc.running()):
+                        out.problems.append(f"never stood at pose {k} between moves (exit {proc.wait(5)})")
+                        return out
+                else:
+                    raise ValueError(phase)
+            if not proc.running():
+                out.observed = "finished before the signal"
+                proc.wait()
+                return out
+            moving = mock.program_running
+            n = motion_count(mock)
+            out.observed = "no motion yet" if n == 0 else ("moving" if moving else "standing after motion")
+            t = time.time()
+            proc.signal(signal.SIGINT)
+            code = proc.wait()
+            out.code = code
+            err = proc.err
+            if code is None:
+                out.problems.append(f"hang: still running {HANG_LIMIT:g} s after SIGINT")
+                return out
+            out.latency = proc.exit_time - t
+            if code == 0 and out.observed != "moving" and "Reached all" in err:
+                out.observed = "finished before the signal"      # the signal came after the last move
+                return out
+            if code != 130:
+                out.problems.append(f"exit {code}, expected 130: {_error_line(err)}")
+            if "Traceback" in err:
+                out.problems.append("a traceback was printed")
+            if "Interrupted" not in err:
+                out.problems.append(f"no 'Interrupted' message: {err[-200:]}")
+            if out.latency > FAULT_DEADLINE + TOLERANCE:
+                out.problems.append(f"exit {out.latency:.2f} s after SIGINT")
+            out.motion = motion_count(mock)
+            if out.motion:
+                out.stopj = bool(mock.wait_for(lambda: stopj_after_last_motion(mock.programs_on()), 1.0))
+                if not out.stopj:
+                    out.problems.append("motion had started but no stopj followed the last motion program")
+                if "stopj was sent" not in err and "Interrupted." not in err:
+                    out.problems.append(f"the message does not say stopj was sent: {_error_line(err)}")
+            if phase == "confirmation" and out.motion:
+                out.problems.append("motion was sent although the confirmation was interrupted")
+            return out
+        finally:
+            if proc is not None:
+                proc.kill()
+                proc.wait(5)
+            for fd in (master, slave):
+                if fd is not None:
+                    try:
+                        os.close(fd)
+                    except OSError:
+                        pass
+
+
+# --------------------------------------------------------------------------
+# record durability (SIGKILL)
+
+_RECORDED = re.compile(r"Recorded (\S+) \(line (\d+)\)")
+
+
+@dataclass
+class KillOutcome:
+    kill_after: float = 0.0       # s after the start
+    killed: bool = False          # the process was still running when SIGKILL came
+    reported: int = 0             # poses the command said it wrote
+    in_file: int = 0              # poses of this run found in the file
+    lost: int = 0                 # reported but missing (must be 0)
+    problems: list = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+def random_configs(rng, n):
+    """``n`` random joint vectors [rad] of a UR3 arm, each ≥ 5° away from the previous one."""
+    out = []
+    while len(out) < n:
+        q = tuple(round(rng.uniform(-3.0, 3.0), 6) for _ in range(6))
+        if not out or max(abs(a - b) for a, b in zip(q, out[-1])) > math.radians(5):
+            out.append(q)
+    return out
+
+
+def sigkill_record_trial(workdir, rng=None, count=4, firmware="3.4", existing=None, max_kill=None) -> KillOutcome:
+    """``record --count`` killed with SIGKILL at a random moment; judge the file left behind.
+
+    ``existing``: start from a file holding two poses (default: a coin
+    flip).  The test moves the simulated arm to the next configuration as
+    soon as a pose line appears, so the command records ``count`` distinct
+    poses if it is not killed first.
+    """
+    from ur3dq import posefile
+
+    rng = rng or random.Random()
+    out = KillOutcome()
+    workdir = Path(workdir)
+    path = workdir / f"kill-{rng.randrange(10**9)}.ur3dq"
+    existing = rng.random() < 0.5 if existing is None else existing
+    if existing:
+        write_taught_file(path, CONFIGS[:2], names=["old1", "old2"])
+    before = path.read_bytes() if existing else b""
+    before_names = posefile.read(path).names() if existing else []
+    configs = random_configs(rng, count)
+    host = next_address()
+    with MockController(host=host, joints=configs[0], firmware=firmware) as mock:
+        proc = CliProcess("--host", host, "record", path, "--count", count, "--wait", "20")
+        out.kill_after = rng.uniform(0.2, max_kill or (1.0 + 0.45 * count))
+        deadline = time.monotonic() + out.kill_after
+        moved_to = 0
+
+        def poses_now():
+            try:
+                return len(posefile.read(path).poses) - len(before_names)
+            except Exception:
+                return -1
+
+        try:
+            while time.monotonic() < deadline and proc.running():
+                n = poses_now()
+                if n > moved_to and n < count:
+                    moved_to = n
+                    try:
+                        mock.set_joints(configs[n])
+                    except RuntimeError:
+                        pass
+                time.sleep(0.005)
+            out.killed = proc.running()
+            proc.kill()
+            if proc.wait(10) is None:
+                out.problems.append("the killed process did not end")
+                return out
+        finally:
+            proc.kill()
+            proc.wait(5)
+    err = proc.err
+    reported = _RECORDED.findall(err)
+    out.reported = len(reported)
+    if not path.exists():
+        if reported:
+            out.problems.append(f"{len(reported)} pose(s) reported written but the file is gone")
+        return out
+    data = path.read_bytes()
+    if not data.startswith(before):
+        out.problems.append("the earlier contents of the file changed")
+    try:
+        pf = posefile.read(path)
+    except Exception as exc:
+        out.problems.append(f"the file does not read back: {exc}")
+        return out
+    names = pf.names()
+    if names[:len(before_names)] != before_names:
+        out.problems.append("the poses that were there before changed")
+    new = pf.poses[len(before_names):]
+    out.in_file = len(new)
+    missing = [name for name, _ in reported if name not in names]
+    out.lost = len(missing)
+    if missing:
+        out.problems.append(f"reported written but not in the file: {missing}")
+    for k, pose in enumerate(new):
+        if k >= len(configs) or pose.joints is None or tuple(float(x) for x in pose.joints) != configs[k]:
+            out.problems.append(f"pose {pose.name} does not hold the joints the arm had")
+    # the file keeps working: another pose can be appended and read back
+    try:
+        from ur3dq.kinematics import forward_kinematics
+
+        posefile.append(path, forward_kinematics(CONFIGS[3]), name="after_kill", joints=CONFIGS[3])
+        if posefile.read(path).names()[-1] != "after_kill":
+            out.problems.append("a pose appended after the kill is not the last one")
+    except Exception as exc:
+        out.problems.append(f"appending after the kill failed: {exc}")
+    return out
