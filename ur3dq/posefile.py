@@ -444,12 +444,14 @@ def _parse_bytes(data: bytes, path: str) -> PoseFile:
         if coeffs is None or joints is None:
             continue
         c = np.array(coeffs, dtype=float)
-        norm = math.sqrt(float(c[:4] @ c[:4]))
-        if abs(norm - 1.0) > TOLERANCE:
+        # math.hypot and Python floats: huge finite values (1e308) give a large
+        # norm or inf, never numpy's overflow warning on the user's terminal
+        norm = math.hypot(*c[:4].tolist())
+        if not abs(norm - 1.0) <= TOLERANCE:
             problems.add(lineno, f"|r| = {norm!r}, not 1 within {TOLERANCE:g}: the rotation is not a unit quaternion")
             ok = False
-        dot = float(c[:4] @ c[4:])
-        if abs(dot) > TOLERANCE:
+        dot = sum(a * b for a, b in zip(c[:4].tolist(), c[4:].tolist()))
+        if not abs(dot) <= TOLERANCE:
             problems.add(lineno, f"r·d = {dot!r}, not 0 within {TOLERANCE:g}: not a rigid motion")
             ok = False
         q = None
