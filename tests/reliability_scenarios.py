@@ -881,3 +881,111 @@ def sigkill_record_trial(workdir, rng=None, count=4, firmware="3.4", existing=No
     except Exception as exc:
         out.problems.append(f"appending after the kill failed: {exc}")
     return out
+
+
+# --------------------------------------------------------------------------
+# soak
+
+EXAMPLE_PATH = ROOT / "poses" / "pick_and_place.ur3dq"
+SOAK_SPEED = ("--speed", "3.14", "--acc", "40")
+
+
+def process_counts() -> dict:
+    """Threads, open file descriptors, sockets and resident memory [MiB] of this process (Linux /proc)."""
+    fds = os.listdir("/proc/self/fd")
+    sockets = 0
+    for fd in fds:
+        try:
+            if os.readlink(f"/proc/self/fd/{fd}").startswith("socket:"):
+                sockets += 1
+        except OSError:
+            pass
+    with open("/proc/self/statm") as f:
+        rss_pages = int(f.read().split()[1])
+    return {"threads": threading.active_count(), "tasks": len(os.listdir("/proc/self/task")),
+            "fds": len(fds), "sockets": sockets, "rss_mib": rss_pages * os.sysconf("SC_PAGE_SIZE") / 2**20}
+
+
+@dataclass
+class SoakOutcome:
+    runs: int = 0
+    failures: list = field(default_factory=list)
+    samples: list = field(default_factory=list)     # process_counts() after each run
+    durations: list = field(default_factory=list)
+
+    def growth(self, key, skip=1):
+        """Last minus first sample after ``skip`` warm-up runs."""
+        s = self.samples[skip:] if len(self.samples) > skip else self.samples
+        return s[-1][key] - s[0][key] if s else 0
+
+
+def soak_runs(n, path=EXAMPLE_PATH, start_at=None, firmware="3.4") -> SoakOutcome:
+    """``n`` consecutive ``ur3dq run`` (in this process, the console script's code) against one mock.
+
+    In-process so that a thread, socket or memory leak of the command
+    itself shows in this process's counts; the mock's clients must all be
+    gone after each run.
+    """
+    import gc
+
+    from e2e_helpers import cli
+
+    from ur3dq import posefile as pfmod
+
+    pf = pfmod.read(path)
+    first = pf.poses[pf.index(start_at) if start_at else 0]
+    out = SoakOutcome()
+    args = ["run", str(path), "--yes", *SOAK_SPEED] + (["--start-at", start_at] if start_at else [])
+    with MockController(host=next_address(), joints=first.joints, firmware=firmware) as mock:
+        for k in range(n):
+            t0 = time.monotonic()
+            r = cli("--host", mock.host, *args)
+            out.durations.append(time.monotonic() - t0)
+            out.runs += 1
+            if r.code != 0:
+                out.failures.append(f"run {k + 1}: exit {r.code}: {r.err.strip().splitlines()[-1:]}")
+            if not poll_until(lambda: mock._server.client_count() == 0, 3):
+                out.failures.append(f"run {k + 1}: {mock._server.client_count()} client(s) still connected")
+            poll_until(lambda: not any(t.name.startswith("ur3dq-secmon") for t in threading.enumerate()), 3)
+            gc.collect()
+            out.samples.append(process_counts())
+    return out
+
+
+def concurrent_clients(rounds, workdir, n=8, firmware="3.4") -> dict:
+    """``rounds`` × ``n`` simultaneous clients (half ``status``, half ``record --count 1``) on one mock."""
+    from ur3dq import posefile as pfmod
+
+    workdir = Path(workdir)
+    result = {"rounds": rounds, "clients": 0, "failures": [], "mock_threads": [], "mock_clients_after": []}
+    with MockController(host=next_address(), joints=CONFIGS[0], firmware=firmware) as mock:
+        baseline = process_counts()
+        for r in range(rounds):
+            procs = []
+            shared = workdir / f"shared-{r}.ur3dq"
+            for k in range(n):
+                if k % 2 == 0:
+                    procs.append(("status", None, CliProcess("--host", mock.host, "status", "--json")))
+                else:
+                    # two recorders share one new file (distinct names), two write their own
+                    target = shared if k % 4 == 1 else workdir / f"own-{r}-{k}.ur3dq"
+                    procs.append(("record", target, CliProcess("--host", mock.host, "record", target,
+                                                               "--count", "1", "--name", f"c{k}")))
+            for kind, target, proc in procs:
+                code = proc.wait(60)
+                result["clients"] += 1
+                if code != 0:
+                    result["failures"].append(f"round {r + 1} {kind}: exit {code}: {_error_line(proc.err)}")
+                elif kind == "status" and '"robot_mode' not in proc.out:
+                    result["failures"].append(f"round {r + 1} status: no JSON state: {proc.out[:200]}")
+            try:
+                names = sorted(pfmod.read(shared).names())
+                if names != ["c1", "c5"][: len(names)] or len(names) != sum(1 for k in range(n) if k % 4 == 1):
+                    result["failures"].append(f"round {r + 1}: the shared file holds {names}")
+            except Exception as exc:
+                result["failures"].append(f"round {r + 1}: the shared file does not read back: {exc}")
+            poll_until(lambda: mock._server.client_count() == 0, 5)
+            result["mock_clients_after"].append(mock._server.client_count())
+            result["mock_threads"].append(process_counts()["threads"])
+        result["baseline_threads"] = baseline["threads"]
+    return result
