@@ -103,7 +103,7 @@ NEAR_SINGULAR = 1e-6
 _NEAR_SINGULAR2 = NEAR_SINGULAR * NEAR_SINGULAR
 
 #: Near-singular family members are kept only if FK reproduces the pose this well (m and rad).
-FALLBACK_TOLERANCE = 1e-13
+FALLBACK_TOLERANCE = 5e-13
 
 #: Double roots: within this × reach (m) of the shoulder cylinder or of the stretched/folded elbow,
 #: the two roots that rounding splits apart are merged (the pose error this causes is below it).
@@ -642,11 +642,14 @@ def _branch_general(g, c, ref6, i1, i5, t1, vx, vz, P, Mm, B, sB, cB, un, rho, s
         res, v = _planar(g, vx, vz, t234)
         if res is not None:
             found = (_arm(g, t1, t234, t5, t6, res), False, res[4])
-        if nearsing and (ref6 is not None or res is None):
-            # θ234, θ6 are ill-conditioned here: try the member of the (almost) singular
-            # family nearest the reference θ6 (or the feasible θ234 nearest the computed
-            # one); keep it only if it reproduces the pose within FALLBACK_TOLERANCE.
-            if ref6 is not None:
+        clamped = res is not None and res[4]
+        if (nearsing and (ref6 is not None or res is None)) or clamped:
+            # θ234, θ6 are ill-conditioned here (or the elbow check passed only by its tolerance,
+            # e.g. a stretched arm near the wrist singularity, where a rounding error in A − C
+            # moves the wrist-1 point): try the member of the (almost) singular family nearest
+            # the reference θ6 (or the feasible θ234 nearest the computed one); keep it only if
+            # it reproduces the pose within FALLBACK_TOLERANCE.
+            if ref6 is not None and nearsing:
                 t6w = ref6
             elif near_zero:
                 t6w = fixed - t234
@@ -656,7 +659,7 @@ def _branch_general(g, c, ref6, i1, i5, t1, vx, vz, P, Mm, B, sB, cB, un, rho, s
             if ft234 is not None:
                 cand = _arm(g, t1, ft234, t5, ft6 if ref6 is not None else _wrap(ft6), fres)
                 if all(_fk_error(g, s_, c) <= FALLBACK_TOLERANCE for s_ in cand):
-                    found = (cand, True, False)  # verified just now
+                    found = (cand, nearsing, False)  # verified just now
         if found is None:
             viol.append(v)
             return
@@ -1145,9 +1148,14 @@ def _ik_chunk(g, c, ref, out_sols, out_valid):
         dp, da = pose_error(fk_batch(out_sols[rows, cols], g.robot), cn[rows])
         bad = np.maximum(dp, da) > VERIFY_TOLERANCE
         out_valid[rows[bad], cols[bad]] = False
+        clamp_redo = np.zeros(n, dtype=bool)
+        clamp_redo[rows[bad]] = True  # the scalar solver may still place θ234 on the feasible arc
+    else:
+        clamp_redo = False
     # the few poses needing the scalar treatment: singular, or near-singular with a lost branch
     lost = ~np.all(out_valid, axis=1) if ref is None else True
-    redo = np.any(singular, axis=1) | (np.any(nearsing, axis=1) & ok_rho & lost) | ~np.isfinite(nr)
+    redo = (np.any(singular, axis=1) | (np.any(nearsing, axis=1) & ok_rho & lost) | ~np.isfinite(nr)
+            | clamp_redo)
     for i in np.flatnonzero(redo):
         ci = cn[i]
         if not np.all(np.isfinite(ci)):
