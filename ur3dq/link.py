@@ -25,7 +25,9 @@ to drive a real arm safely:
 * **Move completion is decided here**, not by urx's "20 % of the distance"
   heuristic: after ``movej`` the program must be seen running, then not
   running, with the joints at the target, within a timeout derived from the
-  trapezoidal duration.  Every failure or interruption sends ``stopj``.
+  trapezoidal duration.  :meth:`Link.run_program` watches any program
+  (e.g. a blended path) the same way; ``movej`` is a thin use of it.
+  Every failure or interruption sends ``stopj``.
 * Programs are sent straight on urx's socket (under urx's own send lock),
   so a dead reader thread can never block a ``stopj``.
 
@@ -892,6 +894,9 @@ class Link:
     def movej(self, q, acc, vel, timeout=None, on_progress=None) -> np.ndarray:
         """Move to joints ``q`` (rad) with ``movej`` and wait until it has arrived.
 
+        A thin use of :meth:`run_program` (the same monitoring), with the
+        target joints as the completion condition.
+
         Parameters
         ----------
         q : array_like, shape (6,)
@@ -900,7 +905,7 @@ class Link:
             Leading-joint acceleration (rad/s²) and speed (rad/s), positive
             and within the model's limits.
         timeout : float, optional
-            Seconds; default ``1.5·T/slider + 2 s`` with ``T`` the trapezoid
+            Seconds; default ``1.5·T/slider + 1.5 s`` with ``T`` the trapezoid
             duration of the largest joint change.
         on_progress : callable, optional
             ``on_progress(fraction, joints)`` after each state message;
@@ -922,15 +927,7 @@ class Link:
         KeyboardInterrupt
             Re-raised after ``stopj`` was sent.
         """
-        target = _finite_vector(q, 6, "a joint target")
-        lim = np.asarray(self.robot.joint_limits, dtype=float)
-        outside = [i for i in range(6) if not lim[i, 0] <= target[i] <= lim[i, 1]]
-        if outside:
-            i = outside[0]
-            raise UsageError(
-                f"joint {i + 1} target {float(target[i])!r} rad is outside the {self.robot.name} range "
-                f"[{float(lim[i, 0])!r}, {float(lim[i, 1])!r}]."
-            )
+        target = self._check_target(q, "a joint target")
         acc, vel = float(acc), float(vel)
         vmax = float(np.max(self.robot.max_joint_speed))
         amax = float(np.max(self.robot.max_joint_acc))
@@ -940,11 +937,105 @@ class Link:
             raise UsageError(f"acceleration {acc!r} rad/s² is not in (0, {amax:g}] for the {self.robot.name}.")
 
         st = self.check_ready()
-        start = st.joints
-        span = float(np.max(np.abs(target - start)))
-        expected = trapezoid_duration(span, vel, acc) / max(min(st.speed_fraction, 1.0), 0.01)
+        span = float(np.max(np.abs(target - st.joints)))
+        progress = None
+        if on_progress is not None:
+            def progress(status, _elapsed, _expected):
+                dist = float(np.max(np.abs(target - status.joints)))
+                on_progress(1.0 if span <= 0 else min(1.0, max(0.0, 1.0 - dist / span)), status.joints.copy())
+        return self._watch(movej_program(target, acc, vel), trapezoid_duration(span, vel, acc), st,
+                           target=target, timeout=timeout, progress=progress, need_start=False,
+                           noun="move", name="the movej").joints
+
+    def run_program(self, text, expected_duration, on_progress=None, timeout=None, target=None) -> RobotStatus:
+        """Send a URScript program and watch it until it has ended, safely.
+
+        The same monitoring as :meth:`movej` (which uses this method's
+        machinery): :meth:`check_ready` first; after sending, the program
+        must be seen running within :data:`START_WINDOW` s and then seen not
+        running; every state message is checked for a protective or
+        emergency stop or a robot mode other than RUNNING.
+
+        Parameters
+        ----------
+        text : str
+            The program, e.g. a blended path ``def ur3dq_path(): … end``
+            (ASCII, non-empty).
+        expected_duration : float
+            Seconds the program should take at 100 % speed (for a path of
+            moves an upper bound such as the sum of their trapezoids).  The
+            default timeout is ``1.5·expected/slider + START_WINDOW``.
+        on_progress : callable, optional
+            ``on_progress(fraction, joints)`` after each state message while
+            the program runs; ``fraction`` = elapsed / expected time, in
+            [0, 1]; ``joints`` ndarray (6,) [rad].
+        timeout : float, optional
+            Seconds from sending; overrides the default.
+        target : array_like, shape (6,), optional
+            Joints [rad] the program must end at (within :attr:`tolerance`);
+            a program that ends elsewhere is a RobotNotReady
+            (``"STOPPED_SHORT"``).  Without it the end of the program is
+            enough.
+
+        Returns
+        -------
+        RobotStatus
+            The first state after the end (joints at ``target`` if given).
+
+        Raises
+        ------
+        RobotNotReady
+            Not ready before sending, or a protective/emergency stop or mode
+            change while running (``stopj`` sent), or ended short of
+            ``target``.
+        ConnectionFailure
+            Stale data, lost connection, no start within
+            :data:`START_WINDOW`, or not finished within the timeout
+            (``stopj`` attempted).
+        KeyboardInterrupt
+            Re-raised after ``stopj`` was sent.
+        """
+        if not isinstance(text, str) or not text.strip():
+            raise UsageError("a URScript program must be non-empty text.")
+        if not text.isascii() or "\x00" in text:
+            raise UsageError("a URScript program must be ASCII text without NUL characters.")
+        expected = float(expected_duration)
+        if not (math.isfinite(expected) and expected >= 0):
+            raise UsageError(f"the expected duration must be a non-negative number of seconds, not {expected_duration!r}.")
+        goal = None if target is None else self._check_target(target, "the program's final joints")
+        st = self.check_ready()
+        progress = None
+        if on_progress is not None:
+            def progress(status, elapsed, scaled):
+                on_progress(1.0 if scaled <= 0 else min(1.0, max(0.0, elapsed / scaled)), status.joints.copy())
+        return self._watch(text, expected, st, target=goal, timeout=timeout, progress=progress, need_start=True,
+                           noun="program", name="the program")
+
+    def _check_target(self, q, what) -> np.ndarray:
+        target = _finite_vector(q, 6, what)
+        lim = np.asarray(self.robot.joint_limits, dtype=float)
+        outside = [i for i in range(6) if not lim[i, 0] <= target[i] <= lim[i, 1]]
+        if outside:
+            i = outside[0]
+            raise UsageError(
+                f"joint {i + 1} target {float(target[i])!r} rad is outside the {self.robot.name} range "
+                f"[{float(lim[i, 0])!r}, {float(lim[i, 1])!r}]."
+            )
+        return target
+
+    def _watch(self, program, expected, st, *, target, timeout, progress, need_start, noun, name) -> RobotStatus:
+        """Send ``program`` (the robot was ready in ``st``) and watch it to its end.
+
+        ``expected`` [s] at 100 % is scaled by the speed slider; ``target``
+        (6,) or None is the completion condition besides the program's end;
+        ``need_start``: the program must be seen running before its end
+        counts (a movej already at its target may finish unseen);
+        ``progress(status, elapsed, scaled_expected)`` after each state.
+        Every exception (also KeyboardInterrupt) sends ``stopj`` and is
+        re-raised.
+        """
+        expected = float(expected) / max(min(st.speed_fraction, 1.0), 0.01)
         limit = float(timeout) if timeout is not None else 1.5 * expected + START_WINDOW
-        program = movej_program(target, acc, vel)
         count = self._snapshot()[0]
         try:
             self._send(program)
@@ -957,29 +1048,29 @@ class Link:
                 problem = st.problem
                 if problem is not None:
                     state, text = problem
-                    raise RobotNotReady(f"The robot stopped during the move: {text} ({st.state}).", state=state)
-                dist = float(np.max(np.abs(target - st.joints)))
-                if on_progress is not None:
-                    on_progress(1.0 if span <= 0 else min(1.0, max(0.0, 1.0 - dist / span)), st.joints.copy())
+                    raise RobotNotReady(f"The robot stopped during the {noun}: {text} ({st.state}).", state=state)
+                dist = 0.0 if target is None else float(np.max(np.abs(target - st.joints)))
+                if progress is not None:
+                    progress(st, now - t0, expected)
                 if st.program_running:
                     seen_running, ended_at = True, None
-                elif dist <= self.tolerance:
-                    return st.joints
+                elif (seen_running or not need_start) and dist <= self.tolerance:
+                    return st
                 elif seen_running:
                     ended_at = ended_at or now
                     if now - ended_at > SETTLE_WINDOW:
                         raise RobotNotReady(
-                            f"The move ended {dist:.4g} rad short of its target ({st.state}).", state="STOPPED_SHORT"
+                            f"The {noun} ended {dist:.4g} rad short of its target ({st.state}).", state="STOPPED_SHORT"
                         )
                 elif now - t0 > START_WINDOW:
                     raise ConnectionFailure(
-                        f"The controller at {self.host} did not run the movej (no program started within "
+                        f"The controller at {self.host} did not run {name} (no program started within "
                         f"{START_WINDOW:g} s)."
                     )
                 if now - t0 > limit:
+                    where = "" if target is None else f"; it is {dist:.4g} rad from the target"
                     raise ConnectionFailure(
-                        f"The move did not finish within {limit:.1f} s (expected {expected:.1f} s); "
-                        f"it is {dist:.4g} rad from the target."
+                        f"The {noun} did not finish within {limit:.1f} s (expected {expected:.1f} s){where}."
                     )
         except BaseException:
             self.stopj()
