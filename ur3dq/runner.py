@@ -250,6 +250,9 @@ class Progress:
     ``kind`` is ``"start"`` (about to send the move), ``"moving"`` (joints
     while moving; ``fraction`` 0…1 of the largest joint change done) or
     ``"arrived"`` (``result`` set).  ``total`` is the number of steps.
+    A blended path (``ur3dq.blend.execute_blended``) also reports
+    ``"passed"`` (a via pose passed near, not reached); its ``"moving"``
+    fraction is of the whole path.
     """
 
     kind: str
@@ -662,3 +665,17 @@ __all__ = [
     "MoveTooLarge", "NotArrived", "PlanStep", "Plan", "StepResult", "Progress",
     "move_duration", "pose_error", "verify_arrival", "plan", "execute",
 ]
+
+
+#: Blended paths (``run --blend R``) live in ``ur3dq.blend``; these names are
+#: also reachable here (``runner.blended_program``, ``runner.execute_blended``),
+#: loaded on first use so that this module does not import the link.
+_BLEND_NAMES = ("UR_BLEND_MAX", "BlendedPath", "blend_radii", "blended_program", "execute_blended")
+
+
+def __getattr__(name):
+    if name in _BLEND_NAMES:
+        from ur3dq import blend
+
+        return getattr(blend, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
