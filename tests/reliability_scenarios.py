@@ -14,8 +14,10 @@ outcome object whose ``problems`` list is empty when every promise held:
   firmware flavour: exit code of design.md within :data:`FAULT_DEADLINE` s
   of the fault (measured), ``stopj`` received whenever the connection still
   allowed it, nothing moved after the fault, the message names what
-  happened and the last pose reached, and ``run --start-at <next>``
-  resumes to the end.
+  happened and the last pose reached, no dashboard command that clears a
+  stop or powers the arm was sent, a ``run --start-at <next>`` before the
+  operator recovers a safety stop is refused (exit 4, no motion), and
+  after recovery ``run --start-at <next>`` resumes to the end.
 * :func:`sigint_trial` - SIGINT at a random moment of ``run`` (or at the
   confirmation prompt on a pseudo-terminal): exit 130, no traceback,
   ``stopj`` after the last motion program whenever motion had started.
@@ -467,6 +469,13 @@ def run_fault(scenario, firmware, workdir) -> FaultOutcome:
                 out.problems.append("the run did not end with the move to p3")
             if max(abs(a - b) for a, b in zip(mock.joints, CONFIGS[2])) > 1e-6:
                 out.problems.append("the arm is not at p3 after a successful run")
+        cleared = [c for c in mock.received_dashboard
+                   if any(c.lower().startswith(bad) for bad in ("unlock protective stop", "close safety popup",
+                                                                "restart safety", "power on", "brake release"))]
+        if cleared:
+            out.problems.append(f"the command tried to clear the stop itself: {cleared}")
+        if sc.code == 4 and not out.problems:
+            _resume_refused(sc, mock, path, out)
         if sc.resume and not out.problems:
             out.resumed = _resume(sc, mock, path, out)
         return out
@@ -538,6 +547,17 @@ def _recover(sc, mock):
     elif sc.name == "starved_stream":
         mock.fragment_writes(0)
         mock.slow_writes(0)
+
+
+def _resume_refused(sc, mock, path, out):
+    """Before the operator recovers, resuming must be refused (exit 4) with no motion: nothing clears a stop."""
+    nxt = NAMES[0] if sc.last is None else NAMES[NAMES.index(sc.last) + 1]
+    before = len(mock.programs_on())
+    proc = CliProcess("--host", mock.host, "run", path, "--yes", "--start-at", nxt, *RESUME_SPEED)
+    code = proc.wait()
+    moved = [t for t in mock.programs_on()[before:] if not is_stopj(t)]
+    if code != 4 or moved:
+        out.problems.append(f"run --start-at {nxt} before recovering: exit {code}, {len(moved)} motion program(s)")
 
 
 def _resume(sc, mock, path, out) -> bool:
