@@ -93,12 +93,17 @@ TCP_HELP = 'TCP offset "x y z rx ry rz" (m, rad, as on the pendant; spaces or co
 # run
 
 
-def _plan_table(plan):
+def _plan_table(plan, blended=None):
     from rich.markup import escape
     from rich.table import Table
 
-    table = Table(title=f"Plan: {escape(plan.path)} ({len(plan.steps)} moves, about {plan.total_duration:.1f} s "
-                        f"at {plan.speed:g} rad/s, {plan.acc:g} rad/s²)")
+    if blended is None:
+        title = (f"Plan: {escape(plan.path)} ({len(plan.steps)} moves, about {plan.total_duration:.1f} s "
+                 f"at {plan.speed:g} rad/s, {plan.acc:g} rad/s²)")
+    else:
+        title = (f"Plan: {escape(plan.path)} ({len(plan.steps)} moves, blended, R = {blended.radius:g} m, "
+                 f"at most {blended.duration:.1f} s at {plan.speed:g} rad/s, {plan.acc:g} rad/s²)")
+    table = Table(title=title)
     from ur3dq.runner import JOINT_NAMES
 
     table.add_column("#", justify="right")
@@ -109,7 +114,9 @@ def _plan_table(plan):
     table.add_column("est. \\[s]", justify="right")
     table.add_column("shoulder/elbow/wrist")
     table.add_column("singular")
-    for step in plan.steps:
+    if blended is not None:
+        table.add_column("blend \\[mm]", justify="right")
+    for k, step in enumerate(plan.steps):
         conf = step.configuration
         conf_text = "/".join(conf[k].replace("not flipped", "normal") for k in ("shoulder", "elbow", "wrist") if k in conf)
         table.add_row(
@@ -117,8 +124,17 @@ def _plan_table(plan):
             step.name, str(step.line), " ".join(f"{math.degrees(float(v)):.1f}" for v in step.target),
             f"{math.degrees(step.largest_move):.1f}° {JOINT_NAMES[step.leading_joint]}",
             f"{step.duration:.2f}", conf_text, "[yellow]wrist[/]" if step.singular else "",
+            *(() if blended is None else (_blend_cell(blended, k),)),
         )
     return table
+
+
+def _blend_cell(blended, k):
+    r = float(blended.radii[k])
+    if k == len(blended.radii) - 1:
+        return "0 (end)"
+    text = f"{1000 * r:.1f}"
+    return f"[yellow]{text}[/]" if r < blended.radius else text
 
 
 def _result_table(results):
@@ -158,6 +174,23 @@ def _progress_reporter(console, plan):
     return progress, on_progress
 
 
+def _blend_progress_reporter(console, plan):
+    """One bar for the whole blended path (the poses are passed, not stopped at)."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    progress = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>5.1f}%"),
+                        TimeElapsedColumn(), console=console, transient=False)
+    path = progress.add_task(f"blended path ({len(plan.steps)} moves)", total=1.0)
+
+    def on_progress(event):
+        if event.kind == "moving":
+            progress.update(path, completed=event.fraction, description=f"→ {event.step.name} (blended)")
+        elif event.kind == "arrived":
+            progress.update(path, completed=1.0, description=f"✓ {event.step.name} (end of the blended path)")
+
+    return progress, on_progress
+
+
 @click.command(short_help=COMMANDS["run"][1], epilog=_exit_epilog())
 @click.argument("file", type=click.Path(dir_okay=False))
 @click.option("--speed", type=float, default=None, metavar="RAD/S",
@@ -173,10 +206,15 @@ def _progress_reporter(console, plan):
 @click.option("--max-joint-move", type=float, default=None, metavar="RAD",
               help="Refuse a move that turns any joint by more than this (rad) [default: π = 180°].")
 @click.option("--tcp", metavar='"X Y Z RX RY RZ"', help=TCP_HELP + " Default: the file's tcp header.")
+@click.option("--blend", type=float, default=None, metavar="M",
+              help="Send the whole path as one URScript program with blend radius M metres (0 to 2): the arm "
+                   "passes near the poses without stopping; each radius is reduced to half the distance to the "
+                   "neighbouring poses, the last pose is reached exactly and verified.  0: pose by pose.")
 @click.option("--json", "as_json", is_flag=True, help="Print the plan and results as JSON on stdout.")
 @connection_options
 @click.pass_context
-def run(ctx, file, speed, acc, yes, dry_run, start_at, loop, max_joint_move, tcp, as_json, local_sim, local_host):
+def run(ctx, file, speed, acc, yes, dry_run, start_at, loop, max_joint_move, tcp, blend, as_json, local_sim,
+        local_host):
     """Play a pose file back on the robot.
 
     Reads and validates the whole FILE, solves inverse kinematics for every
@@ -185,9 +223,14 @@ def run(ctx, file, speed, acc, yes, dry_run, start_at, loop, max_joint_move, tcp
     plan, asks for confirmation, then moves pose by pose with movej and
     verifies each arrival.  Ctrl-C sends stopj and exits 130.
 
+    With --blend M the poses are instead sent as one program of blended
+    movej (the arm does not stop at them; only the last pose's arrival is
+    verified); --dry-run then also prints that program.
+
     With --sim the simulated arm starts at the first pose's recorded joints
     (or at the home position when the pose has none).
     """
+    from ur3dq import blend as blending
     from ur3dq import posefile, runner
     from ur3dq.session import connect_from_session
 
@@ -197,6 +240,7 @@ def run(ctx, file, speed, acc, yes, dry_run, start_at, loop, max_joint_move, tcp
     acc = runner.DEFAULT_ACC if acc is None else acc
     max_joint_move = runner.DEFAULT_MAX_JOINT_MOVE if max_joint_move is None else max_joint_move
     tcp_values = _parse_tcp(tcp)
+    radius = None if blend is None else (blending.check_blend(blend) or None)   # exit 2 first; 0: no blend
     pf = posefile.read(file)                      # exit 2 with every problem, before any connection
     robot = _explicit_robot(ctx)
     options = dict(robot=robot, speed=speed, acc=acc, tcp=tcp_values, max_joint_move=max_joint_move,
@@ -212,7 +256,8 @@ def run(ctx, file, speed, acc, yes, dry_run, start_at, loop, max_joint_move, tcp
 
     if dry_run and not (session.sim or session.host):
         the_plan = runner.plan(pf, reference=None, **options)
-        _show_plan(console, the_plan, as_json, note="planned offline from the home position (no robot connected)")
+        _show_plan(console, the_plan, as_json, note="planned offline from the home position (no robot connected)",
+                   blended=_blended(the_plan, radius, None), show_program=True)
         return 0
 
     first = offline.first_pass[0]
@@ -221,32 +266,81 @@ def run(ctx, file, speed, acc, yes, dry_run, start_at, loop, max_joint_move, tcp
     with connect_from_session(session, robot=pf.robot.name, joints=sim_joints) as link:
         current = link.joints()
         the_plan = runner.plan(pf, reference=current, **options)
-        _show_plan(console, the_plan, as_json and dry_run)
+        blended = _blended(the_plan, radius, link)
+        _show_plan(console, the_plan, as_json and dry_run, blended=blended, show_program=dry_run)
         if dry_run:
             console.print("Dry run: nothing was sent to the robot.")
             return 0
         if not yes:
-            if not click.confirm(f"Move the robot through {len(the_plan.steps)} poses at {speed:g} rad/s?",
-                                 default=False, err=True):
+            question = (f"Move the robot through {len(the_plan.steps)} poses at {speed:g} rad/s?" if blended is None
+                        else f"Move the robot along {len(the_plan.steps)} poses as one blended path "
+                             f"(R = {blended.radius:g} m) at {speed:g} rad/s?")
+            if not click.confirm(question, default=False, err=True):
                 raise UR3DQError("Not confirmed; nothing moved.")
-        progress, on_progress = _progress_reporter(console, the_plan)
-        with progress:
-            results = runner.execute(the_plan, link, on_progress=on_progress)
+        if blended is None:
+            progress, on_progress = _progress_reporter(console, the_plan)
+            with progress:
+                results = runner.execute(the_plan, link, on_progress=on_progress)
+        else:
+            progress, on_progress = _blend_progress_reporter(console, the_plan)
+            with progress:
+                results = blending.execute_blended(the_plan, link, blended.radius, on_progress=on_progress)
     if as_json:
-        _emit_json({"plan": the_plan.to_dict(), "results": [r.to_dict() for r in results],
-                    "reached": len(results), "ok": True})
+        data = {"plan": the_plan.to_dict(), "results": [r.to_dict() for r in results],
+                "reached": len(results), "ok": True}
+        if blended is not None:
+            data["blend"] = blended.to_dict()
+        _emit_json(data)
     else:
         console.print(_result_table(results))
         worst = max((r.position_error_mm for r in results), default=0.0)
-        console.print(f"Reached all {len(results)} poses; largest position error {worst:.4f} mm.")
+        if blended is None:
+            console.print(f"Reached all {len(results)} poses; largest position error {worst:.4f} mm.")
+        else:
+            console.print(f"Passed {len(the_plan.steps) - 1} poses blended and reached the last one, "
+                          f"'{results[-1].step.name}'; position error {worst:.4f} mm.")
     return 0
 
 
-def _show_plan(console, the_plan, as_json, note=None):
+def _blended(the_plan, radius, link):
+    """The blended program of the plan (None without --blend or for a single move).
+
+    Built for the robot's active TCP offset too when connected, exactly as
+    ``execute_blended`` builds it from the same joints.
+    """
+    if radius is None or len(the_plan.steps) <= 1:
+        return None
+    from ur3dq import blend as blending
+
+    tcps = []
+    start = None
+    if link is not None:
+        status = link.status()
+        start = status.joints
+        if status.tcp_offset is not None:
+            tcps.append(status.tcp_offset)
+    return blending.prepare(the_plan, radius, start=start, tcps=tcps)
+
+
+def _show_plan(console, the_plan, as_json, note=None, blended=None, show_program=False):
     if as_json:
-        _emit_json({"plan": the_plan.to_dict(), "dry_run": True})
+        data = {"plan": the_plan.to_dict(), "dry_run": True}
+        if blended is not None:
+            data["blend"] = blended.to_dict()
+        _emit_json(data)
     else:
-        console.print(_plan_table(the_plan))
+        console.print(_plan_table(the_plan, blended))
+        if blended is not None:
+            if blended.clamped:
+                from rich.markup import escape
+
+                shown = escape(", ".join(blended.clamped[:8]) + (", …" if len(blended.clamped) > 8 else ""))
+                console.print(f"[yellow]Note:[/] the blend radius is reduced at {shown} (half the distance to a "
+                              f"neighbouring pose), so that no two blends overlap.")
+            console.print("Only the last pose is reached exactly and verified; the others are passed near.")
+    if blended is not None and show_program and not as_json:
+        console.print("The URScript program that would be sent:", markup=False)
+        console.print(blended.program.rstrip("\n"), markup=False, highlight=False, soft_wrap=True)
     if note:
         console.print(note)
 
