@@ -19,7 +19,8 @@ outcome object whose ``problems`` list is empty when every promise held:
   operator recovers a safety stop is refused (exit 4, no motion), and
   after recovery ``run --start-at <next>`` resumes to the end.
 * :func:`sigint_trial` - SIGINT at a random moment of ``run`` (or at the
-  confirmation prompt on a pseudo-terminal): exit 130, no traceback,
+  confirmation prompt on a pseudo-terminal, or several in a row
+  mid-move): exit 130, no traceback,
   ``stopj`` after the last motion program whenever motion had started.
 * :func:`sigkill_record_trial` - ``record --count N`` killed with SIGKILL at
   a random moment: the file reads back valid, holds every pose the command
@@ -633,7 +634,7 @@ def _run_never_sends(sc, out, host, path):
 # --------------------------------------------------------------------------
 # Ctrl-C (SIGINT) trials
 
-SIGINT_PHASES = ("planning", "confirmation", "mid-move", "between moves", "random")
+SIGINT_PHASES = ("planning", "confirmation", "mid-move", "between moves", "repeated", "random")
 #: A long smooth path (p1 → p2 in small steps, no recorded joints) so that planning takes a while.
 PLANNING_POSES = 300
 
@@ -715,7 +716,7 @@ def sigint_trial(phase, workdir, rng=None, firmware="3.4") -> SigintOutcome:
                     time.sleep(rng.uniform(0.0, 0.4))
                 elif phase == "random":
                     time.sleep(rng.uniform(0.0, 4.0))
-                elif phase == "mid-move":
+                elif phase in ("mid-move", "repeated"):
                     k = rng.choice((2, 3, 4))
                     start, target = CONFIGS[k - 2], CONFIGS[k - 1]
                     frac = rng.uniform(0.0, 0.9)
@@ -743,6 +744,11 @@ def sigint_trial(phase, workdir, rng=None, firmware="3.4") -> SigintOutcome:
             out.observed = "no motion yet" if n == 0 else ("moving" if moving else "standing after motion")
             t = time.time()
             proc.signal(signal.SIGINT)
+            if phase == "repeated":         # people press Ctrl-C several times
+                gap = rng.uniform(0.0, 0.005)
+                for _ in range(rng.choice((1, 2, 4))):
+                    time.sleep(gap)
+                    proc.signal(signal.SIGINT)
             code = proc.wait()
             out.code = code
             err = proc.err

@@ -2,8 +2,9 @@
 
 Phases: planning (a 300-pose file being solved and tabled after the
 connection), the confirmation prompt (stdin a pseudo-terminal, no --yes),
-mid-move, standing between two moves, and uniformly random moments after
-the connection.  Every trial: exit 130, "Interrupted" and no traceback on
+mid-move, standing between two moves, 2 to 5 SIGINTs a few ms apart
+mid-move (people press Ctrl-C repeatedly), and uniformly random moments
+after the connection.  Every trial: exit 130, "Interrupted" and no traceback on
 stderr, exit within 2 s of the signal, and, whenever motion had started, a
 stopj after the last motion program the controller received.  Trial
 counts scale with ``UR3DQ_TRIALS``; the seed is printed on failure
@@ -30,7 +31,7 @@ def test_sigint_in_phase(tmp_path, phase):
     judged = [o for o in outcomes if o.counted]
     assert judged, "no trial reached its phase"
     assert all(o.code == 130 for o in judged)
-    if phase in ("mid-move", "between moves"):
+    if phase in ("mid-move", "between moves", "repeated"):
         assert all(o.motion >= 1 and o.stopj for o in judged)
     if phase in ("planning", "confirmation"):
         # the signal came before any motion: nothing may have been sent

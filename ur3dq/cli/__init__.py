@@ -131,10 +131,49 @@ def connection_options(command):
     return command
 
 
+def _interrupt_once(signum, frame):
+    """SIGINT handler: the first Ctrl-C raises KeyboardInterrupt, later ones are ignored.
+
+    People press Ctrl-C several times; a second KeyboardInterrupt could
+    land inside the ``stopj`` that the first one triggered, or in the
+    interpreter's shutdown (a traceback, exit -2 instead of 130).  Every
+    wait on the way out has a timeout, so ignoring them cannot hang.
+    """
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    raise KeyboardInterrupt
+
+
+def _install_interrupt_once():
+    """Install :func:`_interrupt_once` (main thread only); returns the previous handler or None."""
+    import signal
+
+    try:
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            return signal.signal(signal.SIGINT, _interrupt_once)
+    except ValueError:      # not the main thread
+        pass
+    return None
+
+
 def main(argv=None):
     """Entry point of the ``ur3dq`` script: run the CLI, map errors to exit codes."""
+    import signal
+
     args = sys.argv[1:] if argv is None else list(argv)
     verbose = "-v" in args or "--verbose" in args or bool(os.environ.get("UR3DQ_DEBUG"))
+    previous = _install_interrupt_once()
+    try:
+        _main(args, verbose)
+    finally:
+        # in-process callers (tests, scripts) get their handler back; the console
+        # script keeps it (Ctrl-C after the first is ignored) until the process ends
+        if previous is not None and argv is not None:
+            signal.signal(signal.SIGINT, previous)
+
+
+def _main(args, verbose):
     try:
         rv = cli.main(args=args, prog_name="ur3dq", standalone_mode=False)
     except click.exceptions.Abort:
