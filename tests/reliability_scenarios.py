@@ -1012,6 +1012,7 @@ def concurrent_clients(rounds, workdir, n=8, firmware="3.4") -> dict:
                 result["failures"].append(f"round {r + 1}: the shared file does not read back: {exc}")
             poll_until(lambda: mock._server.client_count() == 0, 5)
             result["mock_clients_after"].append(mock._server.client_count())
+            poll_until(lambda: process_counts()["threads"] <= baseline["threads"], 3)
             result["mock_threads"].append(process_counts()["threads"])
         result["baseline_threads"] = baseline["threads"]
     return result

@@ -24,8 +24,10 @@ def test_consecutive_runs_leak_nothing():
     assert out.runs == trials(3) + 1
     after_warmup = out.samples[1:]
     for key in ("threads", "tasks", "fds", "sockets"):
-        values = {s[key] for s in after_warmup}
-        assert len(values) == 1, f"{key} changed between runs: {[s[key] for s in out.samples]}"
+        # never above the count after the warm-up run (a leftover of an earlier test
+        # in this process may still end meanwhile; a leak only ever adds)
+        values = [s[key] for s in after_warmup]
+        assert max(values) <= values[0] and values[-1] <= values[0], f"{key} grew: {[s[key] for s in out.samples]}"
     assert out.growth("rss_mib") < 8, [round(s["rss_mib"], 1) for s in out.samples]
 
 
@@ -34,4 +36,4 @@ def test_eight_simultaneous_clients(tmp_path):
     assert not result["failures"], result["failures"]
     assert result["clients"] == 8 * trials(2)
     assert result["mock_clients_after"] == [0] * trials(2)
-    assert set(result["mock_threads"]) == {result["baseline_threads"]}
+    assert max(result["mock_threads"]) <= result["baseline_threads"]
