@@ -88,6 +88,16 @@ def cli_env() -> dict:
     return env
 
 
+def _default_sigint():
+    """In the child before exec: SIGINT back to its default.
+
+    A runner started in the background by a shell (``cmd &``, nohup) ignores
+    SIGINT, and an ignored signal stays ignored across exec: Ctrl-C trials
+    would then test nothing but the hang limit.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 class CliProcess:
     """``python -m ur3dq ARGS`` with stdout/stderr collected by threads and the exit time noted."""
 
@@ -97,7 +107,7 @@ class CliProcess:
         self.proc = subprocess.Popen([sys.executable, "-m", "ur3dq", *self.args], cwd=str(ROOT), env=cli_env(),
                                      stdin=subprocess.DEVNULL if stdin is None else stdin,
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     start_new_session=start_new_session)
+                                     start_new_session=start_new_session, preexec_fn=_default_sigint)
         self._out, self._err = bytearray(), bytearray()
         self.exit_time = None
         self._readers = [threading.Thread(target=self._pump, args=(self.proc.stdout, self._out), daemon=True),
