@@ -45,6 +45,7 @@ flagged singular.
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,6 +61,7 @@ from ur3dq.dualquat import (
     dq_conjugate,
     quat_from_matrix,
     quat_rotate,
+    UNIT_TOLERANCE,
 )
 from ur3dq.errors import UnreachableError, UsageError
 from ur3dq.robots import get_robot
@@ -101,6 +103,10 @@ WRIST_SINGULAR = 1e-13
 #: member nearest the reference is tried too (kept only if it reproduces the pose within FALLBACK_TOLERANCE).
 NEAR_SINGULAR = 1e-6
 _NEAR_SINGULAR2 = NEAR_SINGULAR * NEAR_SINGULAR
+
+#: ``|r|²`` in this range is 1 to within 2 ulp: the scalar IK does not renormalise it.
+_ONE_LO = 1.0 - 4.5e-16
+_ONE_HI = 1.0 + 4.5e-16
 
 #: Near-singular family members are kept only if FK reproduces the pose this well (m and rad).
 FALLBACK_TOLERANCE = 5e-13
@@ -450,8 +456,12 @@ class _Geometry:
         self.a22a32 = self.a2 * self.a2 + self.a3 * self.a3
         self.tol = DOMAIN_TOLERANCE * rob.reach
         self.merge = MERGE_TOLERANCE * rob.reach
-        self.fast = (self.d1, self.a2, self.a3, self.d4, self.d5, self.d6, self.S2, self.D2, self.a2a3_2,
-                     (self.D + self.merge) ** 2, (self.S - self.merge) ** 2, self.tol, self.merge, self.S, self.D)
+        # for the regular path of _ik_core: |2 a2 a3| (cos θ3, sin θ3) = (sk (L² − e0), √((S² − L²)(L² − D²)))
+        sk = 1.0 if self.a2a3_2 > 0.0 else -1.0
+        k3 = abs(self.a2a3_2)
+        self.fast = (self.d1, self.a2, self.a3, self.d4, self.d5, 2.0 * self.d6, self.S2, self.D2, self.a22a32, sk,
+                     self.a2 * k3, self.a3 * sk, (self.D + self.merge) ** 2, (self.S - self.merge) ** 2, self.tol,
+                     self.merge, self.S, self.D)
         self.limits = rob.joint_limits
 
 
@@ -473,8 +483,19 @@ def _geometry(robot):
     return g
 
 
+#: Inside these bounds ``|r|² `` and ``r·d`` certainly pass :func:`check_dual_quaternion` (the pre-check of
+#: :func:`_coefficient_list`; near the bounds the full check decides).
+_UNIT_N2_LO = (1.0 - UNIT_TOLERANCE) ** 2 + 1e-12
+_UNIT_N2_HI = (1.0 + UNIT_TOLERANCE) ** 2 - 1e-12
+_UNIT_DOT = UNIT_TOLERANCE - 1e-12
+
+
 def _coefficient_list(pose):
-    """The 8 coefficients of a pose as a list of floats, validated (fast path of :func:`check_dual_quaternion`)."""
+    """The 8 coefficients of a pose as a list of floats, validated (fast path of :func:`check_dual_quaternion`).
+
+    The pre-check needs no ``isfinite``: a NaN or infinite coefficient makes
+    ``|r|²`` or ``r·d`` NaN or infinite, which fails the range comparisons.
+    """
     if type(pose) is DualQuaternion:
         lst = pose._c.tolist()
     else:
@@ -484,11 +505,9 @@ def _coefficient_list(pose):
             raise UsageError(f"pose: expected 8 coefficients, got shape {arr.shape}; use ik_batch for many")
         lst = arr.tolist()
     rw, rx, ry, rz, dw, dx, dy, dz = lst
-    n2 = rw * rw + rx * rx + ry * ry + rz * rz
-    dot = rw * dw + rx * dx + ry * dy + rz * dz
-    if not (math.isfinite(rw + rx + ry + rz + dw + dx + dy + dz) and abs(math.sqrt(n2) - 1.0) <= 1e-6
-            and abs(dot) <= 1e-6):
-        check_dual_quaternion(lst)  # raises with the precise message
+    if not (_UNIT_N2_LO <= rw * rw + rx * rx + ry * ry + rz * rz <= _UNIT_N2_HI
+            and -_UNIT_DOT <= rw * dw + rx * dx + ry * dy + rz * dz <= _UNIT_DOT):
+        check_dual_quaternion(lst)  # raises with the precise message (or accepts a value at the bounds)
     return lst
 
 
@@ -674,7 +693,40 @@ def _branch_general(g, c, ref6, i1, i5, t1, vx, vz, P, Mm, B, sB, cB, un, rho, s
     sing[base] = sing[base + 1] = flag
 
 
-def _ik_core(g, c, ref, sqrt=math.sqrt, atan2=math.atan2, sin=math.sin, cos=math.cos):
+def _wrist_halves(rw, rx, ry, rz, c1, s1, sqrt=math.sqrt, atan2=math.atan2):
+    """``(P, Mm, sB², cB²)`` of ``u = q1⁻¹ ⊗ q`` (kinematics.md steps 3–5) for θ1 given by ``(cos θ1, sin θ1)``.
+
+    ``P = A + C``, ``Mm = A − C`` (θ5 ≥ 0 branch), ``B = θ5/2``: the half-angle
+    form the special cases (:func:`_branch_general`) work with.
+    """
+    # q = r ⊗ M⁻¹, M⁻¹ = (h, −h, 0, 0)
+    qw = _H * (rw + rx)
+    qx = _H * (rx - rw)
+    qy = _H * (ry - rz)
+    qz = _H * (ry + rz)
+    # half angles of θ1 (either sign of q1 will do)
+    if c1 >= 0.0:
+        ch = sqrt(0.5 * (1.0 + c1))
+        sh = 0.5 * s1 / ch
+    else:
+        sh = sqrt(0.5 * (1.0 - c1))
+        ch = 0.5 * s1 / sh
+    uw = ch * qw + sh * qz
+    ux = ch * qx + sh * qy
+    uy = ch * qy - sh * qx
+    uz = ch * qz - sh * qw
+    return atan2(-uy, uw), atan2(ux, -uz), ux * ux + uz * uz, uw * uw + uy * uy
+
+
+def _special_branch(g, c, ref6, i1, i5, t1, sw, vz, wrist, rho, shoulder_clamped, sols, sing, viol, sqrt=math.sqrt):
+    P, Mm, sB2, cB2 = wrist
+    sB = sqrt(sB2)
+    cB = sqrt(cB2)
+    _branch_general(g, c, ref6, i1, i5, t1, sw, vz, P, Mm, math.atan2(sB, cB), sB, cB, sqrt(sB2 + cB2), rho,
+                    shoulder_clamped, sols, sing, viol)
+
+
+def _ik_core(g, c, ref, need_sols=True, sqrt=math.sqrt, atan2=math.atan2):
     """All 8 IK branches of one flange pose (8 floats).  See the module docstring for the layout.
 
     Returns (solutions, singular, violations, rho, flat, special):
@@ -683,30 +735,50 @@ def _ik_core(g, c, ref, sqrt=math.sqrt, atan2=math.atan2, sin=math.sin, cos=math
     regular solutions' angles in one list and ``special`` False when every
     branch took the regular path (then ``flat`` holds all solutions, none
     repeated).  Every returned solution reproduces the pose (regular ones
-    by construction; the others are checked).
+    by construction; the others are checked).  With ``need_sols`` False
+    ``solutions`` is not filled in (``flat`` has everything) and the
+    computation stops as soon as a special case appears (``special`` True,
+    the other results incomplete: ask again with ``need_sols``).
 
-    Plain ``math`` on floats: the regular case is inlined for speed, every
-    special case goes through :func:`_branch_general`.
+    Plain ``math`` on floats: the regular case is inlined for speed and
+    written with the rotation matrix ``R(r)`` (each quantity of
+    kinematics.md steps 3–5 is a ratio of its elements, so θ1's half angles
+    and sin/cos of θ234 are never needed); every special case goes through
+    :func:`_branch_general` (the half-angle form).
     """
     rw, rx, ry, rz, dw, dx, dy, dz = c
     n2 = rw * rw + rx * rx + ry * ry + rz * rz
-    if n2 != 1.0:
+    if not (_ONE_LO <= n2 <= _ONE_HI):  # renormalising within 2 ulp of 1 would change nothing but rounding
         inv = 1.0 / sqrt(n2)
-        rw, rx, ry, rz, dw, dx, dy, dz = rw * inv, rx * inv, ry * inv, rz * inv, dw * inv, dx * inv, dy * inv, dz * inv
-    # translation t = 2 d ⊗ r* (vector part)
-    tx = 2.0 * (dx * rw - dw * rx - dy * rz + dz * ry)
-    ty = 2.0 * (dy * rw - dw * ry + dx * rz - dz * rx)
-    tz = 2.0 * (dz * rw - dw * rz - dx * ry + dy * rx)
-    # q = r ⊗ M⁻¹, M⁻¹ = (h, −h, 0, 0)
-    qw = _H * (rw + rx)
-    qx = _H * (rx - rw)
-    qy = _H * (ry - rz)
-    qz = _H * (ry + rz)
-    # step 1: wrist-2 point p5 = t + d6 · R(q)·y
-    d1, a2, a3, d4, d5, d6, S2, D2, k3, L_lo2, L_hi2, tol, merge, S, D = g.fast
-    p5x = tx + 2.0 * d6 * (qx * qy - qw * qz)
-    p5y = ty + d6 * (1.0 - 2.0 * (qx * qx + qz * qz))
-    p5z = tz + 2.0 * d6 * (qy * qz + qw * qx)
+        rw *= inv
+        rx *= inv
+        ry *= inv
+        rz *= inv
+        two = 2.0 * inv
+    else:
+        two = 2.0
+    # translation t = 2 d ⊗ r* (vector part), d normalised with r
+    tx = two * (dx * rw - dw * rx - dy * rz + dz * ry)
+    ty = two * (dy * rw - dw * ry + dx * rz - dz * rx)
+    tz = two * (dz * rw - dw * rz - dx * ry + dy * rx)
+    # half the elements of R(r) that the IK uses: hij = R[i, j] / 2
+    xx = rx * rx
+    yy = ry * ry
+    zz = rz * rz
+    xy = rx * ry
+    xz = rx * rz
+    yz = ry * rz
+    wx = rw * rx
+    wy = rw * ry
+    wz = rw * rz
+    h02 = xz + wy
+    h12 = yz - wx
+    h22 = 0.5 - xx - yy
+    d1, a2, a3, d4, d5, d6x2, S2, D2, e0, sk, A2, a3s, L_lo2, L_hi2, tol, merge, S, D = g.fast
+    # step 1: wrist-2 point p5 = t − d6 · R(r)·z (the flange z axis; = t + d6 · R(q)·y)
+    p5x = tx - d6x2 * h02
+    p5y = ty - d6x2 * h12
+    p5z = tz - d6x2 * h22
     sols = [None] * 8
     sing = [False] * 8
     viol = []
@@ -720,69 +792,76 @@ def _ik_core(g, c, ref, sqrt=math.sqrt, atan2=math.atan2, sin=math.sin, cos=math
     w = sqrt((rho - d4) * (rho + d4)) if rho - d4 > merge else 0.0
     shoulder_clamped = d4 - rho > merge
     special = w == 0.0
+    if special and not need_sols:
+        return sols, sing, viol, rho, flat, True  # the caller asks again with need_sols
     vz = p5z - d1
     ref6 = None if ref is None else ref[5]
+    ir = 1.0 / rho2
+    px = p5x * ir
+    py = p5y * ir
+    pxd = px * d4
+    pyd = py * d4
+    h00 = 0.5 - yy - zz
+    h01 = xy - wz
+    h10 = xy + wz
+    h11 = 0.5 - xx - zz
+    h20 = xz - wy
+    h21 = yz + wx
+    bases = []
     for i1 in (0, 1):
-        if i1 and w == 0.0:
-            # double root: the second θ1 is the first
-            sols[4:8] = sols[0:4]
-            sing[4:8] = sing[0:4]
-            break
-        sw = w if i1 == 0 else -w
-        # θ1 = φ + atan2(d4, sw): c1, s1 without trigonometry
-        c1 = (p5x * sw - p5y * d4) / rho2
-        s1 = (p5y * sw + p5x * d4) / rho2
-        t1 = atan2(s1, c1)
-        # half angles of θ1 (either sign of q1 will do)
-        if c1 >= 0.0:
-            ch = sqrt(0.5 * (1.0 + c1))
-            sh = 0.5 * s1 / ch
+        if i1:
+            if w == 0.0:
+                break  # double root: the second θ1 is the first (copied below)
+            sw = -w
         else:
-            sh = sqrt(0.5 * (1.0 - c1))
-            ch = 0.5 * s1 / sh
-        # step 3: u = q1⁻¹ ⊗ q
-        uw = ch * qw + sh * qz
-        ux = ch * qx + sh * qy
-        uy = ch * qy - sh * qx
-        uz = ch * qz - sh * qw
-        # step 4/5: θ5, A + C, A − C
-        sB2 = ux * ux + uz * uz
-        cB2 = uw * uw + uy * uy
-        P = atan2(-uy, uw)  # A + C
-        Mm = atan2(ux, -uz)  # A − C (θ5 ≥ 0 branch)
-        if shoulder_clamped or (sB2 if sB2 < cB2 else cB2) < _NEAR_SINGULAR2 * (sB2 + cB2):
+            sw = w
+        # θ1 = φ + atan2(d4, sw): c1, s1 without trigonometry
+        c1 = px * sw - pyd
+        s1 = py * sw + pxd
+        t1 = atan2(s1, c1)
+        # step 3–5 with u = q1⁻¹ ⊗ q = (cB cos P, sB sin Mm, −cB sin P, −sB cos Mm), A ± C = P, Mm:
+        # sB cB (sin θ234, cos θ234) = −(h22, ax), sB cB = ½ sin θ5, cos θ5 = cB² − sB² = 2 (s1 h02 − c1 h12),
+        # cB² (sin, cos)(θ234 + θ6) = (h20 − c1 h01 − s1 h11, h21 + c1 h00 + s1 h10),
+        # sB² (sin, cos)(θ234 − θ6) = (−h20 − c1 h01 − s1 h11, h21 − c1 h00 − s1 h10)
+        ax = c1 * h02 + s1 * h12
+        hyp2 = ax * ax + h22 * h22  # (sB cB)²; min(sB, cB) < NEAR_SINGULAR implies hyp2 < NEAR_SINGULAR²
+        if shoulder_clamped or hyp2 < _NEAR_SINGULAR2:
+            if not need_sols:
+                return sols, sing, viol, rho, flat, True
             special = True
-            sB = sqrt(sB2)
-            cB = sqrt(cB2)
-            B = atan2(sB, cB)
-            un = sqrt(sB2 + cB2)
+            wrist = _wrist_halves(rw, rx, ry, rz, c1, s1)
             for i5 in (0, 1):
-                _branch_general(g, c, ref6, i1, i5, t1, sw, vz, P, Mm, B, sB, cB, un, rho, shoulder_clamped,
-                                sols, sing, viol)
+                _special_branch(g, c, ref6, i1, i5, t1, sw, vz, wrist, rho, shoulder_clamped, sols, sing, viol)
             continue
-        t234 = P + Mm
-        t6 = P - Mm
+        hyp = sqrt(hyp2)
+        t234 = atan2(-h22, -ax)
+        c5 = s1 * h02 - c1 * h12
+        t5 = atan2(hyp, c5)  # accurate at 0 and π alike
+        # θ234 and θ6 are ill-conditioned near the wrist singularity, but the combination the pose depends
+        # on there (θ234 + θ6 at θ5 ≈ 0, θ234 − θ6 at θ5 ≈ ±π) is not: θ6 is taken from it, so that the
+        # rounding errors of θ234 and θ6 cancel in the pose
+        e1 = c1 * h01 + s1 * h11
+        e2 = c1 * h00 + s1 * h10
+        if c5 >= 0.0:
+            t6 = atan2(h20 - e1, h21 + e2) - t234
+        else:
+            t6 = t234 - atan2(-h20 - e1, h21 - e2)
         if t6 >= PI:
             t6 -= TWO_PI
         elif t6 < -PI:
             t6 += TWO_PI
-        if t234 >= PI:
-            t234 -= TWO_PI
-        elif t234 < -PI:
-            t234 += TWO_PI
-        s234 = sin(t234)
-        c234 = cos(t234)
-        # θ5 = 2·atan2(sB, cB) = atan2(2 sB cB, cB² − sB²): accurate at 0 and π alike
-        t5 = atan2(2.0 * sqrt(sB2 * cB2), cB2 - sB2)
+        k = d5 / hyp
+        ds = k * h22  # −d5 sin θ234
+        dc = k * ax  # −d5 cos θ234
         for i5 in (0, 1):
             if i5:
-                s234 = -s234
-                c234 = -c234
+                ds = -ds
+                dc = -dc
                 t234 = t234 - PI if t234 >= 0.0 else t234 + PI
                 t6 = t6 - PI if t6 >= 0.0 else t6 + PI
                 t5 = -t5
-            x4 = sw - d5 * s234
-            z4 = vz + d5 * c234
+            x4 = sw + ds
+            z4 = vz - dc
             L2 = x4 * x4 + z4 * z4
             if not (L_lo2 < L2 < L_hi2):
                 L = sqrt(L2)
@@ -792,25 +871,26 @@ def _ik_core(g, c, ref, sqrt=math.sqrt, atan2=math.atan2, sin=math.sin, cos=math
                 if L < D - tol:
                     viol.append(("near", D - L))
                     continue
+                if not need_sols:
+                    return sols, sing, viol, rho, flat, True
                 special = True
-                _branch_general(g, c, ref6, i1, i5, t1, sw, vz, P, Mm, atan2(sqrt(sB2), sqrt(cB2)), sqrt(sB2),
-                                sqrt(cB2), sqrt(sB2 + cB2), rho, False, sols, sing, viol)
+                _special_branch(g, c, ref6, i1, i5, t1, sw, vz, _wrist_halves(rw, rx, ry, rz, c1, s1), rho, False,
+                                sols, sing, viol)
                 continue
-            one_minus = (S2 - L2) / k3
-            one_plus = (L2 - D2) / k3
-            c3 = 0.5 * (one_plus - one_minus)
-            s3 = sqrt(one_minus * one_plus)
-            t3 = atan2(s3, c3)
+            # |2 a2 a3| (cos θ3, sin θ3) = (sk X, Y): (S² − L²)(L² − D²) has no cancellation near ±1
+            X = L2 - e0
+            Y = sqrt((S2 - L2) * (L2 - D2))
+            t3 = atan2(Y, sk * X)
             # θ2 = atan2(z4, x4) − atan2(yb, xb) as one atan2 (the difference of the two angles)
-            xb = a2 + a3 * c3
-            yb = a3 * s3
+            xb = A2 + a3s * X
+            yb = a3 * Y
             zx = z4 * xb
-            xy = x4 * yb
-            xx = x4 * xb
+            xy4 = x4 * yb
+            xx4 = x4 * xb
             zy = z4 * yb
-            t2a = atan2(zx - xy, xx + zy)
-            t2b = atan2(zx + xy, xx - zy)
-            # θ234 ∈ [−π, π), θ2 ∈ [−π, π], θ3 ∈ [0, π]: θ4 ∈ [−3π, 3π), at most two turns to wrap
+            t2a = atan2(zx - xy4, xx4 + zy)
+            t2b = atan2(zx + xy4, xx4 - zy)
+            # θ234 ∈ [−π, π], θ2 ∈ [−π, π], θ3 ∈ [0, π]: θ4 ∈ [−3π, 3π], at most two turns to wrap
             t4a = t234 - t2a - t3
             if t4a < -PI:
                 t4a += TWO_PI
@@ -825,11 +905,16 @@ def _ik_core(g, c, ref, sqrt=math.sqrt, atan2=math.atan2, sin=math.sin, cos=math
                     t4b -= TWO_PI
             elif t4b < -PI:
                 t4b += TWO_PI
-            base = 4 * i1 + 2 * i5
-            sols[base] = ra = (t1, t2a, t3, t4a, t5, t6)
-            sols[base + 1] = rb = (t1, t2b, -t3, t4b, t5, t6)
-            flat += ra
-            flat += rb
+            flat += (t1, t2a, t3, t4a, t5, t6, t1, t2b, -t3, t4b, t5, t6)
+            if need_sols:
+                bases.append(4 * i1 + 2 * i5)
+    if need_sols:
+        for j, base in enumerate(bases):
+            sols[base] = tuple(flat[12 * j:12 * j + 6])
+            sols[base + 1] = tuple(flat[12 * j + 6:12 * j + 12])
+        if w == 0.0:
+            sols[4:8] = sols[0:4]
+            sing[4:8] = sing[0:4]
     return sols, sing, viol, rho, flat, special
 
 
@@ -922,11 +1007,14 @@ def solve(pose, robot="UR3", reference=None, tcp=None):
 
 
 def _solve_core(g, c, ref):
-    sols, sing, viol, rho, flat, special = _ik_core(g, c, None if ref is None else tuple(ref.tolist()))
-    if not special and ref is None:
-        k = len(flat) // 6
-        return IKResult(np.fromiter(flat, float, len(flat)).reshape(k, 6), np.zeros(k, dtype=bool),
-                        None if k else _reason(g, viol, rho))
+    if ref is None:
+        sols, sing, viol, rho, flat, special = _ik_core(g, c, None, False)
+        if not special:
+            k = len(flat) // 6
+            return IKResult(_as_solutions(flat), np.zeros(k, dtype=bool), None if k else _reason(g, viol, rho))
+        sols, sing, viol, rho, flat, special = _ik_core(g, c, None)
+    else:
+        sols, sing, viol, rho, flat, special = _ik_core(g, c, tuple(ref.tolist()))
     rows = []
     flags = []
     seen = set()
@@ -948,6 +1036,17 @@ def _solve_core(g, c, ref):
         order = np.argsort(np.linalg.norm(sol - ref, axis=1), kind="stable")
         sol, flg = sol[order], flg[order]
     return IKResult(sol, flg, None)
+
+
+#: ``struct`` packers of k joint vectors (k ≤ 8), by number of floats: packing the floats into a
+#: bytearray viewed by numpy is the cheapest way from a list of floats to a fresh writable array.
+_PACK = {6 * k: struct.Struct(f"{6 * k}d").pack for k in range(9)}
+_frombuffer = np.frombuffer
+
+
+def _as_solutions(flat):
+    """A flat list of 6k floats as a writable ndarray (k, 6)."""
+    return _frombuffer(bytearray(_PACK[len(flat)](*flat))).reshape(len(flat) // 6, 6)
 
 
 def _shift_near(sol, ref, limits):
@@ -983,11 +1082,15 @@ def inverse_kinematics(pose, robot="UR3", near=None, tcp=None):
     """
     if near is None and tcp is None:
         # the fast path: plain floats all the way, one array at the end
-        g = _geometry(robot)
+        try:
+            g = _GEOMETRY[robot]
+        except (KeyError, TypeError):
+            g = _geometry(robot)
         c = _coefficient_list(pose)
-        sols, sing, viol, rho, flat, special = _ik_core(g, c, None)
-        if not special:
-            return np.fromiter(flat, float, len(flat)).reshape(len(flat) // 6, 6)
+        flat = _ik_core(g, c, None, False)
+        if not flat[5]:
+            flat = flat[4]
+            return _frombuffer(bytearray(_PACK[len(flat)](*flat))).reshape(len(flat) // 6, 6)
         return _solve_core(g, c, None).solutions
     return solve(pose, robot, reference=near, tcp=tcp).solutions
 
