@@ -118,6 +118,11 @@ def per_call_us(fn, items, repeat=5):
     return median_time(lambda: [fn(x) for x in items], repeat) / len(items) * 1e6
 
 
+def loop_us(run, n, repeat=5):
+    """Median over repeats of the time of ``run()`` / n, in µs (``run`` calls the solver n times directly)."""
+    return median_time(run, repeat) / n * 1e6
+
+
 def fk_error(robot, sols, mats):
     """Worst position (m) / rotation-matrix element error of joint vectors (k, 6) against 4x4 targets (k, 4, 4)."""
     if len(sols) == 0:
@@ -158,7 +163,8 @@ def main(argv=None):
     rows = []
 
     # --- ur3dq ------------------------------------------------------------
-    single_us = per_call_us(lambda p: inverse_kinematics(p, robot), singles)
+    # the solver is called directly in the loop (no wrapper per call), as ur-analytic-ik's below
+    single_us = loop_us(lambda: [inverse_kinematics(p, robot) for p in singles], len(singles))
     ik_batch(poses[:1000], robot)  # warm up
     t_ik = median_time(lambda: ik_batch(poses, robot))
     t_fk = median_time(lambda: fk_batch(q, robot))
@@ -197,11 +203,15 @@ def main(argv=None):
     if uaik is not None and hasattr(uaik, robot.name.lower()):
         mod = getattr(uaik, robot.name.lower())
         cm = [np.ascontiguousarray(x) for x in mats[: args.single]]
-        # interleave the two single-pose timings so that both see the same machine load
+        # Same poses, each solver's own input kind made beforehand (a DualQuaternion, a 4x4 array), its
+        # own output kind (an (k, 6) array, a list of 6-arrays), all solutions; each called directly in
+        # a list comprehension (no per-call wrapper for either).  Interleaved so that both see the
+        # same machine load.
+        ua_ik = mod.inverse_kinematics
         ours, theirs = [], []
         for _ in range(7):
-            ours.append(per_call_us(lambda p: inverse_kinematics(p, robot), singles, repeat=1))
-            theirs.append(per_call_us(mod.inverse_kinematics, cm, repeat=1))
+            ours.append(loop_us(lambda: [inverse_kinematics(p, robot) for p in singles], len(singles), repeat=1))
+            theirs.append(loop_us(lambda: [ua_ik(x) for x in cm], len(cm), repeat=1))
         single_us = statistics.median(ours)
         rows[0] = (rows[0][0], single_us) + rows[0][2:]
         ua_single = statistics.median(theirs)

@@ -726,7 +726,7 @@ def _special_branch(g, c, ref6, i1, i5, t1, sw, vz, wrist, rho, shoulder_clamped
                     shoulder_clamped, sols, sing, viol)
 
 
-def _ik_core(g, c, ref, need_sols=True, sqrt=math.sqrt, atan2=math.atan2):
+def _ik_core(g, c, ref, need_sols=True, check=False, sqrt=math.sqrt, atan2=math.atan2):
     """All 8 IK branches of one flange pose (8 floats).  See the module docstring for the layout.
 
     Returns (solutions, singular, violations, rho, flat, special):
@@ -736,9 +736,11 @@ def _ik_core(g, c, ref, need_sols=True, sqrt=math.sqrt, atan2=math.atan2):
     branch took the regular path (then ``flat`` holds all solutions, none
     repeated).  Every returned solution reproduces the pose (regular ones
     by construction; the others are checked).  With ``need_sols`` False
-    ``solutions`` is not filled in (``flat`` has everything) and the
+    ``solutions`` and ``singular`` are None (``flat`` has everything) and the
     computation stops as soon as a special case appears (``special`` True,
-    the other results incomplete: ask again with ``need_sols``).
+    the other results incomplete: ask again with ``need_sols``).  With
+    ``check`` the coefficients are validated first, as by
+    :func:`_coefficient_list`.
 
     Plain ``math`` on floats: the regular case is inlined for speed and
     written with the rotation matrix ``R(r)`` (each quantity of
@@ -748,6 +750,9 @@ def _ik_core(g, c, ref, need_sols=True, sqrt=math.sqrt, atan2=math.atan2):
     """
     rw, rx, ry, rz, dw, dx, dy, dz = c
     n2 = rw * rw + rx * rx + ry * ry + rz * rz
+    if check and not (_UNIT_N2_LO <= n2 <= _UNIT_N2_HI
+                      and -_UNIT_DOT <= rw * dw + rx * dx + ry * dy + rz * dz <= _UNIT_DOT):
+        check_dual_quaternion(c)  # raises with the precise message (or accepts a value at the bounds)
     if not (_ONE_LO <= n2 <= _ONE_HI):  # renormalising within 2 ulp of 1 would change nothing but rounding
         inv = 1.0 / sqrt(n2)
         rw *= inv
@@ -779,8 +784,12 @@ def _ik_core(g, c, ref, need_sols=True, sqrt=math.sqrt, atan2=math.atan2):
     p5x = tx - d6x2 * h02
     p5y = ty - d6x2 * h12
     p5z = tz - d6x2 * h22
-    sols = [None] * 8
-    sing = [False] * 8
+    if need_sols:
+        sols = [None] * 8
+        sing = [False] * 8
+        bases = []  # the branch of each regular pair in flat
+    else:
+        sols = sing = bases = None
     viol = []
     flat = []
     # step 2: θ1
@@ -807,7 +816,6 @@ def _ik_core(g, c, ref, need_sols=True, sqrt=math.sqrt, atan2=math.atan2):
     h11 = 0.5 - xx - zz
     h20 = xz - wy
     h21 = yz + wx
-    bases = []
     for i1 in (0, 1):
         if i1:
             if w == 0.0:
@@ -1041,12 +1049,13 @@ def _solve_core(g, c, ref):
 #: ``struct`` packers of k joint vectors (k ≤ 8), by number of floats: packing the floats into a
 #: bytearray viewed by numpy is the cheapest way from a list of floats to a fresh writable array.
 _PACK = {6 * k: struct.Struct(f"{6 * k}d").pack for k in range(9)}
+_ROW6 = np.dtype((np.float64, (6,)))  # numpy expands the sub-array: frombuffer gives shape (k, 6)
 _frombuffer = np.frombuffer
 
 
 def _as_solutions(flat):
     """A flat list of 6k floats as a writable ndarray (k, 6)."""
-    return _frombuffer(bytearray(_PACK[len(flat)](*flat))).reshape(len(flat) // 6, 6)
+    return _frombuffer(bytearray(_PACK[len(flat)](*flat)), _ROW6)
 
 
 def _shift_near(sol, ref, limits):
@@ -1086,11 +1095,15 @@ def inverse_kinematics(pose, robot="UR3", near=None, tcp=None):
             g = _GEOMETRY[robot]
         except (KeyError, TypeError):
             g = _geometry(robot)
-        c = _coefficient_list(pose)
-        flat = _ik_core(g, c, None, False)
+        if type(pose) is DualQuaternion:
+            c = pose._c.tolist()
+            flat = _ik_core(g, c, None, False, True)  # checks c (unchecked DualQuaternions exist)
+        else:
+            c = _coefficient_list(pose)
+            flat = _ik_core(g, c, None, False)
         if not flat[5]:
             flat = flat[4]
-            return _frombuffer(bytearray(_PACK[len(flat)](*flat))).reshape(len(flat) // 6, 6)
+            return _frombuffer(bytearray(_PACK[len(flat)](*flat)), _ROW6)
         return _solve_core(g, c, None).solutions
     return solve(pose, robot, reference=near, tcp=tcp).solutions
 
