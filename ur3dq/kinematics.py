@@ -104,7 +104,7 @@ WRIST_SINGULAR = 1e-13
 NEAR_SINGULAR = 1e-6
 _NEAR_SINGULAR2 = NEAR_SINGULAR * NEAR_SINGULAR
 
-#: ``|r|²`` in this range is 1 to within 2 ulp: the scalar IK does not renormalise it.
+#: ``|r|²`` within 4.5e-16 of 1 (a few ulp): the scalar IK does not renormalise it (that would only round again).
 _ONE_LO = 1.0 - 4.5e-16
 _ONE_HI = 1.0 + 4.5e-16
 
@@ -719,6 +719,7 @@ def _wrist_halves(rw, rx, ry, rz, c1, s1, sqrt=math.sqrt, atan2=math.atan2):
 
 
 def _special_branch(g, c, ref6, i1, i5, t1, sw, vz, wrist, rho, shoulder_clamped, sols, sing, viol, sqrt=math.sqrt):
+    """:func:`_branch_general` for one (θ1, θ5-sign) branch, given ``wrist`` from :func:`_wrist_halves`."""
     P, Mm, sB2, cB2 = wrist
     sB = sqrt(sB2)
     cB = sqrt(cB2)
