@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import json
 import math
 import subprocess
@@ -23,7 +25,7 @@ def test_fk_accepts_negative_numbers_and_prints_the_thesis_pose():
     assert res.code == 0, res.err
     assert "-0.194250" in res.out and "0.694150" in res.out
     assert "-194.250" in res.out and "694.150" in res.out  # millimetres
-    assert "([" in res.out and "i +" in res.out and "k], <" in res.out  # the thesis's pair notation
+    assert re.search(r"\(\[\S+ [+-] \S+i [+-] \S+j [+-] \S+k\], <", res.out)  # the thesis's pair notation
 
 
 def test_fk_json_degrees_reference_values():

@@ -183,7 +183,7 @@ def test_isclose_treats_minus_sigma_as_equal():
 def test_repr_is_the_thesis_notation():
     a = DualQuaternion.from_rotation_translation(Quaternion(axis=[0, 0, 1], angle=math.pi / 2), [0.1, -0.2, 0.3])
     text = repr(a)
-    assert re.fullmatch(r"\(\[\S+ \+ \S+i \+ \S+j \+ \S+k\], <\S+, \S+, \S+>\)", text), text
+    assert re.fullmatch(r"\(\[\S+ [+-] \S+i [+-] \S+j [+-] \S+k\], <\S+, \S+, \S+>\)", text), text
     assert text == "([0.707106781 + 0i + 0j + 0.707106781k], <0.1, -0.2, 0.3>)"
 
 
@@ -263,3 +263,8 @@ def test_check_quaternion_and_pose_vector_messages():
         DualQuaternion.from_pose_vector([0, 0, 0, 0, 0])
     with pytest.raises(UsageError, match=r"translation: expected 3 finite numbers, got shape \(4,\)"):
         DualQuaternion.from_rotation_translation([1, 0, 0, 0], [0, 0, 0, 0])
+
+
+def test_repr_writes_negative_parts_with_a_minus_sign():
+    a = DualQuaternion.from_rotation_translation(Quaternion(0.5, -0.5, 0.5, -0.5), [0.0, -0.19425, 0.69415])
+    assert repr(a) == "([0.5 - 0.5i + 0.5j - 0.5k], <0, -0.19425, 0.69415>)"

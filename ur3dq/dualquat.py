@@ -606,7 +606,7 @@ class DualQuaternion:
         """From UR's pose vector ``p[x, y, z, rx, ry, rz]`` (m, rotation vector in rad).
 
         >>> DualQuaternion.from_pose_vector([0, -0.19425, 0.69415, 0, -2.221441469, 2.221441469])
-        ([5.59908288e-11 + 0i + -0.707106781j + 0.707106781k], <0, -0.19425, 0.69415>)
+        ([5.59908288e-11 + 0i - 0.707106781j + 0.707106781k], <0, -0.19425, 0.69415>)
         """
         p = check_pose_vector(pose)
         if p.shape != (6,):
@@ -724,6 +724,7 @@ class DualQuaternion:
     def __repr__(self):
         w, x, y, z = (float(v) for v in self._c[:4])
         t = self.translation
-        return f"([{_fmt(w)} + {_fmt(x)}i + {_fmt(y)}j + {_fmt(z)}k], <{_fmt(t[0])}, {_fmt(t[1])}, {_fmt(t[2])}>)"
+        imaginary = "".join(f" {'-' if v < 0 else '+'} {_fmt(abs(v))}{unit}" for v, unit in ((x, "i"), (y, "j"), (z, "k")))
+        return f"([{_fmt(w)}{imaginary}], <{_fmt(t[0])}, {_fmt(t[1])}, {_fmt(t[2])}>)"
 
     __str__ = __repr__
