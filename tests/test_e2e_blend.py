@@ -12,10 +12,8 @@ to decide (a loaded machine) is repeated, a run with a sample at rest fails.
 from __future__ import annotations
 
 import json
-import math
 import re
 import signal
-import threading
 import time
 
 import numpy as np

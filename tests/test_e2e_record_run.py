@@ -8,7 +8,6 @@ edited by hand lands on the edited pose; ``--dry-run``, ``--start-at``,
 
 from __future__ import annotations
 
-import math
 import os
 import re
 

@@ -18,10 +18,8 @@ dashboard, moves nothing, and stops cleanly.  Example counts scale with
 
 from __future__ import annotations
 
-import math
 import re
 import socket
-import sys
 import threading
 import time
 

@@ -415,3 +415,23 @@ def test_arm_not_at_rest_after_the_move_stops_and_raises(tmp_path):
         runner.execute(plan, link)
     assert info.value.state == "MOVING" and info.value.exit_code == 4
     assert "'p1'" in str(info.value) and link.stops == 1 and len(link.moves) == 1
+
+
+def test_hand_rounded_coefficients_are_planned_on_the_nearest_rigid_pose(tmp_path):
+    """A file accepts |r| = 1 and r·d = 0 within 1e-6 (numbers rounded by hand).
+
+    Such a pose is not exactly rigid; the plan must solve the nearest rigid
+    pose (and reach it) instead of calling the pose unreachable because no
+    joint vector reproduces the raw coefficients to 1e-9.
+    """
+    exact = forward_kinematics(Q_A).coefficients
+    rounded = [float(f"{c:.7f}") for c in exact]           # what a person typing 7 decimals writes
+    raw = np.array(rounded)
+    assert 1e-9 < abs(np.linalg.norm(raw[:4]) - 1) or 1e-9 < abs(raw[:4] @ raw[4:])   # really not rigid
+    path = tmp_path / "rounded.ur3dq"
+    path.write_text("# ur3dq poses v1\n# robot: UR3\nrounded " + " ".join(map(repr, rounded)) + "\n")
+    plan = runner.plan(path, reference=Q_A)
+    (step,) = plan.steps
+    dp, dr = runner.pose_error(forward_kinematics(step.target), raw)
+    assert dp < 1e-6 and dr < 1e-6                          # lands on the written pose to its own precision
+    assert np.max(np.abs(step.target - Q_A)) < 1e-5         # on the taught branch

@@ -67,7 +67,6 @@ from ur3dq import kinematics
 from ur3dq.dualquat import dq_translation
 from ur3dq.errors import ConnectionFailure, Interrupted, RobotNotReady, UsageError
 from ur3dq.runner import (
-    JOINT_NAMES,
     JOINT_TOLERANCE,
     POSITION_TOLERANCE,
     ROTATION_TOLERANCE,
@@ -77,6 +76,7 @@ from ur3dq.runner import (
     Plan,
     Progress,
     StepResult,
+    check_first_move,
     execute,
     move_duration,
     verify_arrival,
@@ -416,16 +416,7 @@ def execute_blended(plan: Plan, link, blend, on_progress: Callable[[Progress], N
     try:
         status = link.check_ready()
         current = np.asarray(status.joints, dtype=float).reshape(6)
-        first = steps[0]
-        delta = np.abs(first.target - current)
-        if float(np.max(delta)) > plan.max_joint_move:
-            leading = int(np.argmax(delta))
-            raise MoveTooLarge(
-                f"{plan.path}:{first.line}: pose '{first.name}': the move from the robot's current joints turns "
-                f"the {JOINT_NAMES[leading]} joint by {math.degrees(float(delta[leading])):.1f}°, more than the "
-                f"{math.degrees(plan.max_joint_move):.1f}° allowed; move the robot nearer the first pose or raise "
-                f"--max-joint-move."
-            )
+        check_first_move(plan, steps[0], current)
         tcps = [] if status.tcp_offset is None else [status.tcp_offset]
         path = prepare(plan, radius, start=current, tcps=tcps)
         tracker = PathTracker(np.vstack([current] + [s.target for s in steps]))

@@ -296,7 +296,7 @@ def check_poses(posefile_or_path, robot=None, speed=runner.DEFAULT_SPEED, acc=ru
             continue
         planned_robot, planned_tcp = p.robot, p.tcp
         ref = pose.joints if pose.joints is not None else np.array(runner.HOME)
-        count = _count_solutions(pose.pose, p.robot, p.tcp, ref)
+        count = _count_solutions(pose.pose.normalized(), p.robot, p.tcp, ref)
         checks.append(PoseCheck(pose.name, pose.line, True, count))
         reachable.append(pose)
     if not pf.poses:

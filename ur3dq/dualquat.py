@@ -31,7 +31,6 @@ Validators (``check_quaternion``, ``check_dual_quaternion``,
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from pyquaternion import Quaternion

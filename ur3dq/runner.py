@@ -55,7 +55,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable
 
 import numpy as np
 
@@ -65,7 +65,6 @@ from ur3dq.errors import (
     Interrupted,
     RobotNotReady,
     UnreachableError,
-    UR3DQError,
     UsageError,
 )
 
@@ -343,14 +342,18 @@ def _solve_one(pose, path, robot, tcp, reference, recorded=None):
     when they reproduce the pose exactly.  Returns (target (6,), singular,
     configuration).
     """
-    result = kinematics.solve(pose.pose, robot=robot, reference=reference, tcp=tcp)
+    # A file accepts |r| = 1 and r·d = 0 within 1e-6 (hand-edited, rounded
+    # numbers); solve and check against the nearest rigid pose, which the
+    # closed-form IK reproduces exactly, not the raw coefficients.
+    rigid = pose.pose.normalized()
+    result = kinematics.solve(rigid, robot=robot, reference=reference, tcp=tcp)
     solutions = np.asarray(result.solutions, dtype=float).reshape(-1, 6)
     if len(solutions) == 0:
         reason = result.reason or "no inverse-kinematics solution"
         raise UnreachableError(f"{_where(path, pose)} is out of reach: {reason}.", pose_name=pose.name, reason=reason)
     try:
         target = np.asarray(kinematics.choose(solutions, reference, robot.joint_limits), dtype=float)
-        if recorded is not None and _exact_solution(recorded, pose.pose, robot, tcp):
+        if recorded is not None and _exact_solution(recorded, rigid, robot, tcp):
             # The recorded joints are themselves a solution (the pose was not
             # edited): replay them bit for bit.  The analytic IK agrees with
             # them to ~1e-15 rad except where the pose is insensitive to a
@@ -368,7 +371,7 @@ def _solve_one(pose, path, robot, tcp, reference, recorded=None):
             pose_name=pose.name, reason="outside the joint limits",
         )
     achieved = kinematics.forward_kinematics(target, robot=robot, tcp=tcp)
-    dp, dr = pose_error(achieved, pose.pose)
+    dp, dr = pose_error(achieved, rigid)
     if dp > IK_CHECK_TOLERANCE or dr > IK_CHECK_TOLERANCE:
         reason = f"the solution misses the pose by {dp:.3g} m and {dr:.3g} rad"
         raise UnreachableError(f"{_where(path, pose)} is out of reach: {reason}.", pose_name=pose.name, reason=reason)
@@ -515,7 +518,7 @@ def plan(posefile_or_path, robot=None, reference=None, speed=DEFAULT_SPEED, acc=
                     f"pose or raise --max-joint-move."
                 )
             steps.append(PlanStep(
-                index=len(steps), name=pose.name, line=pose.line, pose=pose.pose, start=start.copy(),
+                index=len(steps), name=pose.name, line=pose.line, pose=pose.pose.normalized(), start=start.copy(),
                 target=target.copy(), largest_move=largest, leading_joint=leading,
                 duration=move_duration(largest, speed, acc), singular=singular,
                 configuration=configuration, reference=source, pass_number=pass_number,
@@ -556,6 +559,29 @@ def verify_arrival(step, actual, robot, tcp, joint_tolerance=JOINT_TOLERANCE,
     reached = (joint_error <= joint_tolerance and position_error <= position_tolerance
                and rotation_error <= rotation_tolerance)
     return joint_error, position_error, rotation_error, reached
+
+
+def check_first_move(plan: Plan, step: PlanStep, current) -> None:
+    """Refuse the first move when the robot is no longer where the plan assumed.
+
+    The robot may have been moved while the plan was shown; the move from
+    its actual joints ``current`` (6,) [rad] to ``step.target`` must not turn
+    any joint by more than ``plan.max_joint_move``.
+
+    Raises
+    ------
+    MoveTooLarge
+        Naming the file, line, pose and joint (nothing has moved).
+    """
+    delta = np.abs(step.target - np.asarray(current, dtype=float).reshape(6))
+    if float(np.max(delta)) > plan.max_joint_move:
+        leading = int(np.argmax(delta))
+        raise MoveTooLarge(
+            f"{plan.path}:{step.line}: pose '{step.name}': the move from the robot's current joints turns "
+            f"the {JOINT_NAMES[leading]} joint by {_degrees(float(delta[leading]))}, more than the "
+            f"{_degrees(plan.max_joint_move)} allowed; move the robot nearer the first pose or raise "
+            f"--max-joint-move."
+        )
 
 
 def execute(plan: Plan, link, on_progress: Callable[[Progress], None] | None = None,
@@ -601,15 +627,7 @@ def execute(plan: Plan, link, on_progress: Callable[[Progress], None] | None = N
         link.check_ready()
         current = np.asarray(link.joints(), dtype=float).reshape(6)
         if step is not None:
-            delta = np.abs(step.target - current)
-            if float(np.max(delta)) > plan.max_joint_move:
-                leading = int(np.argmax(delta))
-                raise MoveTooLarge(
-                    f"{plan.path}:{step.line}: pose '{step.name}': the move from the robot's current joints turns "
-                    f"the {JOINT_NAMES[leading]} joint by {_degrees(float(delta[leading]))}, more than the "
-                    f"{_degrees(plan.max_joint_move)} allowed; move the robot nearer the first pose or raise "
-                    f"--max-joint-move."
-                )
+            check_first_move(plan, step, current)
         for step in plan.steps:
             notify(Progress("start", step, total, 0.0, current))
             link.check_ready()
@@ -663,7 +681,7 @@ __all__ = [
     "DEFAULT_SPEED", "DEFAULT_ACC", "PENDANT_SPEED", "PENDANT_ACC", "DEFAULT_MAX_JOINT_MOVE",
     "JOINT_TOLERANCE", "POSITION_TOLERANCE", "ROTATION_TOLERANCE", "HOME", "JOINT_NAMES",
     "MoveTooLarge", "NotArrived", "PlanStep", "Plan", "StepResult", "Progress",
-    "move_duration", "pose_error", "verify_arrival", "plan", "execute",
+    "move_duration", "pose_error", "verify_arrival", "plan", "check_first_move", "execute",
 ]
 
 
