@@ -984,6 +984,12 @@ def soak_runs(n, path=EXAMPLE_PATH, start_at=None, firmware="3.4") -> SoakOutcom
                 out.failures.append(f"run {k + 1}: {mock._server.client_count()} client(s) still connected")
             poll_until(lambda: not any(t.name.startswith("ur3dq-secmon") for t in threading.enumerate()), 3)
             gc.collect()
+            if out.samples:
+                # Sockets are closed by other threads (the mock's I/O thread, urx's
+                # reader) a moment after the run returns: give a transient one up
+                # to 2 s to go.  A leaked descriptor never goes, so it still shows.
+                base = out.samples[min(1, len(out.samples) - 1)]
+                poll_until(lambda: all(process_counts()[k] <= base[k] for k in ("fds", "sockets", "threads")), 2)
             out.samples.append(process_counts())
     return out
 
