@@ -109,10 +109,18 @@ def test_movej_lands_exactly_with_trapezoid_duration(make_mock, make_urx, record
     assert T - 0.1 <= elapsed <= T + 0.4
     mock.wait_for(lambda: len(rec.rows) > 0 and rec.rows[-1][0] > time.monotonic() - 0.05, timeout=1)
     rows = rec.rows
-    running = [r for r in rows if r[2]]
-    assert running, "isProgramRunning never seen"
-    run_span = running[-1][1] - running[0][1]
-    assert run_span == pytest.approx(T, abs=0.1 + 0.01)     # within one 100 ms period
+    flags = [r[2] for r in rows]
+    assert any(flags), "isProgramRunning never seen"
+    first = flags.index(True)
+    last = len(flags) - 1 - flags[::-1].index(True)
+    assert all(flags[first:last + 1]), "isProgramRunning dropped in the middle of the move"
+    assert 0 < first and last < len(rows) - 1, "the recorder must see the arm still before and after"
+    # The true running interval lies between the samples around it (controller
+    # timestamps): [last still before, first running] .. [last running, first still after].
+    inner = rows[last][1] - rows[first][1]
+    outer = rows[last + 1][1] - rows[first - 1][1]
+    assert inner - 0.005 <= T <= outer + 0.005
+    assert outer - inner <= 2 * 0.1 + 0.05                  # each end known within one 100 ms period
     # moving implies running; not running implies still
     for prev, cur in zip(rows, rows[1:]):
         if cur[3] != prev[3]:
