@@ -346,7 +346,7 @@ SCENARIOS = (
     Scenario("slow_fragmented_writes", "before", 0, (), False, resume=False,
              description="16-byte pieces, each held 1 ms (a state message takes most of its 100 ms period)"),
     Scenario("starved_stream", "before", 1, (r"stale",), True, last=None, may_move=True,
-             description="3-byte pieces each held 1 ms: state arrives late and rarely; no motion on it"),
+             description="2-byte pieces each held 1 ms: a state message takes 0.65 s or more; no motion on it"),
     Scenario("never_sends", "before", 1, (r"no robot state|before any robot state",), False, last=None,
              description="a controller that accepts the connection and never sends anything"),
     Scenario("program_rejected", "start", 1, (r"did not run the movej",), True,
@@ -423,7 +423,9 @@ def run_fault(scenario, firmware, workdir) -> FaultOutcome:
             mock.fragment_writes(16)
             mock.slow_writes(0.001)
         elif sc.name == "starved_stream":
-            mock.fragment_writes(3)
+            # 2-byte pieces 1 ms apart: a 1306-byte state takes >= 0.65 s, always
+            # past the 0.5 s stale limit (3-byte pieces took ~0.44 s: a coin toss).
+            mock.fragment_writes(2)
             mock.slow_writes(0.001)
         proc = CliProcess("--host", host, "run", path, "--yes", *RUN_SPEED)
         fault_time, programs_at_fault = None, 0
