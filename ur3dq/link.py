@@ -58,6 +58,7 @@ from urx.urrobot import URRobot
 
 from ur3dq.errors import ConnectionFailure, RobotNotReady, UsageError
 from ur3dq.robots import get_robot
+from ur3dq.runner import move_duration as trapezoid_duration  # one trapezoid formula for plan and wait
 
 __all__ = [
     "Link",
@@ -168,23 +169,6 @@ def movej_program(q, acc, vel) -> str:
     """
     joints = ",".join(format_number(x) for x in np.asarray(q, dtype=float).reshape(6))
     return f"movej([{joints}], a={format_number(acc)}, v={format_number(vel)})"
-
-
-def trapezoid_duration(distance, vel, acc) -> float:
-    """Duration (s) of a trapezoidal move of the leading joint over ``distance`` rad.
-
-    ``T = D/v + v/a`` when the speed ``v`` is reached (``D ≥ v²/a``), else
-    ``2·sqrt(D/a)`` (triangular profile).
-
-    >>> trapezoid_duration(0.5, 1.0, 1.0)   # triangular: 2*sqrt(0.5)
-    1.4142135623730951
-    >>> trapezoid_duration(3.0, 1.0, 2.0)   # 3/1 + 1/2
-    3.5
-    """
-    d = abs(float(distance))
-    if d >= vel * vel / acc:
-        return d / vel + vel / acc
-    return 2.0 * math.sqrt(d / acc)
 
 
 def _finite_vector(values, n, what):
