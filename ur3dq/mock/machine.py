@@ -17,6 +17,34 @@ Time and exactness
     happen on time without observers.  With a fake clock the machine
     therefore behaves exactly as with the real one, only faster.
 
+Motion time (speed slider, reduced mode, stall)
+    Programs and motion run on a *motion time* ``τ`` whose rate ``dτ/dt``
+    is the effective speed scaling: piecewise constant, changed at once by
+    :meth:`set_speed_fraction`, :meth:`set_reduced` and :meth:`stall`, also
+    in the middle of a move.  Every trajectory stays the same closed-form
+    function of ``τ`` (so a move still lands exactly on its target); reported
+    joint speeds are ``dq/dτ · dτ/dt``.  Everything a program does runs on
+    ``τ``, ``sleep`` included (simpler than two clocks; a real controller
+    probably does not slow ``sleep``).  While nothing ever scaled time
+    ``τ`` *is* the clock, bit for bit.
+
+    - Slider ``f``: ``dτ/dt = f``, so a move's speeds are ``v·f`` and its
+      accelerations ``a·f²``, and one set mid-move acts at once.
+    - Reduced mode (:meth:`set_reduced` with per-joint limits ``R``): while a
+      motion runs whose joint ``i`` peaks at ``P_i`` (on ``τ``), the scaling is
+      ``min(f, min_i R_i / P_i)``, so no joint ever moves faster than its
+      reduced limit and slower motions are not slowed; standing, it is
+      ``f``.  Stop ramps keep the factor of the motion they stop
+      **[decision]**.
+    - Stall: ``dτ/dt = 0``: the arm freezes where it is, speeds 0, the
+      program keeps running (and waiting); an abort (new program, ``stopj``,
+      :meth:`halt`) leaves the arm standing where it froze.
+
+    ``speed_scaling`` in the samples is slider × reduced factor (not 0
+    while stalled).  Safety stops (:meth:`halt`) decelerate at the joints'
+    maximum accelerations in *real* time whatever the scaling; script stops
+    and aborts decelerate on ``τ`` like the moves they stop.
+
 Programs (protocol reference §13.1)
     A new ``def`` or single-line program aborts the running one: the arm
     decelerates along its current joint velocity (a linear ramp) with the
@@ -91,9 +119,10 @@ Limits (decided from protocol reference §13.2 and the issue)
     ``robot.max_joint_speed``/``max_joint_acc`` (joint ``i`` moves at
     ``v·|Δq_i|/D``), non-finite numbers, ``a <= 0``, ``v <= 0``, ``t < 0``:
     no motion, runtime exception naming the joint and the limit.  The speed
-    slider (:meth:`set_speed_fraction`, ``f`` in ``[0.01, 1]``) slows moves
-    planned after it is set by time scaling (``v·f``, ``a·f²``); the limit
-    checks apply to the commanded values before scaling **[unconfirmed]**.
+    slider (:meth:`set_speed_fraction`, ``f`` in ``[0.01, 1]``) scales motion
+    time (see "Motion time": ``v·f``, ``a·f²``, on running moves at once); the
+    limit checks apply to the commanded values before scaling
+    **[unconfirmed]**.
 
 Stops
     ``stopj(a)``/:meth:`Machine.stopj`: linear joint-velocity ramp, leading
@@ -330,6 +359,13 @@ class Machine:
         self._payload_cog = (0.0, 0.0, 0.0)
         self._dout = 0
         self._speed_fraction = 1.0
+        self._reduced = None             # per-joint speed limits (rad/s) while in reduced mode
+        self._stalled = False
+        self._peak = None                # the current motion's peak τ-speeds if not its own (stop ramps)
+        self._scaling = 1.0              # slider × reduced factor (what speedScaling reports)
+        self._rate = 1.0                 # dτ/dt: the scaling, 0 while stalled
+        self._map_t = now                # motion time τ = map_tau + rate·(t − map_t)
+        self._map_tau = now
         self._last_error = None
         self._pose_hint = None           # (q_end tuple, pose tuple)
         self._closed = False
@@ -366,7 +402,7 @@ class Machine:
                         self._run_secondary(program)
                 else:
                     mode, acc = self._leading_stop(program)
-                    start = self._abort(now, mode, acc)
+                    start = self._abort(self._tau(now), mode, acc)
                     if error is not None:
                         self._report(error)
                     else:
@@ -396,30 +432,82 @@ class Machine:
         with self._lock:
             now = self._clock()
             self._catch_up(now)
-            self._abort(now, "j", a)
+            self._abort(self._tau(now), "j", a)
         self._flush()
         self._wake.set()
+
+    def pause(self):
+        """Abort the program as a new program would (the running move's own deceleration).
+
+        Returns the joint target (6-tuple) of the joint move that was under
+        way, or None (no joint move running); the operator program's
+        ``pause`` resumes from it.
+        """
+        with self._lock:
+            now = self._clock()
+            self._catch_up(now)
+            tau = self._tau(now)
+            motion = self._motion
+            heading = motion.q_end if isinstance(motion, JointChain) and tau < motion.t1 else None
+            self._abort(tau)
+        self._flush()
+        self._wake.set()
+        return heading
 
     def halt(self):
         """Safety stop: abort the program, every joint decelerating at its maximum acceleration."""
         with self._lock:
             now = self._clock()
             self._catch_up(now)
-            self._halt_locked(now)
+            self._halt_locked(self._tau(now))
         self._flush()
         self._wake.set()
 
     def set_speed_fraction(self, f):
-        """Set the speed slider (clamped to [0.01, 1]); applies to moves planned afterwards."""
+        """Set the speed slider (clamped to [0.01, 1]); acts at once, on the running motion too."""
         f = float(f)
         if not math.isfinite(f):
             raise ValueError(f"speed fraction must be a number, got {f!r}")
-        with self._lock:
-            self._speed_fraction = min(1.0, max(0.01, f))
+        self._change(lambda: setattr(self, "_speed_fraction", min(1.0, max(0.01, f))))
 
     @property
     def speed_fraction(self):
         return self._speed_fraction
+
+    def set_reduced(self, limits):
+        """Reduced mode: no joint faster than ``limits[i]`` rad/s (6 positive numbers); None ends it."""
+        if limits is not None:
+            limits = tuple(float(v) for v in limits)
+            if len(limits) != 6 or not all(v > 0 and math.isfinite(v) for v in limits):
+                raise ValueError(f"reduced joint speeds must be 6 positive numbers, got {limits!r}")
+        self._change(lambda: setattr(self, "_reduced", limits))
+
+    @property
+    def reduced_limits(self):
+        """The reduced-mode joint speed limits (rad/s), or None when not reduced."""
+        return self._reduced
+
+    def stall(self, on=True):
+        """Freeze the arm's motion where it is (``on=False`` lets it go on); the program keeps running."""
+        self._change(lambda: setattr(self, "_stalled", bool(on)))
+
+    @property
+    def stalled(self):
+        return self._stalled
+
+    @property
+    def speed_scaling(self):
+        """Effective speed scaling now: slider × reduced-mode factor."""
+        return self._scaling
+
+    def _change(self, setter):
+        with self._lock:
+            if not self._closed:
+                self._catch_up(self._clock())
+            setter()
+            self._retime()
+        self._flush()
+        self._wake.set()
 
     def close(self):
         """Stop the worker thread and the program; idempotent.  No thread remains afterwards."""
@@ -442,10 +530,56 @@ class Machine:
 
     # ------------------------------------------------------------------
     # time line
+    def _tau(self, now):
+        """Motion time at clock time ``now`` (``now`` itself while nothing ever scaled time)."""
+        if self._rate == 1.0 and self._map_tau == self._map_t:
+            return now
+        return self._map_tau + self._rate * (now - self._map_t)
+
+    def _current_peak(self):
+        return self._peak if self._peak is not None else self._motion.peak_speeds()
+
+    def _retime(self, tau_at=None):
+        """Recompute the scaling; a change of dτ/dt takes effect at motion time ``tau_at`` (default: now).
+
+        Scaling = slider × reduced factor, the factor being the largest
+        number <= 1 that keeps every joint of the current motion at or below
+        its reduced limit (1 while standing).
+        """
+        now = self._clock()
+        tau = self._tau(now) if tau_at is None else tau_at
+        scaling = self._speed_fraction
+        if self._reduced is not None and tau < self._motion.t1:
+            for limit, peak in zip(self._reduced, self._current_peak()):
+                if peak * scaling > limit:
+                    scaling = limit / peak
+        self._scaling = scaling
+        rate = 0.0 if self._stalled else scaling
+        if rate == self._rate:
+            return
+        if tau_at is None or self._rate == 0.0 or tau_at >= self._tau(now):
+            t_at, tau_at = now, self._tau(now)
+        elif tau_at <= self._map_tau:
+            t_at, tau_at = self._map_t, self._map_tau
+        else:
+            t_at = self._map_t + (tau_at - self._map_tau) / self._rate
+        self._map_t, self._map_tau, self._rate = t_at, tau_at, rate
+
+    def _settle(self, now, before):
+        """Reduced mode: back to the slider's rate when the motion ends (at its end, if not after ``before``)."""
+        if self._reduced is None or self._scaling == self._speed_fraction:
+            return
+        t1 = self._motion.t1
+        if (before is None or t1 <= before) and self._tau(now) >= t1:
+            self._retime(t1)
+
     def _catch_up(self, now):
         run = self._run
         deadline = None
-        while run is not None and run.wake <= now:
+        while True:
+            self._settle(now, run.wake if run is not None else None)
+            if run is None or run.wake > self._tau(now):
+                break
             self._vt = run.wake
             try:
                 wake = next(run.gen)
@@ -472,8 +606,11 @@ class Machine:
             run = self._run
 
     def _sample_locked(self, now):
-        q, qd = self._motion.state(now)
-        moving = now < self._motion.t1
+        tau = self._tau(now)
+        q, qd = self._motion.state(tau)
+        if self._rate != 1.0:
+            qd = tuple(v * self._rate for v in qd)
+        moving = tau < self._motion.t1
         hint = None
         if self._pose_hint is not None and not moving and self._pose_hint[0] == q:
             hint = self._pose_hint[1]
@@ -481,20 +618,27 @@ class Machine:
             time=now, q_actual=q, q_target=q, qd_actual=qd,
             program_running=self._run is not None or moving,
             tcp=self._tcp, payload_mass=self._payload_mass, payload_cog=self._payload_cog,
-            digital_out=self._dout, speed_scaling=self._speed_fraction, last_error=self._last_error,
+            digital_out=self._dout, speed_scaling=self._scaling, last_error=self._last_error,
             moving=moving, pose_hint=hint)
 
     def _state(self, t=None):
         return self._motion.state(self._vt if t is None else t)
 
-    def _set_motion(self, motion, stops):
+    def _set_motion(self, motion, stops, keep_peak=False):
+        """Make ``motion`` the arm's; ``keep_peak`` (stop ramps): keep the reduced-mode factor."""
+        peak = None
+        if keep_peak:
+            peak = tuple(max(a, b) for a, b in zip(self._current_peak(), motion.peak_speeds()))
         self._motion = motion
+        self._peak = peak
         self._stops = stops
         self._halt_motion = None
         self._pose_hint = None
+        if self._reduced is not None or self._scaling != self._speed_fraction:
+            self._retime(motion.t0)
 
     def _abort(self, now, mode=None, acc=None):
-        """Abort the program; ramp the arm down; return when the arm is still (>= now)."""
+        """Abort the program; ramp the arm down; return when the arm is still (>= now, motion time)."""
         if self._run is not None:
             self._run.gen.close()
             self._run = None
@@ -502,6 +646,9 @@ class Machine:
         if now >= motion.t1:
             return now
         q, qd = motion.state(now)
+        if self._stalled:            # a stalled arm stands already
+            self._set_motion(Still(q, now), [(now, "j", 1.4)])
+            return now
         if mode is None:
             mode, acc = self._stops[0][1], self._stops[0][2]
             for start, m, a in self._stops:
@@ -511,7 +658,7 @@ class Machine:
         if duration <= 0:
             self._set_motion(Still(q, now), [(now, "j", 1.4)])
             return now
-        self._set_motion(JointRamp(q, qd, now, duration), [(now, mode, acc)])
+        self._set_motion(JointRamp(q, qd, now, duration), [(now, mode, acc)], keep_peak=True)
         return self._motion.t1
 
     def _halt_locked(self, now):
@@ -522,11 +669,14 @@ class Machine:
         if now >= motion.t1 or motion is self._halt_motion:
             return
         q, qd = motion.state(now)
-        duration = max(abs(v) / a for v, a in zip(qd, self.robot.max_joint_acc))
+        # every joint at its maximum acceleration in real time: a/s² on motion time
+        s = self._rate
+        duration = s * s * max(abs(v) / a for v, a in zip(qd, self.robot.max_joint_acc)) if s > 0 else 0.0
         if duration <= 0:
             self._set_motion(Still(q, now), [(now, "j", 1.4)])
         else:
-            self._set_motion(JointRamp(q, qd, now, duration), [(now, "j", float(max(self.robot.max_joint_acc)))])
+            self._set_motion(JointRamp(q, qd, now, duration), [(now, "j", float(max(self.robot.max_joint_acc)))],
+                             keep_peak=True)
         self._halt_motion = self._motion
 
     def _stop_duration(self, q, qd, mode, acc):
@@ -606,16 +756,20 @@ class Machine:
                     return
                 now = self._clock()
                 self._catch_up(now)
-                moving = now < self._motion.t1
+                tau = self._tau(now)
+                moving = tau < self._motion.t1
                 if moving and not can:
-                    self._halt_locked(now)
-                    moving = now < self._motion.t1
+                    self._halt_locked(tau)
+                    tau = self._tau(now)
+                    moving = tau < self._motion.t1
                 if self._run is not None:
-                    wait = self._run.wake - now
+                    wait = self._run.wake - tau
                 elif moving:
-                    wait = self._motion.t1 - now
+                    wait = self._motion.t1 - tau
                 else:
                     wait = _IDLE_POLL
+                if (self._run is not None or moving) and self._rate != 1.0:
+                    wait = wait / self._rate if self._rate > 0 else _POLL
                 wait = min(max(wait, 0.001), _POLL if (self._run is not None or moving) else _IDLE_POLL)
             self._flush()
             self._wake.wait(wait)
@@ -810,9 +964,6 @@ class Machine:
                 raise ScriptError(line, f"{name}(): joint {i} would move at {vi:.4g} rad/s, above its limit of {vmax:.4g} rad/s")
             if ai > amax * (1 + _LIMIT_TOL):
                 raise ScriptError(line, f"{name}(): joint {i} would accelerate at {ai:.4g} rad/s², above its limit of {amax:.4g} rad/s²")
-        f = self._speed_fraction
-        if f < 1.0:
-            profile = profile.stretched(profile.duration / f)
         return profile
 
     def _check_limits(self, q, name, line):
@@ -914,8 +1065,6 @@ class Machine:
             profile = Trapezoid.plan(D, a, v)
             if D > 0 and t > 0:
                 profile = profile.stretched(t)
-            if D > 0 and self._speed_fraction < 1.0:
-                profile = profile.stretched(profile.duration / self._speed_fraction)
             segs.append({"dp": dp, "w": w, "Lp": Lp, "Lr": Lr, "profile": profile, "r": r, "overlap": 0.0,
                          "a": a, "line": line, "name": name})
             p_prev, r_prev = p, rq
@@ -1058,8 +1207,6 @@ class Machine:
         Lr = float(np.linalg.norm(w)) if mode == 0 else angle
         D = max(Lp, Lr)
         profile = Trapezoid.plan(D, a, v)
-        if self._speed_fraction < 1.0:
-            profile = profile.stretched(profile.duration / self._speed_fraction)
         t0 = self._vt
         t1 = t0 + profile.duration
 
@@ -1171,9 +1318,9 @@ class Machine:
             raise ScriptError(line, f"{name}(): a must be > 0, got {a:g}")
         if self._vt < self._motion.t1:
             q, qd = self._state()
-            duration = self._stop_duration(q, qd, mode, a)
+            duration = 0.0 if self._stalled else self._stop_duration(q, qd, mode, a)
             if duration > 0:
-                self._set_motion(JointRamp(q, qd, self._vt, duration), [(self._vt, mode, a)])
+                self._set_motion(JointRamp(q, qd, self._vt, duration), [(self._vt, mode, a)], keep_peak=True)
             else:
                 self._set_motion(Still(q, self._vt), [(self._vt, "j", a)])
         yield from self._wait_still()
@@ -1272,7 +1419,7 @@ class Machine:
 
     def _fn_get_joint_speeds(self, args, kwargs, line):
         _bind("get_actual_joint_speeds", [], args, kwargs, line)
-        return list(self._state()[1])
+        return [v * self._rate for v in self._state()[1]]
 
     def _fk_pose(self, q, tcp):
         dq = _dq()

@@ -15,8 +15,9 @@ Profiles (protocol reference §13.2):
   profile to a longer or shorter duration (``movej(..., t=...)``): the shape
   is kept, ``v → v/k``, ``a → a/k²`` with ``k = t/T``.
 
-Trajectories (all have ``t0``, ``t1``, ``q_end`` and ``state(t) -> (q, qd)``
-with 6-tuples):
+Trajectories (all have ``t0``, ``t1``, ``q_end``, ``state(t) -> (q, qd)``
+with 6-tuples and ``peak_speeds()``, the largest ``|qd_i|`` each joint
+reaches, a 6-tuple; the machine's reduced mode scales time by it):
 
 - :class:`Still` - standing at ``q``.
 - :class:`JointChain` - one or more joint-space moves, each a straight line
@@ -189,6 +190,9 @@ class Still:
     def state(self, t):
         return self.q_end, _ZERO6
 
+    def peak_speeds(self):
+        return _ZERO6
+
 
 class JointChain:
     """Joint-space moves on one time line, blended where they overlap.
@@ -243,6 +247,23 @@ class JointChain:
         """Start time of each move (s)."""
         return [p[0] for p in self._parts]
 
+    def peak_speeds(self):
+        """Largest ``|qd_i|`` of any single move.
+
+        Blending never exceeds it: two moves overlap only during the first's
+        deceleration and the second's acceleration, where the summed speed is
+        linear in time between one move's value and the other's.
+
+        >>> p = Trapezoid.plan(0.5, 1.0, 0.5)
+        >>> JointChain((0,) * 6, 0.0, [((0.5, -0.25, 0, 0, 0, 0), p, 0.0)]).peak_speeds()[:2]
+        (0.5, 0.25)
+        """
+        peak = np.zeros(6)
+        for _, profile, delta, distance in self._parts:
+            if distance:
+                peak = np.maximum(peak, np.abs(delta) * (profile.peak / distance))
+        return tuple(peak.tolist())
+
     def state(self, t):
         if t >= self.t1:
             return self.q_end, _ZERO6
@@ -283,6 +304,9 @@ class JointRamp:
         qd = self.qd0 * (1.0 - u / self.duration)
         return tuple(q.tolist()), tuple(qd.tolist())
 
+    def peak_speeds(self):
+        return tuple(np.abs(self.qd0).tolist())
+
 
 class TableTrajectory:
     """Joints tabulated at increasing times, linearly interpolated; ``q_end`` after the last node.
@@ -309,6 +333,14 @@ class TableTrajectory:
         self.t0 = float(self.times[0])
         self.t1 = float(self.times[-1])
         self.q_end = tuple(float(v) for v in (self.joints[-1] if q_end is None else q_end))
+        self._peak = None
+
+    def peak_speeds(self):
+        """Largest ``|Δq_i|/Δt`` between neighbouring nodes."""
+        if self._peak is None:
+            rates = np.abs(np.diff(self.joints, axis=0)) / np.diff(self.times)[:, None]
+            self._peak = tuple(np.max(rates, axis=0).tolist())
+        return self._peak
 
     def state(self, t):
         if t >= self.t1:
