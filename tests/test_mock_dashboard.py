@@ -145,7 +145,9 @@ def test_load_play_pause_stop(dash_mock):
     assert d.ask("running") == "Program running: true"
     assert d.ask("pause") == "Pausing program"
     assert d.ask("programState") == "PAUSED demo.urp"
-    assert d.ask("running") == "Program running: false"
+    # the operator program really moves: the arm decelerates before it holds
+    assert mock.wait_for(lambda: d.ask("running") == "Program running: false", timeout=3)
+    assert d.ask("programState") == "PAUSED demo.urp"
     assert d.ask("stop") == "Stopped"
     assert d.ask("programState") == "STOPPED demo.urp"
 

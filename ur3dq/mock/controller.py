@@ -32,6 +32,48 @@ Faults (Python API; ``ur3dq sim --fault`` maps onto these):
 - :meth:`drop_connections`, :meth:`freeze_stream` (stale repeats or
   silence) / :meth:`unfreeze_stream`, :meth:`fragment_writes`,
   :meth:`slow_writes`, and ``power="off"|"idle"`` at construction.
+- :meth:`stall` (now or ``after_motion_start``) / :meth:`unstall`: the arm
+  freezes where it is while the program keeps running and the streams go
+  on (timestamps advance); ``stopj`` still ends the program.
+
+Not an ideal robot (each off by default; constructor parameters and setters):
+
+- ``joint_noise`` σ / :meth:`set_joint_noise`: white Gaussian noise on the
+  reported actual joints (JointData, RT packets; fresh per message and per
+  joint, also at rest) and σ/0.008·0.1 on the reported actual joint speeds;
+  the reported TCP pose is the FK of the noisy joints.  The arm, its target
+  joints (``q_target``), :attr:`joints` and what a program reads stay exact.
+- ``program_start_latency``: a program received on 30001–30003 starts that
+  many seconds after it arrived (a separate thread schedules it; the I/O
+  thread never waits).  Until then nothing changes; a main program arriving
+  meanwhile replaces the pending one (``sec`` programs queue beside it); a
+  dashboard ``stop``, power off and safety stops cancel pending programs.
+  :attr:`pending_programs` lists them.
+- ``real_robot=False`` / :meth:`set_real_robot`: PolyScope's simulation
+  mode, isRealRobotEnabled false; the simulated arm moves as usual.
+- :meth:`set_reduced`: safety mode REDUCED (MasterboardData safetyMode 2,
+  inReducedMode 1, RT safety mode 2, dashboard ``safetymode``), the program
+  goes on with no joint faster than ``reduced_joint_speed`` (default half
+  the model's maximum speeds **[decision]**): motion time is scaled by
+  ``min(1, R_i / (slider·peak_i))`` of the running motion at once
+  (``ur3dq.mock.machine``), so slower moves are not slowed; leaving restores
+  full speed at once.  speedScaling reports slider × that factor,
+  targetSpeedFraction the slider.
+- :meth:`set_speed_slider` acts on the running motion at once (motion
+  time), not only on later moves.
+- Operator program: ``load <file>.urp`` + ``play`` on the dashboard (or
+  :meth:`play_operator_program`) runs ``movej(a=1.4, v=1.05)`` between the
+  points of ``operator_program`` in a loop; ``pause`` decelerates and holds
+  (isProgramPaused, ``PAUSED <name>``, RT program state 3 while it
+  decelerates, then 4), ``play`` resumes towards the point it was heading
+  for, ``stop`` stops.  A URScript main program arriving on 30001–30003
+  while it plays or is paused aborts it (:attr:`operator_program_aborted`
+  counts, event ``operator_program_aborted``).
+- ``paused_while_idle`` / :meth:`set_paused_while_idle`: python-urx #30, a
+  CB3 reporting isProgramPaused true while nothing runs; the dashboard's
+  ``programState`` still says ``STOPPED <name>``.
+- :attr:`bytes_received`: ``{port: bytes}`` received on 30001, 30002, 30003
+  and 29999, counted as they arrive (before framing).
 
 Recording for tests: :attr:`received_programs` (``ReceivedProgram(port,
 text, time, client)``), :attr:`received_dashboard` (request lines),
@@ -73,7 +115,7 @@ from dataclasses import dataclass
 
 from . import protocol as P
 from .dashboard import GREETING, Dashboard
-from .server import DASHBOARD, MAX_LINE, PRIMARY, REALTIME, Server, is_loopback
+from .server import DASHBOARD, MAX_LINE, PRIMARY, REALTIME, SECONDARY, Server, is_loopback
 
 DEFAULT_JOINTS = (0.0, -math.pi / 2, 0.0, -math.pi / 2, 0.0, 0.0)
 JOB_WAIT = 0.05        # s a state message waits for just-received programs to be submitted
@@ -106,11 +148,46 @@ class MockController:
         Emulated software (wire layout, see ``ur3dq.mock.protocol``).
     power : {"on", "idle", "off"}
         Initial state: RUNNING, IDLE (powered, brakes on) or POWER_OFF.
+
+    Real-cell properties (all off by default; see the module docstring,
+    "Not an ideal robot"):
+
+    joint_noise : float
+        σ [rad] of white Gaussian noise on the *reported* actual joints
+        (``q_actual`` of JointData and RT packets), fresh in every message;
+        the reported actual joint speeds get σ_qd = ``joint_noise / 0.008 *
+        0.1`` rad/s (what a filtered 125 Hz differentiator shows: a plain
+        difference of two noisy 8 ms samples would give √2·σ/0.008, a
+        low-pass filter with ~10 % of that bandwidth leaves roughly a tenth
+        of it **[decision]**).  The TCP pose (CartesianInfo, RT) is the FK of
+        the noisy joints.  ``q_target``, the arm itself and :attr:`joints`
+        stay exact.
+    noise_seed : int, optional
+        Seed of the noise generator (reproducible runs).
+    program_start_latency : float
+        Seconds between a program's arrival on 30001–30003 and its start.
+    real_robot : bool
+        False is PolyScope's simulation mode: isRealRobotEnabled false, the
+        simulated arm moves and is reported as usual.
+    reduced_joint_speed : sequence of 6 float, optional
+        Joint speed limits [rad/s] of reduced mode (:meth:`set_reduced`);
+        default half the model's maximum joint speeds **[decision]**.
+    operator_program : sequence of joint vectors, optional
+        What a ``.urp`` loaded on the dashboard does when played: ``movej``
+        (a=1.4, v=1.05) from point to point in a loop; default the initial
+        joints and the initial joints + (0.3, 0, 0, 0, 0, 0.3).
+    paused_while_idle : bool
+        The CB3 quirk of python-urx #30: RobotModeData.isProgramPaused true
+        while nothing runs.
     """
 
     def __init__(self, host="127.0.0.1", robot="UR3", joints=None, firmware="3.4", power="on", *,
                  programs=("/programs/default.urp",), power_on_time=0.4, brake_release_time=0.2,
-                 protective_unlock_delay=5.0, allow_remote=False, on_event=None, clock=time.monotonic):
+                 protective_unlock_delay=5.0, allow_remote=False, on_event=None, clock=time.monotonic,
+                 joint_noise=0.0, noise_seed=None, program_start_latency=0.0, real_robot=True,
+                 reduced_joint_speed=None, operator_program=None, paused_while_idle=False):
+        import numpy as np
+
         from ur3dq.robots import get_robot
 
         if not allow_remote and not is_loopback(host):
@@ -126,6 +203,29 @@ class MockController:
         if len(q) != 6 or not all(math.isfinite(x) for x in q):
             raise ValueError(f"joints must be 6 finite numbers, got {joints!r}")
         self._initial_joints = q
+        self._joint_noise = _sigma(joint_noise)
+        self._rng = np.random.default_rng(noise_seed)
+        self._rng_lock = threading.Lock()
+        latency = float(program_start_latency)
+        if not (latency >= 0 and math.isfinite(latency)):
+            raise ValueError(f"program_start_latency must be >= 0 seconds, got {program_start_latency!r}")
+        self.program_start_latency = latency
+        self._real_robot = bool(real_robot)
+        if reduced_joint_speed is None:
+            reduced = tuple(0.5 * float(v) for v in self.robot.max_joint_speed)
+        else:
+            reduced = tuple(float(v) for v in reduced_joint_speed)
+            if len(reduced) != 6 or not all(v > 0 and math.isfinite(v) for v in reduced):
+                raise ValueError(f"reduced_joint_speed must be 6 positive numbers, got {reduced_joint_speed!r}")
+        self.reduced_joint_speed = reduced
+        if operator_program is None:
+            points = [q, tuple(a + b for a, b in zip(q, (0.3, 0, 0, 0, 0, 0.3)))]
+        else:
+            points = [tuple(float(x) for x in p) for p in operator_program]
+            if not points or not all(len(p) == 6 and all(math.isfinite(x) for x in p) for p in points):
+                raise ValueError("operator_program must be a list of joint vectors of 6 finite numbers")
+        self.operator_program = points
+        self._paused_while_idle = bool(paused_while_idle)
         self.programs = [str(p) for p in programs]
         self.power_on_time = float(power_on_time)
         self.brake_release_time = float(brake_release_time)
@@ -143,8 +243,14 @@ class MockController:
         self._steps: list = []           # scheduled (time, robot_mode) transitions
         self._armed: list = []           # [delay, motion start time, name, action, args]
         self._speed_fraction = 1.0
+        self._reduced = False
+        self._stalled = False
         self.loaded_program = None
         self._urp_state = "STOPPED"
+        self._urp_heading = None         # joint target of the move a pause interrupted
+        self._urp_jobs = 0               # operator-program jobs queued for the executor
+        self._urp_seq = -1
+        self.operator_program_aborted = 0
 
         # streams
         self._t0 = None
@@ -164,6 +270,10 @@ class MockController:
         self.sent_messages: list[tuple[str, str]] = []
         self.dashboard_log: list[str] = []
         self.events: deque = deque(maxlen=2000)
+        self.bytes_received: dict[int, int] = {PRIMARY: 0, SECONDARY: 0, REALTIME: 0, DASHBOARD: 0}
+        self._delayed: list = []         # programs waiting out program_start_latency: [due, text, secondary]
+        self._delay_cond = threading.Condition()
+        self._delayer = None
 
         self._machine = None
         self._server = None
@@ -187,7 +297,6 @@ class MockController:
             return self
         self._t0 = self._clock()
         self._machine = self._new_machine(self._initial_joints)
-        self._machine.set_speed_fraction(self._speed_fraction)
         self._latest = self._machine.sample()
         self._workers_stop.clear()
         self._jobs = queue.SimpleQueue()
@@ -197,6 +306,9 @@ class MockController:
         self._sampler = threading.Thread(target=self._run_sampler, name=f"ur3dq-mock-sampler-{self.host}",
                                          daemon=True)
         self._sampler.start()
+        self._delayer = threading.Thread(target=self._run_delayer, name=f"ur3dq-mock-delay-{self.host}",
+                                         daemon=True)
+        self._delayer.start()
         server = Server(self.host, self, rt_period=self.firmware.rt_period)
         try:
             server.start()
@@ -221,9 +333,12 @@ class MockController:
         deadline = time.monotonic() + timeout
         self._workers_stop.set()
         self._sample_req.set()
+        with self._delay_cond:
+            self._delayed = []
+            self._delay_cond.notify_all()
         if self._jobs is not None:
             self._jobs.put(None)
-        for attr in ("_executor", "_sampler"):
+        for attr in ("_executor", "_sampler", "_delayer"):
             thread = getattr(self, attr)
             if thread is not None:
                 thread.join(max(0.0, deadline - time.monotonic()))
@@ -248,8 +363,14 @@ class MockController:
     def _new_machine(self, joints):
         from .machine import Machine
 
-        return Machine(self.robot, joints, clock=self._clock, on_message=self._on_machine_message,
-                       can_move=self._can_move)
+        m = Machine(self.robot, joints, clock=self._clock, on_message=self._on_machine_message,
+                    can_move=self._can_move)
+        m.set_speed_fraction(self._speed_fraction)
+        if self._reduced:
+            m.set_reduced(self.reduced_joint_speed)
+        if self._stalled:
+            m.stall(True)
+        return m
 
     # ------------------------------------------------------------------
     # state seen by clients
@@ -307,6 +428,9 @@ class MockController:
             "program_running": self.program_running,
             "joints": self.joints, "tcp": tuple(s.tcp) if s is not None else P.ZERO6,
             "speed_fraction": self._speed_fraction,
+            "speed_scaling": float(s.speed_scaling) if s is not None else self._speed_fraction,
+            "real_robot": self._real_robot, "reduced": self._reduced, "stalled": self._stalled,
+            "operator_program": self._urp_state, "joint_noise": self._joint_noise,
         }
 
     def _can_move(self) -> bool:
@@ -344,7 +468,6 @@ class MockController:
             raise RuntimeError("cannot set the joints while a program is running")
         old = self._machine
         new = self._new_machine(q)
-        new.set_speed_fraction(self._speed_fraction)
         with self._sample_cond:
             self._machine = new
             self._latest = new.sample()
@@ -358,10 +481,68 @@ class MockController:
         self._speed_fraction = f
         self._machine_do("set_speed_fraction", f)
 
+    @property
+    def speed_slider(self) -> float:
+        return self._speed_fraction
+
+    def set_joint_noise(self, sigma: float):
+        """σ [rad] of the noise on the reported joints (0 turns it off); see the class docstring."""
+        self._joint_noise = _sigma(sigma)
+        self._emit("joint_noise", sigma=self._joint_noise)
+
+    @property
+    def joint_noise(self) -> float:
+        return self._joint_noise
+
+    def set_real_robot(self, on: bool):
+        """True: real robot; False: PolyScope's simulation mode (isRealRobotEnabled false)."""
+        self._real_robot = bool(on)
+        self._emit("real_robot", on=self._real_robot)
+
+    @property
+    def real_robot(self) -> bool:
+        return self._real_robot
+
+    def set_reduced(self, on: bool):
+        """Safety mode REDUCED (on) or back to NORMAL; motion is limited to ``reduced_joint_speed`` at once."""
+        on = bool(on)
+        with self._lock:
+            self._reduced = on
+            if self._safety_mode in (P.SAFETY_NORMAL, P.SAFETY_REDUCED):
+                self._set_safety(self._normal_safety())
+        self._machine_do("set_reduced", self.reduced_joint_speed if on else None)
+        self._emit("reduced", on=on)
+
+    @property
+    def is_reduced(self) -> bool:
+        return self._reduced
+
+    def set_paused_while_idle(self, on: bool):
+        """The CB3 quirk (python-urx #30): isProgramPaused true while nothing runs."""
+        self._paused_while_idle = bool(on)
+
+    def play_operator_program(self) -> bool:
+        """Load the default ``.urp`` and play it, as an operator on the pendant would (tests)."""
+        path = next((p for p in self.programs if p.rsplit("/", 1)[-1] == "default.urp"), None)
+        if path is None and self.programs:
+            path = self.programs[0]
+        if path is None:
+            self.programs.append("/programs/default.urp")
+            path = self.programs[-1]
+        self._dashboard_load(path)
+        return self._dashboard_play()
+
+    @property
+    def operator_program_state(self) -> str:
+        """``"PLAYING"``, ``"PAUSED"`` or ``"STOPPED"`` (the loaded ``.urp``)."""
+        return self._urp_state
+
     def set_power(self, state: str):
         """Force ``"on"`` (RUNNING), ``"idle"`` or ``"off"`` at once (no sequence)."""
         if state not in POWER_STATES:
             raise ValueError(f"power must be one of {', '.join(POWER_STATES)}")
+        if state != "on":
+            self._cancel_delayed()
         with self._lock:
             self._steps = []
             if state != "on":
@@ -375,6 +556,7 @@ class MockController:
         if after_motion_start is not None:
             self._arm("protective stop", after_motion_start, self.protective_stop)
             return
+        self._cancel_delayed()
         with self._lock:
             self._machine_do("halt")
             self._pstop = True
@@ -398,13 +580,14 @@ class MockController:
                 self._pstop = False
                 self._pstop_time = None
                 if not self._estop:
-                    self._set_safety(P.SAFETY_NORMAL)
+                    self._set_safety(self._normal_safety())
 
     def emergency_stop(self, after_motion_start=None):
         """Press the emergency stop (now, or ``after_motion_start`` s after the next motion starts)."""
         if after_motion_start is not None:
             self._arm("emergency stop", after_motion_start, self.emergency_stop)
             return
+        self._cancel_delayed()
         with self._lock:
             self._machine_do("halt")
             self._estop = True
@@ -421,7 +604,7 @@ class MockController:
         with self._lock:
             self._estop = False
             if not self._pstop:
-                self._set_safety(P.SAFETY_NORMAL)
+                self._set_safety(self._normal_safety())
 
     def drop_connections(self, ports=None, after_motion_start=None):
         """Reset every client connection on ``ports`` (default: all four); listening continues."""
@@ -462,6 +645,34 @@ class MockController:
         if self._server is not None:
             self._server.slow_delay = max(0.0, float(delay))
 
+    def stall(self, after_motion_start=None):
+        """The arm's motion freezes where it is (now, or ``after_motion_start`` s after the next motion starts).
+
+        Joints stop changing, speeds read 0, the program keeps running and
+        the streams flow on with advancing timestamps (unlike
+        :meth:`freeze_stream`).  ``stopj`` (or any new program, a dashboard
+        ``stop``, a safety stop) still ends the program; the arm stays
+        stalled, new motion included, until :meth:`unstall`.
+        """
+        if after_motion_start is not None:
+            self._arm("stall", after_motion_start, self.stall)
+            return
+        with self._lock:
+            self._stalled = True
+        self._machine_do("stall", True)
+        self._emit("fault", fault="stall")
+
+    def unstall(self):
+        """End a stall: the frozen motion goes on from where it stood."""
+        with self._lock:
+            self._stalled = False
+        self._machine_do("stall", False)
+        self._emit("fault", fault="unstall")
+
+    @property
+    def is_stalled(self) -> bool:
+        return self._stalled
+
     # ------------------------------------------------------------------
     # internal: modes
     def _now(self) -> float:
@@ -474,6 +685,9 @@ class MockController:
             if mode != P.MODE_RUNNING:
                 self._machine_do("halt")
             self._emit("robot_mode", old=P.ROBOT_MODES.get(old), new=P.ROBOT_MODES.get(mode))
+
+    def _normal_safety(self):
+        return P.SAFETY_REDUCED if self._reduced else P.SAFETY_NORMAL
 
     def _set_safety(self, mode):
         if mode != self._safety_mode:
@@ -493,6 +707,7 @@ class MockController:
                 self._schedule([(half, P.MODE_POWER_ON), (2 * half, P.MODE_IDLE)])
 
     def _dashboard_power_off(self):
+        self._cancel_delayed()
         with self._lock:
             self._steps = []
             self._urp_state = "STOPPED"
@@ -518,16 +733,19 @@ class MockController:
             if self.loaded_program is None or not self._can_move():
                 return False
             if self._urp_state != "PLAYING":
+                resume = self._urp_state == "PAUSED"
                 self._urp_state = "PLAYING"
-                self._emit("program_state", state="PLAYING", program=self.loaded_program)
+                self._urp_do("urp_play", resume)
+                self._emit("program_state", state="PLAYING", program=self.loaded_program, resumed=resume)
             return True
 
     def _dashboard_stop(self, deceleration) -> bool:
+        self._cancel_delayed()
         with self._lock:
             s = self._fresh_sample()
             script = bool(s is not None and s.program_running)
             had = script or self._urp_state != "STOPPED" or self.loaded_program is not None
-            if script:
+            if script or self._urp_state == "PLAYING":
                 self._machine_do("stopj", deceleration)
             if self._urp_state != "STOPPED":
                 self._urp_state = "STOPPED"
@@ -539,6 +757,7 @@ class MockController:
             if self._urp_state != "PLAYING":
                 return False
             self._urp_state = "PAUSED"
+            self._urp_do("urp_pause")
             self._emit("program_state", state="PAUSED", program=self.loaded_program)
             return True
 
@@ -546,7 +765,11 @@ class MockController:
         with self._lock:
             for known in self.programs:
                 if path == known or path == known.rsplit("/", 1)[-1]:
-                    self._urp_state = "STOPPED"
+                    if self._urp_state == "PLAYING":
+                        self._machine_do("stopj", 4.0)
+                    if self._urp_state != "STOPPED":
+                        self._urp_state = "STOPPED"
+                        self._emit("program_state", state="STOPPED", program=self.loaded_program)
                     self.loaded_program = known
                     return known
             return None
@@ -561,11 +784,12 @@ class MockController:
             return True
 
     def _dashboard_restart_safety(self):
+        self._cancel_delayed()
         with self._lock:
             self._pstop = False
             self._pstop_time = None
             if not self._estop:
-                self._set_safety(P.SAFETY_NORMAL)
+                self._set_safety(self._normal_safety())
             self._steps = []
             self._urp_state = "STOPPED"
             self._set_mode(P.MODE_POWER_OFF)
@@ -604,6 +828,10 @@ class MockController:
             action(*args)
         running = bool(s is not None and s.program_running)
         with self._lock:
+            if (self._urp_state == "PLAYING" and not running and not self._urp_jobs
+                    and seq > self._urp_seq):
+                self._urp_state = "STOPPED"      # ended by itself (runtime error, halt)
+                self._emit("program_state", state="STOPPED", program=self.loaded_program)
             if seq <= self._started_seq:
                 return          # this sample may predate the program the executor just started
             if running and not self._was_running:
@@ -663,6 +891,10 @@ class MockController:
             running, dout, scaling = bool(s.program_running), int(s.digital_out), float(s.speed_scaling)
             hint = getattr(s, "pose_hint", None)
             t = s.time - self._t0 if getattr(s, "time", None) is not None else self._now()
+        qd_target = qd
+        noisy = self._joint_noise > 0
+        if noisy:
+            q, qd = self._noisy(q, qd)
         key = (q, qt, qd, tcp, hint)
         cache = self._pose_cache
         if cache is None or cache[0] != key:
@@ -673,8 +905,10 @@ class MockController:
             else:
                 pose = pose_t = self._continuous(self._pose(q, tcp))
             if hint is not None:       # the commanded representation of the pose the arm stands at
-                pose = pose_t = tuple(float(x) for x in hint)
-                self._rotvec_prev = pose[3:]
+                pose_t = tuple(float(x) for x in hint)
+                if not noisy:          # else the actual pose is the FK of the noisy joints
+                    pose = pose_t
+                    self._rotvec_prev = pose[3:]
             cache = [key, pose, pose_t, None]
             self._pose_cache = cache
         pose, pose_t = cache[1], cache[2]
@@ -687,17 +921,29 @@ class MockController:
         joint_mode = {P.MODE_RUNNING: P.JOINT_RUNNING, P.MODE_IDLE: P.JOINT_IDLE,
                       P.MODE_POWER_ON: P.JOINT_IDLE}.get(mode, P.JOINT_POWER_OFF)
         urp = self._urp_state
+        running = running or urp == "PLAYING"
+        paused = urp == "PAUSED" or (self._paused_while_idle and not running)
         return P.StateFrame(
             time=t, robot_mode=mode, safety_mode=self._safety_mode,
+            real_robot_enabled=self._real_robot, reduced_mode=self._reduced,
             power_on=mode in (P.MODE_POWER_ON, P.MODE_IDLE, P.MODE_RUNNING),
             emergency_stopped=self._estop, protective_stopped=self._pstop,
-            program_running=running or urp == "PLAYING", program_paused=urp == "PAUSED",
+            program_running=running, program_paused=paused,
             target_speed_fraction=self._speed_fraction, speed_scaling=scaling,
-            q_actual=q, q_target=qt, qd_actual=qd, qd_target=qd, joint_mode=joint_mode,
+            q_actual=q, q_target=qt, qd_actual=qd, qd_target=qd_target, joint_mode=joint_mode,
             tool_mode=P.TOOL_RUNNING if mode == P.MODE_RUNNING else P.TOOL_IDLE,
             tool_pose=pose, tool_pose_target=pose_t, tcp_offset=tcp, digital_out=dout,
-            program_state=2 if (running or urp == "PLAYING") else (4 if urp == "PAUSED" else 1),
+            program_state=(3 if running else 4) if urp == "PAUSED" else (2 if running else 1),
             robot=self._robot_info, **extras)
+
+    def _noisy(self, q, qd):
+        """The reported joints and speeds: fresh white noise (σ, σ/0.008·0.1) on every call."""
+        sigma = self._joint_noise
+        with self._rng_lock:
+            draw = self._rng.standard_normal(12)
+        sq, sqd = sigma, sigma / 0.008 * 0.1
+        return (tuple(float(a + sq * n) for a, n in zip(q, draw[:6])),
+                tuple(float(a + sqd * n) for a, n in zip(qd, draw[6:])))
 
     def _rt_extras(self, q, qd, tcp, pose):
         """TCP speed and elbow position/velocity by a 1 ms finite difference along qd."""
@@ -765,6 +1011,7 @@ class MockController:
         self._emit("disconnect", port=client.port, peer=f"{client.peer[0]}:{client.peer[1]}", client=client.id)
 
     def on_data(self, client, data: bytes):
+        self.bytes_received[client.port] = self.bytes_received.get(client.port, 0) + len(data)
         if client.port == DASHBOARD:
             self._dashboard_data(client, data)
             return
@@ -802,10 +1049,117 @@ class MockController:
     # ------------------------------------------------------------------
     # programs
     def _submit(self, text: str):
-        self._machine_do("submit", text)
+        if self.program_start_latency > 0:
+            self._delay(text)
+        else:
+            self._machine_do("submit", text)
 
-    def _run_submit(self, m, text):
+    # program_start_latency ---------------------------------------------
+    def _delay(self, text):
+        """Queue a program to start ``program_start_latency`` s from now; a main program replaces a pending one."""
+        secondary = text.lstrip().startswith("sec ")
+        due = self._clock() + self.program_start_latency
+        with self._delay_cond:
+            replaced = [] if secondary else [d for d in self._delayed if not d[2]]
+            self._delayed = [d for d in self._delayed if d not in replaced]
+            self._delayed.append((due, text, secondary))
+            self._delay_cond.notify_all()
+        for _, old, _ in replaced:
+            self._emit("program_replaced", text=old[:200], by=text[:200])
+        self._emit("program_pending", text=text[:200], starts_in=self.program_start_latency)
+
+    def _cancel_delayed(self):
+        """Forget every program still waiting out its start latency."""
+        with self._delay_cond:
+            dropped, self._delayed = self._delayed, []
+        for _, text, _ in dropped:
+            self._emit("program_cancelled", text=text[:200])
+
+    @property
+    def pending_programs(self) -> list[str]:
+        """Programs received but not started yet (``program_start_latency``)."""
+        with self._delay_cond:
+            return [text for _, text, _ in self._delayed]
+
+    def _run_delayer(self):
+        """Hand delayed programs to the executor when they are due (never blocks the I/O thread)."""
+        cond = self._delay_cond
+        while not self._workers_stop.is_set():
+            with cond:
+                if not self._delayed:
+                    cond.wait(0.2)
+                    continue
+                now = self._clock()
+                due = min(d[0] for d in self._delayed)
+                if due > now:
+                    cond.wait(min(due - now, 0.2))
+                    continue
+                ready = sorted((d for d in self._delayed if d[0] <= now), key=lambda d: d[0])
+                self._delayed = [d for d in self._delayed if d[0] > now]
+                for _, text, _ in ready:          # queued under the lock: a stop cannot overtake them
+                    self._machine_do("submit", text)
+
+    # operator program (.urp) -----------------------------------------------
+    def _urp_do(self, method, *args):
+        if self._jobs is None:
+            return
+        with self._jobs_cond:
+            self._urp_jobs += 1
+        self._machine_do(method, *args)
+
+    def _urp_name(self):
+        base = (self.loaded_program or "default.urp").rsplit("/", 1)[-1]
+        if base.lower().endswith(".urp"):
+            base = base[:-4]
+        name = re.sub(r"\W", "_", base) or "program"
+        return name if not name[0].isdigit() else "_" + name
+
+    def _urp_text(self, start):
+        """The operator program as URScript: movej to every point in turn, from point ``start``, forever."""
+        points = self.operator_program
+        order = points[start:] + points[:start]
+        moves = "".join(f"    movej([{', '.join(repr(float(x)) for x in p)}], a=1.4, v=1.05)\n" for p in order)
+        return f"def {self._urp_name()}():\n  while True:\n{moves}  end\nend"
+
+    def _run_urp_play(self, m, resume):
+        points = self.operator_program
+        start = 0
+        if resume:
+            heading = self._urp_heading
+            ref = heading if heading is not None else tuple(m.sample().q_actual)
+            start = min(range(len(points)), key=lambda k: max(abs(a - b) for a, b in zip(points[k], ref)))
+            if heading is None:
+                start = (start + 1) % len(points)
+        self._urp_heading = None
+        with self._lock:
+            if self._urp_state != "PLAYING":
+                return                      # stopped or paused before it could start
+        self._run_submit(m, self._urp_text(start), urp=True)
+        with self._lock:
+            self._urp_seq = self._sample_seq + 1
+
+    def _run_urp_pause(self, m):
+        with self._lock:
+            if self._urp_state != "PAUSED":
+                return
+        self._urp_heading = m.pause()
+
+    def _abort_operator_program(self, text):
+        """A URScript program took over: the .urp stops (called on the executor, before it starts)."""
+        with self._lock:
+            if self._urp_state == "STOPPED":
+                return
+            was = self._urp_state
+            self._urp_state = "STOPPED"
+            self._urp_heading = None
+            self.operator_program_aborted += 1
+        self._emit("operator_program_aborted", program=self.loaded_program, was=was, by=text[:200])
+        self._emit("program_state", state="STOPPED", program=self.loaded_program)
+
+    def _run_submit(self, m, text, urp=False):
         """Submit on the executor; KEY PROGRAM_XXX_STARTED goes out before the program's own messages."""
+        if not urp and not text.lstrip().startswith("sec "):
+            self._abort_operator_program(text)
         self._held, self._held_thread = [], threading.get_ident()
         try:
             m.submit(text)
@@ -858,6 +1212,10 @@ class MockController:
                 m = self._machine
                 if m is not None and method == "submit":
                     self._run_submit(m, *args)
+                elif m is not None and method == "urp_play":
+                    self._run_urp_play(m, *args)
+                elif m is not None and method == "urp_pause":
+                    self._run_urp_pause(m)
                 elif m is not None:
                     getattr(m, method)(*args)
             except Exception as exc:  # the machine promises not to raise; be safe anyway
@@ -865,6 +1223,8 @@ class MockController:
             finally:
                 with self._jobs_cond:
                     self._pending_jobs -= 1
+                    if method in ("urp_play", "urp_pause"):
+                        self._urp_jobs -= 1
                     self._jobs_cond.notify_all()
                 self._sample_req.set()
 
@@ -932,6 +1292,13 @@ class MockController:
                 cb(event_kind, info)
             except Exception:
                 pass
+
+
+def _sigma(value):
+    sigma = float(value)
+    if not (sigma >= 0 and math.isfinite(sigma)):
+        raise ValueError(f"joint noise must be a number >= 0 rad, got {value!r}")
+    return sigma
 
 
 def _replace_time(frame, t):

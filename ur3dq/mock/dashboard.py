@@ -17,10 +17,15 @@ Decisions where the protocol document says *[unconfirmed]*:
 - ``stop`` also stops a URScript program received on 30001–30003
   (decelerating at :data:`STOP_DECELERATION`).  It replies ``Stopped`` when a
   program was loaded or running, else ``Failed to execute: stop``.
-- ``play`` runs the loaded ``.urp`` program as a dummy (nothing moves; the
-  program counts as running until ``stop``); it fails unless the robot is
-  RUNNING with safety NORMAL/REDUCED.  ``load`` accepts only the names in the
-  controller's ``programs`` list (full path or base name).
+- ``play`` runs the loaded ``.urp`` program: the controller's operator
+  program (``MockController(operator_program=...)``: ``movej`` between joint
+  points in a loop); it fails unless the robot is RUNNING with safety
+  NORMAL/REDUCED.  ``pause`` decelerates it (the running move's own
+  deceleration) and holds, ``play`` resumes it (on to the point it was
+  heading for), ``stop`` stops it.  A URScript program arriving on
+  30001–30003 aborts it.  ``load`` accepts only the names in the
+  controller's ``programs`` list (full path or base name); loading stops a
+  playing program.
 - ``unlock protective stop`` when there is no protective stop replies
   ``Protective stop releasing`` and changes nothing.
 - ``shutdown`` powers the arm off and closes this dashboard connection; the
@@ -28,7 +33,9 @@ Decisions where the protocol document says *[unconfirmed]*:
 - ``restart safety`` clears a protective stop (not a pressed emergency
   stop) and leaves the robot in POWER_OFF.
 - ``PolyscopeVersion``: ``URSoftware <major.minor.bugfix.build> (<date>)``.
-- ``get robot model`` answers the model name without the ``e`` suffix.
+- ``get robot model`` answers the model name without the ``e`` suffix
+  (``UR3``, ``UR5``, ``UR10``, ``UR16``), as a real controller does: the
+  e-Series is told by the software version.
 """
 
 from __future__ import annotations

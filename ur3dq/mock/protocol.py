@@ -23,7 +23,11 @@ the project report):
 - Sub-package order: 0, 1, 4, 5, 9, 3, 2, 6, 7, 8 (then 10, 11, 12 on 5.x),
   the order of the real e-Series capture.
 - RobotModeData timestamp: microseconds since the controller started.
-- isRealRobotEnabled: true (urx needs it; the mock plays a real robot).
+- isRealRobotEnabled: true (urx needs it; the mock plays a real robot), false
+  in PolyScope's simulation mode (``MockController(real_robot=False)``);
+  isRealRobotConnected stays true (the arm is there, just not used).
+- inReducedMode (MasterboardData) 1 while the safety system is in reduced
+  mode (also under a protective stop that happens meanwhile).
 - Version message: project ``URControl``; 3.4 = 3.4.5 build 100000 dated
   ``12-12-2018, 12:00:00`` (the document's test vector), 3.15 = 3.15.7,
   5.x = 5.11.1, all build 100000.  Nothing else is sent before the first
@@ -31,14 +35,19 @@ the project report):
 - ConfigurationData: the robot model's limits (``ur3dq.robots``), defaults
   v_joint 1.0472, a_joint 1.3963, v_tool 0.25, a_tool 1.2, eqRadius 0.02;
   masterboardVersion/controllerBoxType/robotSubType 0, 0, 0 on CB3 and
-  6, 4, 3 (the URSim capture) on 5.x.  KinematicsInfo checksums 0xFFFFFFFF,
+  6, 4, 3 (the URSim UR5e capture) on 5.x, for every model: the document
+  gives robotSubType only for that capture, so the e-Series value 3 is taken
+  for all e-Series models and 0 (unknown) for CB3.  robotType by the base
+  name (ur_client_library ``datatypes.h``): UR3/UR3e 3, UR5/UR5e 1,
+  UR10/UR10e 2, UR16e 4; a model is told CB3 or e-Series by the software
+  version, not by robotType.  KinematicsInfo checksums 0xFFFFFFFF,
   nominal DH table, calibration_status 0.
 - Robot messages (type 20, port 30001 only): source −2 for version, key and
   text, −3 for runtime exception, safety mode and error code.  POPUP uses
   the old (urx) layout on every flavour.
 - RT packet: 3.15 and 5.x both use the 1116-byte 3.10+ layout (the document
   gives no e-Series size).  Program state uses RTDE's runtime-state values
-  (1 stopped, 2 playing, 4 paused).  Controller timer = Time; digital I/O
+  (1 stopped, 2 playing, 3 pausing, 4 paused).  Controller timer = Time; digital I/O
   bitmasks as uint64; unmodelled currents, torques, forces and the
   accelerometer are 0.
 """
@@ -65,7 +74,7 @@ SAFETY_MODES = {
     13: "SYSTEM_THREE_POSITION_ENABLING_STOP",
 }
 MODE_POWER_OFF, MODE_BOOTING, MODE_POWER_ON, MODE_IDLE, MODE_RUNNING = 3, 2, 4, 5, 7
-SAFETY_NORMAL, SAFETY_PROTECTIVE_STOP, SAFETY_ROBOT_EMERGENCY_STOP = 1, 3, 7
+SAFETY_NORMAL, SAFETY_REDUCED, SAFETY_PROTECTIVE_STOP, SAFETY_ROBOT_EMERGENCY_STOP = 1, 2, 3, 7
 JOINT_RUNNING, JOINT_IDLE, JOINT_POWER_OFF = 253, 255, 239
 TOOL_RUNNING, TOOL_IDLE = 253, 255
 
@@ -202,7 +211,8 @@ class StateFrame:
     elbow_velocity: tuple = (0.0, 0.0, 0.0)
     digital_in: int = 0
     digital_out: int = 0
-    program_state: int = 1                 # RT: 1 stopped, 2 playing, 4 paused
+    reduced_mode: bool = False
+    program_state: int = 1                 # RT: 1 stopped, 2 playing, 3 pausing, 4 paused
     robot: RobotInfo = field(default_factory=RobotInfo)
 
 
@@ -254,7 +264,7 @@ def masterboard_data(s: StateFrame, fw: Firmware) -> bytes:
     fmt = "IIBBddbbddffffBBBIBB"
     values = [s.digital_in & 0xFFFFFFFF, s.digital_out & 0xFFFFFFFF, 0, 0, 0.0, 0.0, 0, 0, 0.0, 0.0,
               35.0, 48.0 if s.power_on else 0.0, 0.5 if s.power_on else 0.0, 0.1,
-              s.safety_mode, 0, 0, 0, 0, 0]
+              s.safety_mode, 1 if s.reduced_mode else 0, 0, 0, 0, 0]
     if fw.masterboard_size == 75:
         fmt += "B"
         values.append(0)
