@@ -18,10 +18,11 @@ from ur3dq.errors import UR3DQError, UsageError
 
 FAULT_HELP = (
     "Fault to inject (repeatable). protective-stop, estop, drop, freeze (stale data), "
-    "silent (no data): at once, or NAME@SECONDS after the next motion starts; "
+    "silent (no data), stall (the arm freezes, the program and the data go on): at once, or "
+    "NAME@SECONDS after the next motion starts; "
     "slow, fragment: slow / fragmented writes from the start; off, idle: start powered off / idle.")
 
-_TIMED = ("protective-stop", "estop", "drop", "freeze", "silent")
+_TIMED = ("protective-stop", "estop", "drop", "freeze", "silent", "stall")
 _STATIC = ("slow", "fragment", "off", "idle")
 
 
@@ -44,8 +45,8 @@ def parse_joints(text):
 def parse_fault(text):
     """``(name, seconds_or_None)`` from ``NAME`` or ``NAME@SECONDS``.
 
-    >>> parse_fault("protective-stop@0.5"), parse_fault("slow")
-    (('protective-stop', 0.5), ('slow', None))
+    >>> parse_fault("protective-stop@0.5"), parse_fault("slow"), parse_fault("stall@1")
+    (('protective-stop', 0.5), ('slow', None), ('stall', 1.0))
     """
     name, _, after = text.strip().lower().partition("@")
     if name not in _TIMED + _STATIC:
@@ -76,6 +77,8 @@ def apply_faults(mock, faults):
             mock.freeze_stream(after_motion_start=after)
         elif name == "silent":
             mock.freeze_stream(silent=True, after_motion_start=after)
+        elif name == "stall":
+            mock.stall(after_motion_start=after)
         elif name == "slow":
             mock.slow_writes(0.005)
         elif name == "fragment":
@@ -166,16 +169,36 @@ class EventPrinter:
 @click.option("--firmware", type=click.Choice(["3.4", "3.15", "5.x"]), default="3.4", show_default=True,
               help="Controller software to emulate; urx 0.11.0 only understands 3.4.")
 @click.option("--fault", "faults", multiple=True, metavar="FAULT", help=FAULT_HELP)
+@click.option("--joint-noise", type=float, default=0.0, metavar="SIGMA",
+              help="Gaussian noise (σ, rad) on the reported actual joints, fresh in every message "
+                   "(speeds get σ/0.008·0.1 rad/s; the reported TCP pose follows the noisy joints). "
+                   "Default 0.")
+@click.option("--start-latency", type=float, default=0.0, metavar="SECONDS",
+              help="A program received on 30001-30003 starts this many seconds after it arrived. Default 0.")
+@click.option("--simulation-mode", is_flag=True,
+              help="PolyScope's simulation mode: isRealRobotEnabled false (the simulated arm still moves).")
+@click.option("--reduced", is_flag=True,
+              help="Safety mode REDUCED from the start: no joint faster than half its maximum speed.")
+@click.option("--paused-while-idle", is_flag=True,
+              help="The CB3 quirk of python-urx #30: isProgramPaused reported true while nothing runs.")
+@click.option("--operator-program", is_flag=True,
+              help="Load and play the operator's .urp program at start (movej back and forth in a loop, "
+                   "as if started on the pendant); a URScript program received aborts it.")
 @click.option("--duration", type=float, default=None, metavar="SECONDS",
               help="Stop after this many seconds (default: run until Ctrl-C).")
 @click.pass_context
-def sim(ctx, listen, robot_name, joints, firmware, faults, duration):
+def sim(ctx, listen, robot_name, joints, firmware, faults, joint_noise, start_latency, simulation_mode, reduced,
+        paused_while_idle, operator_program, duration):
     """Run the mock UR controller in the foreground.
 
     It speaks the real protocols on the real port numbers (30001 primary,
     30002 secondary, 30003 real-time, 29999 dashboard), so urx and
     ``ur3dq --host ADDRESS`` talk to it as to a robot.  Everything it
     receives is printed.  Ctrl-C stops it.
+
+    By default it is an ideal robot; --joint-noise, --start-latency,
+    --simulation-mode, --reduced, --paused-while-idle, --operator-program
+    and --fault stall give it what real cells have.
     """
     from rich.console import Console
 
@@ -197,7 +220,9 @@ def sim(ctx, listen, robot_name, joints, firmware, faults, duration):
     printer = EventPrinter(console)
     try:
         mock = MockController(host=listen, robot=robot, joints=q, firmware=firmware, power=power,
-                              allow_remote=warning is not None, on_event=printer)
+                              allow_remote=warning is not None, on_event=printer, joint_noise=joint_noise,
+                              program_start_latency=start_latency, real_robot=not simulation_mode,
+                              paused_while_idle=paused_while_idle)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     try:
@@ -205,13 +230,24 @@ def sim(ctx, listen, robot_name, joints, firmware, faults, duration):
     except OSError as exc:
         raise UR3DQError(f"cannot listen on {listen} (ports 30001-30003, 29999): {exc.strerror or exc}.") from None
     try:
+        if reduced:
+            mock.set_reduced(True)
         apply_faults(mock, parsed)
+        if operator_program and not mock.play_operator_program():
+            err.print("[yellow]The operator program could not start (the robot is not RUNNING).[/yellow]")
         s = mock.state()
         console.print(
             f"[bold]Mock {mock.robot.name} controller[/bold], firmware {mock.firmware.name}, on {listen} "
             f"(30001 primary, 30002 secondary, 30003 real-time, 29999 dashboard); "
             f"{s['robot_mode']}, joints {', '.join(f'{x:.4f}' for x in s['joints'])} rad. "
             "Ctrl-C stops.", highlight=False, soft_wrap=True)
+        extras = [f"joint noise σ {joint_noise:g} rad" if joint_noise else "",
+                  f"program start latency {start_latency:g} s" if start_latency else "",
+                  "simulation mode" if simulation_mode else "", "safety mode REDUCED" if reduced else "",
+                  "isProgramPaused while idle" if paused_while_idle else "",
+                  f"operator program {s['operator_program']}" if operator_program else ""]
+        if any(extras):
+            console.print("Not ideal: " + ", ".join(e for e in extras if e) + ".", highlight=False, soft_wrap=True)
         deadline = None if duration is None else time.monotonic() + duration
         while deadline is None or time.monotonic() < deadline:
             printer.drain()
