@@ -194,7 +194,8 @@ class MachineSample:
     digital_out : int
         Output bits (0-7 standard, 8-15 configurable, 16-17 tool).
     speed_scaling : float
-        The speed slider fraction in use.
+        The effective speed scaling: slider × reduced-mode factor (not 0
+        while stalled).
     last_error : str or None
         The last runtime exception reported (``"<line>: <what>"``).
     moving : bool
