@@ -670,3 +670,45 @@ def test_cli_parses_stall_and_the_new_options():
     for option in ("--joint-noise", "--start-latency", "--simulation-mode", "--reduced", "--paused-while-idle",
                    "--operator-program", "stall"):
         assert option in out
+
+
+def test_sim_command_with_the_real_cell_options():
+    import subprocess
+    import sys
+
+    from loopback import next_address
+
+    host = next_address()
+    proc = subprocess.Popen([sys.executable, "-m", "ur3dq", "sim", "--listen", host, "--duration", "8",
+                             "--joint-noise", "1e-4", "--simulation-mode", "--reduced", "--operator-program",
+                             "--start-latency", "0.3", "--fault", "stall@0.3"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 10
+        while True:
+            try:
+                socket.create_connection((host, 29999), timeout=1).close()
+                break
+            except OSError:
+                assert time.monotonic() < deadline, "ur3dq sim did not listen"
+                time.sleep(0.05)
+        states = state_messages(host, 12)
+        last = states[-1]
+        assert all(st["robot_mode"]["isRealRobotEnabled"] is False for st in states)
+        assert all(st["masterboard"]["safetyMode"] == 2 and st["masterboard"]["inReducedMode"] == 1 for st in states)
+        assert last["robot_mode"]["isProgramRunning"] is True                  # the operator program
+        qs = [tuple(j["q_actual"] for j in st["joints"]) for st in states]
+        assert len(set(qs)) == len(qs)                                         # noisy
+        targets = [tuple(j["q_target"] for j in st["joints"]) for st in states[-3:]]
+        assert targets[0] == targets[1] == targets[2] != HOME                  # stalled on the way
+        assert all(st["joints"][0]["qd_actual"] != 0.0 for st in states[-3:])  # speed noise only
+        assert all(abs(st["joints"][0]["qd_actual"]) < 1e-2 for st in states[-3:])
+        proc.send_signal(__import__("signal").SIGINT)
+        out, err = proc.communicate(timeout=5)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    assert "Not ideal:" in out and "simulation mode" in out and "operator program PLAYING" in out
+    assert "fault      stall" in out and "Traceback" not in err
