@@ -72,12 +72,33 @@ def spawn(*args, **kwargs) -> subprocess.Popen:
 
 
 _MOVEJ = re.compile(r"^movej\(\[([^\]]*)\]")
+_OWN = re.compile(r"^def (ur3dq_[0-9a-f]+_\d+|[A-Za-z_][A-Za-z0-9_]*_[0-9a-f]{6}_\d+)\(\):\n(.*)\nend\n?$", re.S)
+
+
+def unwrap(text: str) -> str:
+    """A program as ur3dq meant it, without the unique ``def ur3dq_<tag>_<n>(): … end`` name it is sent under.
+
+    A wrapped one-liner comes back as that line; a renamed ``def NAME_<tag>_<n>():``
+    program as ``def NAME(): … end``; anything else unchanged.
+    """
+    m = _OWN.match(text.strip() + "\n")
+    if not m:
+        return text
+    name, body = m.group(1), m.group(2)
+    if name.startswith("ur3dq_") and re.fullmatch(r"ur3dq_[0-9a-f]+_\d+", name):
+        return body
+    return f"def {name.rsplit('_', 2)[0]}():\n{body}\nend"
+
+
+def programs(mock) -> list:
+    """Every program the mock received, unwrapped (see :func:`unwrap`)."""
+    return [unwrap(t) for t in mock.programs_on()]
 
 
 def movej_targets(mock) -> list:
     """Joint targets (tuples of floats, exactly as sent) of every movej the mock received."""
     targets = []
-    for text in mock.programs_on():
+    for text in programs(mock):
         m = _MOVEJ.match(text.strip())
         if m:
             targets.append(tuple(float(x) for x in m.group(1).split(",")))
@@ -86,11 +107,11 @@ def movej_targets(mock) -> list:
 
 def motion_programs(mock) -> list:
     """Every received program that could move the arm (anything but stopj)."""
-    return [t for t in mock.programs_on() if not t.strip().startswith("stopj")]
+    return [t for t in programs(mock) if not t.strip().startswith("stopj")]
 
 
 def stopj_count(mock) -> int:
-    return sum(1 for t in mock.programs_on() if t.strip().startswith("stopj"))
+    return sum(1 for t in programs(mock) if t.strip().startswith("stopj"))
 
 
 def write_taught_file(path, configs=CONFIGS, names=None, with_joints=True, robot="UR3"):

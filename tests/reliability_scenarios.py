@@ -349,7 +349,7 @@ SCENARIOS = (
              description="2-byte pieces each held 1 ms: a state message takes 0.65 s or more; no motion on it"),
     Scenario("never_sends", "before", 1, (r"no robot state|before any robot state",), False, last=None,
              description="a controller that accepts the connection and never sends anything"),
-    Scenario("program_rejected", "start", 1, (r"did not run the movej",), True,
+    Scenario("program_rejected", "start", 1, (r"(did not run|rejected) the movej",), True,
              description="the controller rejects the movej to p2 (runtime exception, nothing runs)"),
 )
 BY_NAME = {s.name: s for s in SCENARIOS}
@@ -599,8 +599,10 @@ _MOVEJ = re.compile(r"^movej\(\[([^\]]*)\]")
 
 
 def movej_targets_from(texts):
+    from e2e_helpers import unwrap
+
     for text in texts:
-        m = _MOVEJ.match(text.strip())
+        m = _MOVEJ.match(unwrap(text).strip())
         if m:
             yield tuple(float(x) for x in m.group(1).split(","))
 

@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 import pytest
-from e2e_helpers import CONFIGS, FAST, cli, motion_programs, spawn, stopj_count, when, write_taught_file
+from e2e_helpers import CONFIGS, FAST, cli, motion_programs, spawn, stopj_count, when, unwrap, write_taught_file
 from loopback import next_address
 from test_cli_reference import documented_fields
 
@@ -144,13 +144,13 @@ def test_blend_zero_is_exactly_the_pose_by_pose_run(mock, tmp_path):
     taught = write_taught_file(tmp_path / "two.ur3dq", CONFIGS[:2])
     r = cli("--host", mock.host, "run", taught, "--yes", "--json", *FAST, "--blend", "0")
     assert r.code == 0, r.err
-    with_zero = list(mock.programs_on())
+    with_zero = [unwrap(t) for t in mock.programs_on()]
     assert "blend" not in r.json() and len(r.json()["results"]) == 2
     mock.set_joints(START)
     mock.received_programs.clear()
     r = cli("--host", mock.host, "run", taught, "--yes", "--json", *FAST)
     assert r.code == 0, r.err
-    assert with_zero == list(mock.programs_on())
+    assert with_zero == [unwrap(t) for t in mock.programs_on()]
     assert len(with_zero) == 2 and all(t.startswith("movej([") and "def" not in t for t in with_zero)
 
 
@@ -266,7 +266,8 @@ def test_run_program_ending_short_of_the_target_is_stopped_short(mock, link):
 
 def test_run_program_rejected_is_a_connection_failure_within_2_s(mock, link):
     t0 = time.monotonic()
-    with pytest.raises(ConnectionFailure, match="did not run the program"):
+    # the controller's own runtime exception (primary port) names the line and the error
+    with pytest.raises(ConnectionFailure, match=r"rejected the program: 2: syntax error.*line 2"):
         link.run_program("def broken():\n  movej([0,0,0,0,0,0]\nend\n", 1.0)
     assert time.monotonic() - t0 < 2.5 and stopj_seen(mock)
 

@@ -12,6 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from urx import ursecmon
+from e2e_helpers import unwrap
 
 from loopback import next_address
 from ur3dq import link as L
@@ -48,7 +49,9 @@ def linked(make_mock, firmware):
 
 
 def programs(mock, prefix):
-    return [p for p in mock.programs_on() if p.strip().startswith(prefix)]
+    from e2e_helpers import unwrap
+
+    return [p for p in map(unwrap, mock.programs_on()) if p.strip().startswith(prefix)]
 
 
 # ------------------------------------------------------------------ pure helpers
@@ -272,7 +275,7 @@ def test_protective_stop_mid_move_raises_and_sends_stopj(linked):
     assert info.value.state == "PROTECTIVE_STOP"
     assert str(info.value).startswith("The robot stopped during the move: it is in a protective stop")
     assert mock.wait_for(lambda: programs(mock, "stopj"), 2.0)
-    names = [p.split("(")[0] for p in mock.programs_on()]
+    names = [p.split("(")[0] for p in map(unwrap, mock.programs_on())]
     assert names.index("stopj") > names.index("movej")
     with pytest.raises(RobotNotReady, match="protective stop"):
         lk.check_ready()
@@ -367,7 +370,7 @@ def test_wait_still_and_set_tcp_and_send_program(make_mock):
         assert lk.status().tcp_offset.tolist() == [0, 0, 0.1, 0, 0, 0]
         prog = "def path():\n  movej([0.1,-1.5,0.0,-1.5,0.0,0.0], a=2.0, v=1.0)\nend"
         lk.send_program(prog)
-        assert mock.wait_for(lambda: any(p.startswith("def path():") for p in mock.programs_on()), 2.0)
+        assert mock.wait_for(lambda: any(unwrap(p).startswith("def path():") for p in mock.programs_on()), 2.0)
         assert mock.wait_for(lambda: not mock.program_running and mock.joints[0] == 0.1, 5.0)
         with pytest.raises(UsageError):
             lk.send_program("textmsg(\"é\")")
@@ -381,7 +384,9 @@ def test_dashboard_and_forbidden_commands(make_mock):
         for bad in ("unlock protective stop", "Close  Safety Popup", "restart safety"):
             with pytest.raises(UsageError, match="never sends"):
                 lk.dashboard(bad)
-    assert mock.received_dashboard == ["robotmode", "safetymode"]
+    # connecting asked for the model (PolyscopeVersion, get robot model); nothing forbidden was sent
+    assert mock.received_dashboard[-2:] == ["robotmode", "safetymode"]
+    assert set(mock.received_dashboard[:-2]) <= {"PolyscopeVersion", "get robot model"}
 
 
 def test_close_stops_the_reader_thread(make_mock):

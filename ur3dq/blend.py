@@ -67,7 +67,6 @@ from ur3dq import kinematics
 from ur3dq.dualquat import dq_translation
 from ur3dq.errors import ConnectionFailure, Interrupted, RobotNotReady, UsageError
 from ur3dq.runner import (
-    JOINT_TOLERANCE,
     POSITION_TOLERANCE,
     ROTATION_TOLERANCE,
     SETTLE_TIMEOUT,
@@ -78,7 +77,9 @@ from ur3dq.runner import (
     StepResult,
     check_first_move,
     execute,
+    _stop_note,
     move_duration,
+    stop_own_motion,
     verify_arrival,
 )
 
@@ -347,7 +348,7 @@ def _sentence(exc):
 
 
 def execute_blended(plan: Plan, link, blend, on_progress: Callable[[Progress], None] | None = None,
-                    joint_tolerance=JOINT_TOLERANCE, position_tolerance=POSITION_TOLERANCE,
+                    joint_tolerance=None, position_tolerance=POSITION_TOLERANCE,
                     rotation_tolerance=ROTATION_TOLERANCE, timeout=None) -> list:
     """Run a plan as one blended program and verify the final arrival.
 
@@ -450,20 +451,20 @@ def execute_blended(plan: Plan, link, blend, on_progress: Callable[[Progress], N
         notify(Progress("arrived", last, total, 1.0, actual, result))
         return [result]
     except KeyboardInterrupt:
-        link.stopj()
-        error = Interrupted(f"Interrupted {context()}; stopj was sent.")
+        sent = stop_own_motion(link)
+        error = Interrupted(f"Interrupted {context()}{_stop_note(sent)}.")
         error.last_pose = last_name()
         raise error from None
     except (NotArrived, MoveTooLarge, UsageError):
-        link.stopj()
+        stop_own_motion(link)
         raise
     except RobotNotReady as exc:
-        link.stopj()
-        raise RobotNotReady(f"{_sentence(exc)} {context()}; stopj was sent.", state=exc.state,
+        sent = stop_own_motion(link)
+        raise RobotNotReady(f"{_sentence(exc)} {context()}{_stop_note(sent)}.", state=exc.state,
                             last_pose=last_name()) from exc
     except ConnectionFailure as exc:
-        link.stopj()
+        stop_own_motion(link)
         raise ConnectionFailure(f"{_sentence(exc)} {context()}.", last_pose=last_name()) from exc
     except BaseException:
-        link.stopj()
+        stop_own_motion(link)
         raise

@@ -47,7 +47,10 @@ import contextlib
 import logging
 import math
 import random
+import re
+import secrets
 import socket
+import struct
 import threading
 import time
 from dataclasses import dataclass
@@ -56,7 +59,9 @@ import numpy as np
 from urx import ursecmon
 from urx.urrobot import URRobot
 
+from ur3dq.controller_lock import ControllerLock
 from ur3dq.errors import ConnectionFailure, RobotNotReady, UsageError
+from ur3dq.robot_messages import PRIMARY_PORT, PrimaryMonitor
 from ur3dq.robots import get_robot
 from ur3dq.runner import move_duration as trapezoid_duration  # one trapezoid formula for plan and wait
 
@@ -117,6 +122,9 @@ SAFETY_MODES = {
     13: "SYSTEM_THREE_POSITION_ENABLING_STOP",
 }
 SAFETY_MODE_NORMAL = 1
+SAFETY_MODE_REDUCED = 2
+#: Safety modes in which the arm may move (REDUCED: lower limits, enforced by the controller).
+MOVABLE_SAFETY_MODES = (SAFETY_MODE_NORMAL, SAFETY_MODE_REDUCED)
 
 #: Dashboard commands this module refuses to send (they clear safety stops).
 FORBIDDEN_DASHBOARD_COMMANDS = ("unlock protective stop", "close safety popup", "restart safety")
@@ -143,6 +151,18 @@ START_WINDOW = 1.5
 FIRST_STATE_WINDOW = 1.5
 #: after the program ended, how long the joints may take to settle on target.
 SETTLE_WINDOW = 0.5
+#: how long opening the primary port (robot messages) may take before the link goes on without it.
+PRIMARY_CONNECT_WINDOW = 1.0
+#: a program the controller would finish before two state messages could show it
+#: running is padded with a ``sleep`` to this length, when the controller sends no
+#: KEY messages (so "seen running, then ended" stays observable at 10 Hz).
+MIN_OBSERVABLE_PROGRAM = 0.3
+#: "at rest": this many consecutive state messages with no program running,
+#: every joint speed below the speed tolerance and every joint within
+#: :data:`REST_TOLERANCE` of its mean over them (robust to encoder noise;
+#: see docs/safety.md).
+REST_SAMPLES = 3
+REST_TOLERANCE = 1e-4
 
 
 # --------------------------------------------------------------------------
@@ -192,6 +212,8 @@ class _ParserUtils(ursecmon.ParserUtils):
         super().__init__()
         self.logger = URX_LOG
         self.mode_data_size = None
+        #: data a controller may send only once per connection (kept across messages)
+        self.static = {}
 
     @staticmethod
     def _sub_packages(data):
@@ -222,7 +244,28 @@ class _ParserUtils(ursecmon.ParserUtils):
         if board is not None and "MasterBoardData" in result and self.version >= (3, 0) and len(board) >= 67:
             result["MasterBoardData"]["safetyMode"] = board[65]
             result["MasterBoardData"]["inReducedMode"] = bool(board[66])
+        self._keep_static(subs)
         return result
+
+    def _keep_static(self, subs):
+        """Keep what the controller may send only once (KinematicsInfo, ConfigurationData, series)."""
+        kin = subs.get(5)
+        if kin is not None and len(kin) >= 225:
+            values = struct.unpack_from(">6I24d", kin, 5)
+            self.static["kinematics"] = {"checksum": values[:6], "theta": values[6:12], "a": values[12:18],
+                                         "d": values[18:24], "alpha": values[24:30]}
+        conf = subs.get(6)
+        if conf is not None and len(conf) >= 445:
+            values = struct.unpack_from(">53d4i", conf, 5)
+            self.static["configuration"] = {
+                "joint_limits": tuple(zip(values[0:12:2], values[1:12:2])),
+                "max_joint_speed": values[12:24:2], "max_joint_acc": values[13:24:2],
+                "masterboard_version": values[53], "controller_box_type": values[54],
+                "robot_type": values[55], "robot_subtype": values[56]}
+        if 10 in subs or (8 in subs and len(subs[8]) == 9):
+            self.static["eseries"] = True          # SafetyData / 9-byte AdditionalInfo: e-Series only
+        elif 8 in subs:
+            self.static.setdefault("eseries", False)
 
 
 class _Condition(threading.Condition):
@@ -360,6 +403,16 @@ class RobotStatus:
         Seconds since this message arrived.
     firmware : str
         Software family read from the RobotModeData size.
+    real_robot_enabled : bool
+        False in PolyScope's simulation mode: the reported arm is simulated
+        and the real one does not move.
+    speed_scaling : float
+        RobotModeData.speedScaling: the controller's own scaling of the
+        trajectory (safety limits, e.g. REDUCED mode), 1.0 = none.  The arm
+        runs at ``speed_fraction · speed_scaling`` of the programmed speed
+        (the convention of UR's ROS driver), see :attr:`effective_speed`.
+    robot_connected : bool
+        RobotModeData.isRobotConnected.
     """
 
     robot_mode: int
@@ -376,6 +429,20 @@ class RobotStatus:
     speed_fraction: float
     data_age: float
     firmware: str
+    real_robot_enabled: bool = True
+    speed_scaling: float = 1.0
+    robot_connected: bool = True
+
+    @property
+    def effective_speed(self) -> float:
+        """Fraction of the programmed speed the arm runs at now: slider × speed scaling, in [0, 1]."""
+        f = self.speed_fraction * self.speed_scaling
+        return min(1.0, max(0.0, f)) if math.isfinite(f) else 1.0
+
+    @property
+    def reduced(self) -> bool:
+        """Safety mode REDUCED: a normal mode with lower limits (a person in a safety zone)."""
+        return self.safety_mode == SAFETY_MODE_REDUCED
 
     @property
     def robot_mode_name(self) -> str:
@@ -397,14 +464,16 @@ class RobotStatus:
         """Why the robot may not move, as ``(state, description)``; None when ready.
 
         Checked in this order: emergency stop, protective stop, safety mode
-        not NORMAL, robot mode not RUNNING, program paused.
+        other than NORMAL or REDUCED, robot mode not RUNNING, program paused.
+        REDUCED is a normal operating mode (the controller enforces lower
+        limits, the arm is slower), not a reason to stop.
         """
         if self.emergency_stopped:
             return "EMERGENCY_STOP", "it is emergency-stopped"
         if self.protective_stopped:
             return "PROTECTIVE_STOP", "it is in a protective stop"
-        if self.safety_mode is not None and self.safety_mode != SAFETY_MODE_NORMAL:
-            return self.safety_mode_name, f"its safety mode is {self.safety_mode_name}, not NORMAL"
+        if self.safety_mode is not None and self.safety_mode not in MOVABLE_SAFETY_MODES:
+            return self.safety_mode_name, f"its safety mode is {self.safety_mode_name}, not NORMAL or REDUCED"
         if self.robot_mode != ROBOT_MODE_RUNNING:
             return self.robot_mode_name, f"its robot mode is {self.robot_mode_name}, not RUNNING"
         if self.program_paused:
@@ -434,6 +503,10 @@ class RobotStatus:
             "speed_fraction": self.speed_fraction,
             "data_age": self.data_age,
             "firmware": self.firmware,
+            "real_robot_enabled": self.real_robot_enabled,
+            "speed_scaling": self.speed_scaling,
+            "effective_speed": self.effective_speed,
+            "reduced": self.reduced,
             "ready": self.ready,
         }
 
@@ -515,6 +588,17 @@ def _send_once(host, data: bytes, timeout=1.0):
                     break
 
 
+def _open_primary(host, timeout):
+    """A :class:`PrimaryMonitor` on port 30001, or None when the port cannot be opened."""
+    try:
+        sock = _open(host, PRIMARY_PORT, timeout)
+    except ConnectionFailure as exc:
+        log.debug("no primary port at %s: %s", host, exc)
+        return None
+    sock.settimeout(READ_TIMEOUT)
+    return PrimaryMonitor(host, sock)
+
+
 class Link:
     """A connection to one UR controller; use :meth:`connect`.
 
@@ -529,25 +613,62 @@ class Link:
     stale_after : float
         Seconds without a state message after which the data counts as stale.
     tolerance : float
-        Joint tolerance (rad) for "arrived at the target".
+        Joint tolerance (rad) for "arrived at the target" (default: the one
+        that agrees with the 0.1 mm arrival check for :attr:`robot`).
+    allow_simulation : bool
+        Move even when the controller is in simulation mode.
     """
 
-    def __init__(self, host, robot, urx_robot, stale_after=0.5, tolerance=1e-3):
+    def __init__(self, host, robot, urx_robot, stale_after=0.5, tolerance=None, primary=None, address=None):
         self.host = host
         self.robot = get_robot(robot)
         self._urx = urx_robot
         self._mon = urx_robot.secmon
+        self._primary = primary
         self.stale_after = float(stale_after)
-        self.tolerance = float(tolerance)
+        self._tolerance = None if tolerance is None else float(tolerance)
         self._closed = False
+        #: run even when the controller is in simulation mode (the real arm does not move)
+        self.allow_simulation = False
+        #: things worth telling the user that are not errors (e.g. a paused flag the dashboard contradicts)
+        self.warnings: list[str] = []
+        self._tag = secrets.token_hex(3)
+        self._sent = 0
+        self._own = None                 # the last program this link sent: {name, sent_at, seen_running, ended}
+        self._lock = ControllerLock(address or host)
+        self._identity = None
+
+    @property
+    def tolerance(self) -> float:
+        """Joint tolerance [rad] for "the program ended at its target".
+
+        Default: :func:`ur3dq.runner.joint_tolerance` of :attr:`robot` (a
+        joint error that moves the flange by at most 0.1 mm).
+        """
+        if self._tolerance is not None:
+            return self._tolerance
+        from ur3dq.runner import joint_tolerance
+
+        return joint_tolerance(self.robot)
+
+    @tolerance.setter
+    def tolerance(self, value):
+        self._tolerance = None if value is None else float(value)
 
     # ---- lifecycle
     @classmethod
-    def connect(cls, host, robot="UR3", timeout=5.0, stale_after=0.5) -> "Link":
+    def connect(cls, host, robot=None, timeout=5.0, stale_after=0.5) -> "Link":
         """Connect to the controller at ``host`` (port 30002) within ``timeout`` s.
 
         The first robot state must follow the TCP connection within
-        :data:`FIRST_STATE_WINDOW` s (or ``timeout``, when shorter).
+        :data:`FIRST_STATE_WINDOW` s (or ``timeout``, when shorter).  The
+        primary port (30001) is opened too, for the controller's robot
+        messages (whose program runs, runtime exceptions); without it the
+        link still works and judges programs from the state stream alone.
+
+        ``robot`` None (default): the model the controller says it is
+        (:meth:`identity`), UR3 when it says nothing.  A model given here is
+        used as it is; :meth:`verify_model` compares it with the controller.
 
         Raises
         ------
@@ -556,7 +677,7 @@ class Link:
         UsageError
             Unknown robot model or empty host.
         """
-        rob = get_robot(robot)
+        rob = None if robot is None else get_robot(robot)
         if not host or not str(host).strip():
             raise UsageError("no controller address given (use --host or UR3DQ_HOST, or --sim).")
         host = str(host).strip()
@@ -586,13 +707,27 @@ class Link:
             else:
                 sock.close()
             raise
-        return cls(host, rob, _URRobot(host, mon), stale_after=stale_after)
+        try:
+            address = sock.getpeername()[0]
+        except OSError:
+            address = host
+        primary = _open_primary(host, min(float(timeout), PRIMARY_CONNECT_WINDOW))
+        link = cls(host, rob or get_robot("UR3"), _URRobot(host, mon), stale_after=stale_after, primary=primary,
+                   address=address)
+        if rob is None:
+            ident = link.identity()
+            if ident.model is not None:
+                link.robot = get_robot(ident.model)
+        return link
 
     def close(self):
-        """Stop urx's reader thread and close the socket (idempotent)."""
+        """Stop the reader threads, close the sockets, release the controller lock (idempotent)."""
         if not self._closed:
             self._closed = True
             self._mon.close()
+            if self._primary is not None:
+                self._primary.close()
+            self._lock.release()
 
     def __enter__(self):
         return self
@@ -659,6 +794,9 @@ class Link:
             speed_fraction=float(mode.get("speedFraction", 1.0)),
             data_age=time.monotonic() - stamp,
             firmware=firmware,
+            real_robot_enabled=bool(mode.get("isRealRobotEnabled", True)),
+            speed_scaling=float(mode.get("speedScaling", 1.0)),
+            robot_connected=bool(mode.get("isRobotConnected", True)),
         )
 
     def status(self) -> RobotStatus:
@@ -716,25 +854,79 @@ class Link:
     def check_ready(self, allow_program=False) -> RobotStatus:
         """Raise unless the robot may move now; returns the status checked.
 
-        Ready means: fresh data, robot mode RUNNING, safety mode NORMAL, no
-        protective or emergency stop, no program paused and (unless
-        ``allow_program``) no program running.
+        Ready means: fresh data, robot mode RUNNING, safety mode NORMAL or
+        REDUCED, no protective or emergency stop, the real robot enabled
+        (not PolyScope's simulation mode, unless :attr:`allow_simulation`),
+        no program paused, (unless ``allow_program``) no program running,
+        and no other ur3dq process of this machine driving the controller.
+        Nothing is ever sent to the controller by this check: a program the
+        operator or another client runs is named in the error, never
+        stopped.
+
+        A paused flag with no program running is cross-checked with the
+        dashboard's ``programState`` (CB3 controllers were seen reporting
+        "paused" while idle, python-urx #30): when the dashboard says
+        STOPPED the robot counts as ready and :attr:`warnings` says so.
 
         Raises
         ------
         ConnectionFailure
             The link is lost or the data is stale.
         RobotNotReady
-            Naming the state; ``.state`` holds it (e.g. ``"PROTECTIVE_STOP"``).
+            Naming the state; ``.state`` holds it (e.g. ``"PROTECTIVE_STOP"``,
+            ``"PROGRAM_RUNNING"``, ``"SIMULATION"``, ``"BUSY"``).
         """
         st = self._fresh_status()
         problem = st.problem
+        if problem is not None and problem[0] == "PROGRAM_PAUSED":
+            if not st.program_running:
+                problem = self._paused_cross_check()
+            else:
+                problem = ("PROGRAM_PAUSED", f"a program is pausing on the controller ({self._program_state_text()}); "
+                                             f"stop it on the pendant (or let it finish) before ur3dq moves the arm")
+        if problem is None and not self._lock.held:
+            holder = self._lock.holder()
+            if holder is not None:
+                problem = ("BUSY", f"another ur3dq process (pid {holder.get('pid', '?')}, "
+                                   f"'{holder.get('command', 'ur3dq')}') is driving this controller")
         if problem is None and st.program_running and not allow_program:
-            problem = ("PROGRAM_RUNNING", "a program is already running on the controller")
+            if self.our_program_running():
+                problem = ("PROGRAM_RUNNING", "a program ur3dq sent is still running")
+            else:
+                problem = ("PROGRAM_RUNNING",
+                           f"a program that this ur3dq did not send is running on the controller "
+                           f"({self._program_state_text()}); ur3dq does not interrupt it")
+        if problem is None and not st.real_robot_enabled and not self.allow_simulation:
+            problem = ("SIMULATION", "the controller is in simulation mode, so the real arm would not move "
+                                     "(switch to the real robot on the pendant, or confirm the simulation)")
         if problem is not None:
             state, text = problem
             raise RobotNotReady(f"The robot is not ready: {text} ({st.state}).", state=state)
         return st
+
+    def _program_state_text(self) -> str:
+        """The dashboard's ``programState`` reply, for messages (never raises)."""
+        try:
+            reply = self.dashboard("programState", timeout=1.0)
+        except Exception:
+            return "the dashboard did not say which program"
+        return f"dashboard programState: {reply}"
+
+    def _paused_cross_check(self):
+        """RobotModeData says paused, nothing runs: ask the dashboard. None = trust 'STOPPED'."""
+        try:
+            reply = self.dashboard("programState", timeout=1.0)
+        except Exception:
+            return ("PROGRAM_PAUSED", "the controller reports a paused program and the dashboard did not answer "
+                                      "to confirm it; press Stop on the pendant, then run again")
+        if reply.upper().startswith("STOPPED"):
+            note = (f"The controller's state says a program is paused, but the dashboard says {reply!r} and no "
+                    f"program runs; ur3dq trusts the dashboard (a known CB3 quirk, python-urx #30).")
+            if note not in self.warnings:
+                self.warnings.append(note)
+            return None
+        return ("PROGRAM_PAUSED", f"a program is paused on the controller (dashboard programState: {reply}); "
+                                  f"stop it on the pendant (or let it finish) before ur3dq moves the arm")
 
     def joints(self) -> np.ndarray:
         """Actual joint angles (rad), ndarray (6,); ConnectionFailure if stale."""
@@ -747,12 +939,16 @@ class Link:
             raise ConnectionFailure(f"The controller at {self.host} does not report a TCP pose.")
         return pose
 
-    def wait_still(self, timeout=5.0, speed_tolerance=1e-3) -> np.ndarray:
+    def wait_still(self, timeout=5.0, speed_tolerance=1e-3, rest_tolerance=REST_TOLERANCE) -> np.ndarray:
         """Wait until no program runs and the joints rest; returns the joints (rad).
 
-        "At rest" means two consecutive state messages with no program
-        running, every joint speed below ``speed_tolerance`` rad/s and the
-        joints unchanged by more than 1e-6 rad.
+        "At rest" means :data:`REST_SAMPLES` consecutive state messages
+        (0.2 s at 10 Hz) with no program running, every joint speed below
+        ``speed_tolerance`` rad/s and every joint within ``rest_tolerance``
+        rad (default 1e-4) of its mean over those messages.  The returned
+        joints are that mean: encoder noise (σ ≈ 1e-5 rad) averages down
+        instead of failing the test.  A joint creeping at 1e-3 rad/s moves
+        2e-4 rad across the window and is not at rest.
 
         Raises
         ------
@@ -763,17 +959,151 @@ class Link:
         """
         deadline = time.monotonic() + timeout
         count = self._snapshot()[0]
-        previous = None
+        window = []
         while True:
             st, count = self._next_status(count)
             still = not st.program_running and float(np.max(np.abs(st.joint_speeds))) < speed_tolerance
-            if still and previous is not None and float(np.max(np.abs(st.joints - previous))) <= 1e-6:
-                return st.joints
-            previous = st.joints if still else None
+            window = [*window, st.joints][-REST_SAMPLES:] if still else []
+            if len(window) == REST_SAMPLES:
+                stack = np.asarray(window)
+                mean = stack[0] + (stack - stack[0]).mean(axis=0)     # exactly stack[0] when all agree
+                if float(np.max(np.abs(stack - mean))) <= rest_tolerance:
+                    return mean
             if time.monotonic() > deadline:
                 raise RobotNotReady(
                     f"The robot did not come to rest within {timeout:g} s ({st.state}).", state="MOVING"
                 )
+
+    # ---- which arm
+    def identity(self, refresh=False):
+        """What the controller says it is (:class:`ur3dq.identity.ControllerIdentity`).
+
+        Sources: the dashboard's ``get robot model`` and ``PolyscopeVersion``
+        (series), ConfigurationData's robot type and KinematicsInfo's DH
+        from the state stream (kept from the first message that had them).
+        Never raises; a source that does not answer is left out.
+        """
+        if self._identity is not None and not refresh:
+            return self._identity
+        from ur3dq.identity import identify
+
+        static = dict(self._mon._parser.static)
+        eseries = static.get("eseries")
+        model_reply = None
+        try:
+            version = self.dashboard("PolyscopeVersion", timeout=1.0)
+            m = re.search(r"(\d+)\.(\d+)", version)
+            if m and "could not understand" not in version.lower():
+                eseries = int(m.group(1)) >= 5
+            model_reply = self.dashboard("get robot model", timeout=1.0)
+        except (ConnectionFailure, UsageError) as exc:
+            log.debug("dashboard identity of %s: %s", self.host, exc)
+        conf = static.get("configuration") or {}
+        kin = static.get("kinematics") or {}
+        self._identity = identify(model_reply, conf.get("robot_type"), kin.get("d"), eseries)
+        return self._identity
+
+    def verify_model(self, robot=None, source=None):
+        """Make sure the arm is the model ur3dq computes with; returns the FK gap [m].
+
+        Parameters
+        ----------
+        robot : str or Robot, optional
+            The model required (a pose file's, or ``--robot``).  None: the
+            controller's model (:meth:`identity`), else :attr:`robot`.
+        source : str, optional
+            Where ``robot`` came from, for the message (``"taught.ur3dq"``,
+            ``"--robot"``).
+
+        The model is then cross-checked: ur3dq's forward kinematics of the
+        reported joints (with the reported TCP offset) must lie within
+        :func:`ur3dq.identity.fk_gap_limit` of the controller's own TCP
+        pose (10 mm on a UR3; calibration alone explains a few mm).
+        :attr:`robot` is set to the verified model.
+
+        Raises
+        ------
+        UsageError
+            The controller is another model, contradicts itself, or the FK
+            gap is above the limit (exit code 2; nothing was sent).
+        """
+        from ur3dq.identity import fk_gap, fk_gap_limit
+
+        ident = self.identity()
+        if ident.conflict:
+            raise UsageError(f"Cannot tell which arm is at {self.host}: {ident.conflict}.")
+        wanted = None if robot is None else get_robot(robot)
+        if wanted is not None and ident.model is not None and wanted.name != ident.model:
+            where = f" ({source})" if source else ""
+            raise UsageError(
+                f"The controller at {self.host} is a {ident.model} ({ident.evidence}), but ur3dq was asked to "
+                f"drive a {wanted.name}{where}; poses of one model cannot be replayed on another.")
+        model = wanted or (get_robot(ident.model) if ident.model else self.robot)
+        st = self._fresh_status()
+        if st.tcp_pose is not None:
+            gap = fk_gap(st.joints, st.tcp_pose, model, st.tcp_offset)
+            limit = fk_gap_limit(model)
+            if gap > limit:
+                raise UsageError(
+                    f"ur3dq's {model.name} kinematics put the TCP {gap * 1000:.1f} mm from where the controller "
+                    f"at {self.host} reports it (at most {limit * 1000:.0f} mm is calibration): the arm is "
+                    f"probably not a {model.name}, or its TCP offset is not what the controller reports.")
+        else:
+            gap = float("nan")
+        self.robot = model
+        return gap
+
+    # ---- whose program
+    def _owned(self, program: str):
+        """Give ``program`` this link's unique name: ``(name, text)``.
+
+        A ``def NAME():`` program is renamed ``NAME_<tag>_<n>``; anything
+        else is wrapped in ``def ur3dq_<tag>_<n>(): … end``.  The controller
+        reports that name when the program starts and stops (primary port
+        KEY messages), which is how the link knows a program is its own.
+        """
+        self._sent += 1
+        lines = program.strip("\n").split("\n")
+        m = re.match(r"^\s*def\s+([A-Za-z_][A-Za-z0-9_]*)\s*\(\s*\)\s*:\s*$", lines[0])
+        if m and lines[-1].strip() == "end":
+            name = f"{m.group(1)}_{self._tag}_{self._sent}"
+            body = lines[1:-1]
+        else:
+            name = f"ur3dq_{self._tag}_{self._sent}"
+            body = lines
+        return name, "\n".join([f"def {name}():", *body, "end"]) + "\n"
+
+    def _keys(self) -> bool:
+        """True when the controller's KEY messages tell which program runs."""
+        pm = self._primary
+        return pm is not None and pm.alive and pm.keys_seen
+
+    def our_program_running(self) -> bool:
+        """True while a program this link sent may be running (so ``stopj`` stops only our work).
+
+        With the controller's KEY messages: our program's STARTED arrived and
+        neither its STOPPED nor another program's STARTED since, or it was
+        sent within :data:`START_WINDOW` s and has not started yet.  Without
+        them: sent and not yet seen ending in the state stream.
+        """
+        own = self._own
+        if own is None or own["ended"]:
+            return False
+        name = own["name"]
+        pm = self._primary
+        if pm is not None and pm.alive and (pm.keys_seen or pm.started(name)):
+            if pm.stopped(name):
+                return False
+            if pm.started(name):
+                return pm.running_name == name
+            return time.monotonic() - own["sent_at"] <= START_WINDOW
+        try:
+            st = self.status()
+        except ConnectionFailure:
+            return True        # cannot tell: our program may be moving the arm
+        if own["seen_running"]:
+            return st.program_running
+        return st.program_running or time.monotonic() - own["sent_at"] <= START_WINDOW
 
     # ---- sending
     def _send(self, program: str):
@@ -795,11 +1125,25 @@ class Link:
             ) from None
         log.debug("sent to %s: %s", self.host, text.rstrip())
 
+    def _send_own(self, program: str, expected=None) -> str:
+        """Claim the controller, name ``program`` as ours, send it; returns its name."""
+        self._lock.acquire()              # RobotNotReady BUSY when another ur3dq drives it
+        name, text = self._owned(program)
+        if expected is not None and not self._keys() and expected < MIN_OBSERVABLE_PROGRAM:
+            pad = format_number(MIN_OBSERVABLE_PROGRAM - float(expected))
+            text = text[: -len("end\n")] + f"sleep({pad})\nend\n"
+        self._own = {"name": name, "sent_at": time.monotonic(), "seen_running": False, "ended": False}
+        self._send(text)
+        self._own["sent_at"] = time.monotonic()
+        return name
+
     def send_program(self, text: str, check=True):
-        """Send a URScript program (e.g. a blended path ``def ...: ... end``).
+        """Send a URScript program (e.g. a blended path ``def ...: ... end``) as ur3dq's own.
 
         With ``check`` (default) :meth:`check_ready` runs first.  Completion
-        is not awaited; watch :meth:`status` (``program_running``).
+        is not awaited; watch :meth:`status` (``program_running``).  The
+        program is renamed (see :meth:`_owned`) so that :meth:`stopj` knows
+        it is ours.  Returns its name.
         """
         if not isinstance(text, str) or not text.strip():
             raise UsageError("a URScript program must be non-empty text.")
@@ -807,14 +1151,27 @@ class Link:
             raise UsageError("a URScript program must be ASCII text without NUL characters.")
         if check:
             self.check_ready()
-        self._send(text)
+        return self._send_own(text)
 
-    def stopj(self, acc=2.0) -> bool:
-        """Send ``stopj(acc)``; never raises.  True if it was sent.
+    def stopj(self, acc=2.0, force=False) -> bool:
+        """Stop ur3dq's own program with ``stopj(acc)``; never raises.  True if it was sent
+        (now, or already for the last program this link sent).
 
-        Tries urx's socket first; if that is gone, a fresh short connection
-        to port 30002 (1 s timeout).
+        Sent only while a program this link started may be running
+        (:meth:`our_program_running`), so a refusal or a failure before
+        motion never aborts the operator's or another client's program;
+        ``force=True`` sends it regardless.  Tries urx's socket first; if
+        that is gone, a fresh short connection to port 30002 (1 s timeout).
         """
+        own = self._own
+        if not force and own is not None and own.get("stop_sent"):
+            return True               # already stopped (idempotent: the failure path that sent it said so)
+        if not force and not self.our_program_running():
+            log.debug("stopj not sent to %s: no program of this ur3dq is running", self.host)
+            return False
+        if own is not None:
+            own["ended"] = True
+            own["stop_sent"] = True
         try:
             program = f"stopj({format_number(acc if acc and acc > 0 else 2.0)})\n"
         except Exception:
@@ -846,8 +1203,8 @@ class Link:
             The controller did not confirm within ``timeout`` s.
         """
         t = _finite_vector(pose6, 6, "a TCP offset")
-        self._fresh_status()
-        self._send(f"set_tcp(p[{','.join(format_number(x) for x in t)}])")
+        self.check_ready()
+        self._send_own(f"set_tcp(p[{','.join(format_number(x) for x in t)}])")
         deadline = time.monotonic() + timeout
         count = self._snapshot()[0]
         while True:
@@ -889,8 +1246,9 @@ class Link:
             Leading-joint acceleration (rad/s²) and speed (rad/s), positive
             and within the model's limits.
         timeout : float, optional
-            Seconds; default ``1.5·T/slider + 1.5 s`` with ``T`` the trapezoid
-            duration of the largest joint change.
+            Seconds of motion time (wall time scaled by the controller's
+            reported speed); default ``1.5·T + 1.5 s`` with ``T`` the
+            trapezoid duration of the largest joint change.
         on_progress : callable, optional
             ``on_progress(fraction, joints)`` after each state message;
             ``fraction`` in [0, 1] of the largest joint change covered.
@@ -928,7 +1286,7 @@ class Link:
                 dist = float(np.max(np.abs(target - status.joints)))
                 on_progress(1.0 if span <= 0 else min(1.0, max(0.0, 1.0 - dist / span)), status.joints.copy())
         return self._watch(movej_program(target, acc, vel), trapezoid_duration(span, vel, acc), st,
-                           target=target, timeout=timeout, progress=progress, need_start=False,
+                           target=target, timeout=timeout, progress=progress,
                            noun="move", name="the movej").joints
 
     def run_program(self, text, expected_duration, on_progress=None, timeout=None, target=None) -> RobotStatus:
@@ -948,7 +1306,7 @@ class Link:
         expected_duration : float
             Seconds the program should take at 100 % speed (for a path of
             moves an upper bound such as the sum of their trapezoids).  The
-            default timeout is ``1.5·expected/slider + START_WINDOW``.
+            default timeout is ``1.5·expected + START_WINDOW`` of motion time.
         on_progress : callable, optional
             ``on_progress(fraction, joints)`` after each state message while
             the program runs; ``fraction`` = elapsed / expected time, in
@@ -992,7 +1350,7 @@ class Link:
         if on_progress is not None:
             def progress(status, elapsed, scaled):
                 on_progress(1.0 if scaled <= 0 else min(1.0, max(0.0, elapsed / scaled)), status.joints.copy())
-        return self._watch(text, expected, st, target=goal, timeout=timeout, progress=progress, need_start=True,
+        return self._watch(text, expected, st, target=goal, timeout=timeout, progress=progress,
                            noun="program", name="the program")
 
     def _check_target(self, q, what) -> np.ndarray:
@@ -1007,58 +1365,120 @@ class Link:
             )
         return target
 
-    def _watch(self, program, expected, st, *, target, timeout, progress, need_start, noun, name) -> RobotStatus:
-        """Send ``program`` (the robot was ready in ``st``) and watch it to its end.
+    def _watch(self, program, expected, st, *, target, timeout, progress, noun, name) -> RobotStatus:
+        """Send ``program`` (the robot was ready in ``st``) as ours and watch it to its end.
 
-        ``expected`` [s] at 100 % is scaled by the speed slider; ``target``
-        (6,) or None is the completion condition besides the program's end;
-        ``need_start``: the program must be seen running before its end
-        counts (a movej already at its target may finish unseen);
-        ``progress(status, elapsed, scaled_expected)`` after each state.
-        Every exception (also KeyboardInterrupt) sends ``stopj`` and is
-        re-raised.
+        Completion is honest: the program must be seen **started** (its KEY
+        message, or ``program_running`` in the state stream) and then
+        **ended** (its STOPPED KEY message, or ``program_running`` false
+        after it was seen true), and the joints must be within
+        :attr:`tolerance` of ``target`` (6,) when given.  A move already at
+        its target is no exception: it is finished only after its program
+        ran.
+
+        Time: ``expected`` [s] is the duration at 100 %.  The budget runs on
+        *motion time*, the wall time scaled by the speed the controller
+        reports for each interval (:attr:`RobotStatus.effective_speed`:
+        the slider times the controller's speed scaling, e.g. REDUCED mode),
+        so lowering the slider mid-move is never a timeout; the move fails
+        when its motion time exceeds ``1.5·expected + START_WINDOW`` (or
+        ``timeout``).  A stall (the controller reports full speed but the
+        arm does not progress) therefore still fails, within
+        ``0.5·expected + START_WINDOW`` s of the planned end.
+        ``progress(status, motion_time, expected)`` after each state.
+        Every exception (also KeyboardInterrupt) after the program was sent
+        sends ``stopj`` (unless another client's program replaced ours: that
+        one is not ur3dq's to stop), and is re-raised.
         """
-        expected = float(expected) / max(min(st.speed_fraction, 1.0), 0.01)
+        expected = float(expected)
         limit = float(timeout) if timeout is not None else 1.5 * expected + START_WINDOW
         count = self._snapshot()[0]
+        sent = False
+        replaced = None
         try:
-            self._send(program)
-            t0 = time.monotonic()
+            own = self._send_own(program, expected)
+            sent = True
+            t0 = self._own["sent_at"]
+            last = time.monotonic()
+            motion_time = 0.0
+            scale = st.effective_speed
             seen_running = False
             ended_at = None
             while True:
                 st, count = self._next_status(count)
                 now = time.monotonic()
+                motion_time += (now - last) * scale
+                last, scale = now, st.effective_speed
                 problem = st.problem
-                if problem is not None:
+                if problem is not None and not (problem[0] == "PROGRAM_PAUSED" and not st.program_running):
+                    # (a paused flag with nothing running is no stop: see check_ready's cross-check)
                     state, text = problem
                     raise RobotNotReady(f"The robot stopped during the {noun}: {text} ({st.state}).", state=state)
+                started, ended, replaced = self._program_phase(own, st, seen_running)
+                if replaced:
+                    raise ConnectionFailure(
+                        f"Another program ({replaced}) replaced {name} on the controller; some other client is "
+                        f"sending programs to {self.host}.")
+                seen_running = seen_running or started
+                if started:
+                    self._own["seen_running"] = True
                 dist = 0.0 if target is None else float(np.max(np.abs(target - st.joints)))
                 if progress is not None:
-                    progress(st, now - t0, expected)
-                if st.program_running:
-                    seen_running, ended_at = True, None
-                elif (seen_running or not need_start) and dist <= self.tolerance:
+                    progress(st, motion_time, expected)
+                if ended and dist <= self.tolerance:
+                    self._own["ended"] = True
                     return st
-                elif seen_running:
+                rejected = self._rejection(own, t0)
+                if rejected:
+                    raise ConnectionFailure(f"The controller at {self.host} rejected {name}: {rejected}.")
+                if ended:
                     ended_at = ended_at or now
                     if now - ended_at > SETTLE_WINDOW:
+                        self._own["ended"] = True
                         raise RobotNotReady(
                             f"The {noun} ended {dist:.4g} rad short of its target ({st.state}).", state="STOPPED_SHORT"
                         )
-                elif now - t0 > START_WINDOW:
+                elif not started and now - t0 > START_WINDOW:
                     raise ConnectionFailure(
                         f"The controller at {self.host} did not run {name} (no program started within "
                         f"{START_WINDOW:g} s)."
                     )
-                if now - t0 > limit:
+                if motion_time > limit:
                     where = "" if target is None else f"; it is {dist:.4g} rad from the target"
                     raise ConnectionFailure(
-                        f"The {noun} did not finish within {limit:.1f} s (expected {expected:.1f} s){where}."
+                        f"The {noun} did not finish within {limit:.1f} s of motion at the speed the controller "
+                        f"reports (expected {expected:.1f} s; {now - t0:.1f} s have passed){where}: the arm "
+                        f"stalled or the controller stopped following the program."
                     )
         except BaseException:
-            self.stopj()
+            # Sent and not replaced by somebody else's program: whatever runs now is ours
+            # (or nothing is), so stop it, also when the fault itself has just ended it.
+            if sent and replaced is None:
+                self.stopj(force=True)
             raise
+
+    def _rejection(self, own, since):
+        """The controller's runtime exception for our program (text) or None."""
+        pm = self._primary
+        if pm is None:
+            return None
+        exc = pm.exception_since(since)
+        if exc is None or (pm.started(own) and not pm.stopped(own)):
+            return None        # none, or ours is running fine: it belongs to somebody else's program
+        where = f" (line {exc['line']}, column {exc['column']})" if exc.get("kind") == "runtime_exception" else ""
+        return f"{exc.get('text') or 'runtime exception'}{where}"
+
+    def _program_phase(self, own, st, seen_running):
+        """(started, ended, replaced_by) of our program ``own`` at state ``st``."""
+        pm = self._primary
+        if pm is not None and pm.alive and (pm.keys_seen or pm.started(own)):
+            started = pm.started(own) or (st.program_running and pm.running_name in (None, own))
+            stopped = pm.stopped(own)
+            other = pm.running_name
+            replaced = other if (other is not None and other != own and started) else None
+            # the state stream must agree that nothing runs any more before "ended" counts
+            return started, stopped and not st.program_running, replaced
+        return st.program_running or seen_running, seen_running and not st.program_running, None
 
 
 # --------------------------------------------------------------------------

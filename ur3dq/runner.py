@@ -82,7 +82,12 @@ PENDANT_SPEED = math.radians(60)
 PENDANT_ACC = math.radians(80)
 #: Largest joint change allowed in one move by default [rad].
 DEFAULT_MAX_JOINT_MOVE = math.pi
-#: Arrival tolerances: joints [rad], TCP position [m], TCP rotation [rad].
+#: Arrival tolerances: TCP position [m] (0.1 mm, the UR3's specified
+#: repeatability) and TCP rotation [rad].  The joint tolerance follows from
+#: the position tolerance (:func:`joint_tolerance`): a joint error of that
+#: size moves the TCP by at most POSITION_TOLERANCE, so the two checks agree
+#: in millimetres at the TCP (UR3 1.6e-4 rad, UR10 7.1e-5 rad).
+#: :data:`JOINT_TOLERANCE` is its upper bound for every model.
 JOINT_TOLERANCE = 1e-3
 POSITION_TOLERANCE = 1e-4
 ROTATION_TOLERANCE = 1e-3
@@ -537,8 +542,10 @@ def _last(results):
     return results[-1].step.name if results else None
 
 
-def _context(step, results):
+def _context(step, results, moving=True):
     last = _last(results)
+    if not moving and not results:
+        return f"before the first move (to pose '{step.name}', line {step.line}); no pose was reached"
     reached = f"the last pose reached was '{last}'" if last else "no pose was reached yet"
     return f"during the move to pose '{step.name}' (line {step.line}); {reached}"
 
@@ -547,12 +554,34 @@ def _sentence(exc):
     return str(exc).strip().rstrip(".")
 
 
-def verify_arrival(step, actual, robot, tcp, joint_tolerance=JOINT_TOLERANCE,
+def joint_tolerance(robot, tcp=None, position_tolerance=POSITION_TOLERANCE) -> float:
+    """The joint tolerance [rad] that agrees with ``position_tolerance`` [m] at the TCP.
+
+    A rotation of any one joint by ε moves the TCP by at most ε times its
+    distance from that joint's axis, which is below the model's reach plus
+    the TCP offset's length; so ``position_tolerance / (reach + |tcp|)``
+    (capped at :data:`JOINT_TOLERANCE`).
+
+    >>> round(joint_tolerance("UR3"), 7), round(joint_tolerance("UR10"), 8)
+    (0.0001573, 7.13e-05)
+    """
+    from ur3dq.robots import get_robot
+
+    lever = float(get_robot(robot).reach)
+    if tcp is not None:
+        lever += float(np.linalg.norm(np.asarray(tcp, dtype=float).reshape(6)[:3]))
+    return min(JOINT_TOLERANCE, float(position_tolerance) / lever)
+
+
+def verify_arrival(step, actual, robot, tcp, joint_tolerance=None,
                    position_tolerance=POSITION_TOLERANCE, rotation_tolerance=ROTATION_TOLERANCE):
     """Compare the joints read after a move with the step's target and stored pose.
 
+    ``joint_tolerance`` None: :func:`joint_tolerance` of the robot and TCP.
     Returns (joint_error rad, position_error m, rotation_error rad, reached).
     """
+    if joint_tolerance is None:
+        joint_tolerance = globals()["joint_tolerance"](robot, tcp, position_tolerance)
     actual = np.asarray(actual, dtype=float).reshape(6)
     joint_error = float(np.max(np.abs(actual - step.target)))
     position_error, rotation_error = pose_error(kinematics.forward_kinematics(actual, robot=robot, tcp=tcp), step.pose)
@@ -585,7 +614,7 @@ def check_first_move(plan: Plan, step: PlanStep, current) -> None:
 
 
 def execute(plan: Plan, link, on_progress: Callable[[Progress], None] | None = None,
-            joint_tolerance=JOINT_TOLERANCE, position_tolerance=POSITION_TOLERANCE,
+            joint_tolerance=None, position_tolerance=POSITION_TOLERANCE,
             rotation_tolerance=ROTATION_TOLERANCE, timeout=None) -> list:
     """Move through a plan pose by pose, verifying each arrival.
 
@@ -601,7 +630,8 @@ def execute(plan: Plan, link, on_progress: Callable[[Progress], None] | None = N
         and on arrival.  An exception raised by it aborts the run (with
         ``stopj``).
     joint_tolerance, position_tolerance, rotation_tolerance : float
-        Arrival tolerances [rad, m, rad].
+        Arrival tolerances [rad, m, rad]; ``joint_tolerance`` None: the one
+        that agrees with ``position_tolerance`` (:func:`joint_tolerance`).
     timeout : float, optional
         Per-move timeout [s] handed to ``link.movej`` (default: the link
         derives one from the trapezoid duration).
@@ -623,6 +653,7 @@ def execute(plan: Plan, link, on_progress: Callable[[Progress], None] | None = N
     results: list = []
     notify = on_progress or (lambda event: None)
     step = plan.steps[0] if plan.steps else None
+    moving = False
     try:
         link.check_ready()
         current = np.asarray(link.joints(), dtype=float).reshape(6)
@@ -636,6 +667,7 @@ def execute(plan: Plan, link, on_progress: Callable[[Progress], None] | None = N
             def _moving(fraction, joints, _step=step):
                 notify(Progress("moving", _step, total, float(fraction), np.asarray(joints, dtype=float)))
 
+            moving = True
             link.movej(step.target, acc=plan.acc, vel=plan.speed, timeout=timeout, on_progress=_moving)
             # Verify at rest: the program has ended and the joints no longer change
             # (also keeps a short or zero move's program from overlapping the next check).
@@ -655,33 +687,52 @@ def execute(plan: Plan, link, on_progress: Callable[[Progress], None] | None = N
             current = actual
             notify(Progress("arrived", step, total, 1.0, actual, result))
     except KeyboardInterrupt:
-        link.stopj()
-        where = _context(step, results) if step is not None else "before the first move"
-        error = Interrupted(f"Interrupted {where}; stopj was sent.")
+        sent = stop_own_motion(link)
+        where = _context(step, results, moving) if step is not None else "before the first move"
+        error = Interrupted(f"Interrupted {where}{_stop_note(sent)}.")
         error.last_pose = _last(results)
         raise error from None
     except (NotArrived, MoveTooLarge):
-        link.stopj()
+        stop_own_motion(link)
         raise
     except RobotNotReady as exc:
-        link.stopj()
-        raise RobotNotReady(f"{_sentence(exc)} {_context(step, results)}; stopj was sent.",
+        sent = stop_own_motion(link)
+        raise RobotNotReady(f"{_sentence(exc)} {_context(step, results, moving)}{_stop_note(sent)}.",
                             state=exc.state, last_pose=_last(results)) from exc
     except ConnectionFailure as exc:
-        link.stopj()
-        raise ConnectionFailure(f"{_sentence(exc)} {_context(step, results)}.",
+        stop_own_motion(link)
+        raise ConnectionFailure(f"{_sentence(exc)} {_context(step, results, moving)}.",
                                 last_pose=_last(results)) from exc
     except BaseException:
-        link.stopj()
+        stop_own_motion(link)
         raise
     return results
+
+
+def stop_own_motion(link) -> bool:
+    """``link.stopj()`` on a failure path: True when a stop was sent.
+
+    :meth:`ur3dq.link.Link.stopj` sends ``stopj`` only while a program that
+    this ur3dq sent may be running, so a refusal before any motion (the
+    operator's program is playing, the robot is not ready) sends nothing to
+    the controller and aborts nobody's work.  Never raises.
+    """
+    try:
+        return link.stopj() is not False
+    except Exception:
+        return False
+
+
+def _stop_note(sent) -> str:
+    return "; stopj was sent" if sent else "; nothing was sent to the controller"
 
 
 __all__ = [
     "DEFAULT_SPEED", "DEFAULT_ACC", "PENDANT_SPEED", "PENDANT_ACC", "DEFAULT_MAX_JOINT_MOVE",
     "JOINT_TOLERANCE", "POSITION_TOLERANCE", "ROTATION_TOLERANCE", "HOME", "JOINT_NAMES",
     "MoveTooLarge", "NotArrived", "PlanStep", "Plan", "StepResult", "Progress",
-    "move_duration", "pose_error", "verify_arrival", "plan", "check_first_move", "execute",
+    "move_duration", "pose_error", "joint_tolerance", "verify_arrival", "stop_own_motion", "plan",
+    "check_first_move", "execute",
 ]
 
 

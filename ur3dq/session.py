@@ -23,7 +23,8 @@ CONNECT_TIMEOUT = 5.0
 
 
 @contextmanager
-def connect_from_session(session, robot=None, joints=None, firmware=None, timeout=CONNECT_TIMEOUT):
+def connect_from_session(session, robot=None, joints=None, firmware=None, timeout=CONNECT_TIMEOUT, verify=True,
+                         source=None):
     """Yield a connected :class:`ur3dq.link.Link` for ``--host`` or ``--sim``.
 
     Parameters
@@ -32,24 +33,34 @@ def connect_from_session(session, robot=None, joints=None, firmware=None, timeou
         ``host``, ``sim``, ``robot`` and ``sim_options`` (extra keyword
         arguments for the mock) are used.
     robot : str or Robot, optional
-        Model to connect as (and to simulate); default ``session.robot``.
+        The model the work needs (a pose file's, or an explicit
+        ``--robot``).  None: the model the controller says it is
+        (``Link.identity``), else ``session.robot``.  With ``--sim`` the
+        simulated arm is this model (or ``session.robot``).
     joints : array_like, shape (6,), optional
         With ``--sim``: the simulated arm's initial joints [rad].
     firmware : str, optional
         With ``--sim``: the mock's firmware flavour (default the mock's).
     timeout : float
         Connection timeout [s].
+    verify : bool
+        Check the arm's model (``Link.verify_model``): a controller of
+        another model, or a forward-kinematics gap above the calibration
+        limit, is a UsageError (exit code 2) before anything is sent.
+        ``status`` passes False (it reports instead).
+    source : str, optional
+        Where ``robot`` came from, for that message (e.g. the file name).
 
     Raises
     ------
     UsageError
-        Neither or both of ``--host`` and ``--sim`` were given.
+        Neither or both of ``--host`` and ``--sim`` were given, or the arm
+        is not the model asked for.
     ConnectionFailure
         The controller refused or did not answer (from ``Link.connect``).
     """
     from ur3dq.link import Link, simulated
 
-    robot = robot or session.robot
     host = session.host
     if session.sim and host:
         raise UsageError("Give either --host (or UR3DQ_HOST) or --sim, not both.")
@@ -59,13 +70,28 @@ def connect_from_session(session, robot=None, joints=None, firmware=None, timeou
             options["joints"] = [float(x) for x in joints]
         if firmware is not None:
             options["firmware"] = firmware
-        with simulated(robot=robot, **options) as (mock, sim_host):
-            with Link.connect(sim_host, robot=robot, timeout=timeout) as link:
+        with simulated(robot=robot or session.robot, **options) as (mock, sim_host):
+            with Link.connect(sim_host, robot=None, timeout=timeout) as link:
+                _settle_model(link, robot, session, verify, source)
                 yield link
         return
     if not host:
         raise UsageError(
             "No robot to talk to: give --host HOST (or set UR3DQ_HOST), or --sim for the bundled simulator."
         )
-    with Link.connect(host, robot=robot, timeout=timeout) as link:
+    with Link.connect(host, robot=None, timeout=timeout) as link:
+        _settle_model(link, robot, session, verify, source)
         yield link
+
+
+def _settle_model(link, robot, session, verify, source):
+    """Verify (or, for status, only pick) the model the link computes with."""
+    from ur3dq.robots import get_robot
+
+    if verify:
+        link.verify_model(robot, source=source)
+        return
+    if robot is not None:
+        link.robot = get_robot(robot)
+    elif link.identity().model is None:
+        link.robot = get_robot(session.robot)

@@ -210,11 +210,14 @@ def _blend_progress_reporter(console, plan):
               help="Send the whole path as one URScript program with blend radius M metres (0 to 2): the arm "
                    "passes near the poses without stopping; each radius is reduced to half the distance to the "
                    "neighbouring poses, the last pose is reached exactly and verified.  0: pose by pose.")
+@click.option("--allow-simulation", is_flag=True,
+              help="Run even when the controller is in simulation mode (the real arm does not move); "
+                   "without it a terminal asks, and --yes alone refuses.")
 @click.option("--json", "as_json", is_flag=True, help="Print the plan and results as JSON on stdout.")
 @connection_options
 @click.pass_context
-def run(ctx, file, speed, acc, yes, dry_run, start_at, loop, max_joint_move, tcp, blend, as_json, local_sim,
-        local_host):
+def run(ctx, file, speed, acc, yes, dry_run, start_at, loop, max_joint_move, tcp, blend, allow_simulation, as_json,
+        local_sim, local_host):
     """Play a pose file back on the robot.
 
     Reads and validates the whole FILE, solves inverse kinematics for every
@@ -263,14 +266,19 @@ def run(ctx, file, speed, acc, yes, dry_run, start_at, loop, max_joint_move, tcp
     first = offline.first_pass[0]
     first_pose = pf.poses[pf.index(first.name)]
     sim_joints = first_pose.joints if first_pose.joints is not None else None
-    with connect_from_session(session, robot=pf.robot.name, joints=sim_joints) as link:
+    with connect_from_session(session, robot=pf.robot.name, joints=sim_joints, source=str(file)) as link:
         current = link.joints()
         the_plan = runner.plan(pf, reference=current, **options)
         blended = _blended(the_plan, radius, link)
         _show_plan(console, the_plan, as_json and dry_run, blended=blended, show_program=dry_run)
+        controller = link.status()
+        for note in _controller_notes(controller):
+            console.print(f"[yellow]Note:[/] {note}")
         if dry_run:
             console.print("Dry run: nothing was sent to the robot.")
             return 0
+        if not controller.real_robot_enabled:
+            _confirm_simulation(link, allow_simulation, yes)
         if not yes:
             question = (f"Move the robot through {len(the_plan.steps)} poses at {speed:g} rad/s?" if blended is None
                         else f"Move the robot along {len(the_plan.steps)} poses as one blended path "
@@ -285,6 +293,8 @@ def run(ctx, file, speed, acc, yes, dry_run, start_at, loop, max_joint_move, tcp
             progress, on_progress = _blend_progress_reporter(console, the_plan)
             with progress:
                 results = blending.execute_blended(the_plan, link, blended.radius, on_progress=on_progress)
+    for warning in link.warnings:
+        console.print(f"[yellow]Note:[/] {warning}")
     if as_json:
         data = {"plan": the_plan.to_dict(), "results": [r.to_dict() for r in results],
                 "reached": len(results), "ok": True}
@@ -300,6 +310,34 @@ def run(ctx, file, speed, acc, yes, dry_run, start_at, loop, max_joint_move, tcp
             console.print(f"Passed {len(the_plan.steps) - 1} poses blended and reached the last one, "
                           f"'{results[-1].step.name}'; position error {worst:.4f} mm.")
     return 0
+
+
+def _controller_notes(status) -> list:
+    """What the plan's time estimate does not know about the controller (sentences)."""
+    notes = []
+    if not status.real_robot_enabled:
+        notes.append("the controller is in simulation mode: the arm will not move.")
+    if status.reduced:
+        notes.append("the controller is in REDUCED mode (a person is in a safety zone): it enforces lower "
+                     "speed limits, so the moves take longer than the times above.")
+    elif status.effective_speed < 0.995:
+        notes.append(f"the controller runs at {100 * status.effective_speed:.0f} % speed (speed slider "
+                     f"{100 * status.speed_fraction:.0f} %), so the moves take longer than the times above.")
+    return notes
+
+
+def _confirm_simulation(link, allow_simulation, yes):
+    """Simulation mode needs its own, explicit yes (--allow-simulation, or a second question)."""
+    if not allow_simulation:
+        if yes or not sys.stdin.isatty():
+            raise RobotNotReady(
+                f"The controller at {link.host} is in simulation mode, so the real arm would not move; switch "
+                f"to the real robot on the pendant, or add --allow-simulation to run the simulation.",
+                state="SIMULATION")
+        if not click.confirm("The controller is in SIMULATION mode: the real arm will not move. "
+                             "Run the simulation anyway?", default=False, err=True):
+            raise UR3DQError("Not confirmed; nothing moved.")
+    link.allow_simulation = True
 
 
 def _blended(the_plan, radius, link):
@@ -386,7 +424,15 @@ def record(ctx, file, count, name, tcp, wait_s, as_json, local_sim, local_host):
         raise UsageError("record without --count reads Enter/q from a terminal or pipe; use --count N to record "
                          "without prompting.")
     written = []
-    with connect_from_session(session, robot=target.robot.name) as link:
+    # The model: --robot, else an existing file's, else what the controller says it is.
+    required = robot or (target.robot.name if os.path.exists(file) else None)
+    source = "--robot" if robot else (str(file) if required else None)
+    with connect_from_session(session, robot=required, source=source) as link:
+        if required is None:
+            target = recorder.prepare(file, robot=link.robot.name, tcp=tcp_values)
+            said = link.identity()
+            why = f" ({said.evidence})" if said.model else " (the controller did not say; give --robot)"
+            console.print(f"Recording {link.robot.name} poses: the arm at {link.host} is a {link.robot.name}{why}.")
         if interactive:
             written = _record_interactive(console, link, target, name)
         else:

@@ -29,7 +29,7 @@ import sys
 import click
 
 from ur3dq.cli import COMMANDS
-from ur3dq.errors import ConnectionFailure, RobotNotReady
+from ur3dq.errors import ConnectionFailure, RobotNotReady, UsageError
 
 #: Dashboard requests made by ``status`` (all read-only).
 DASHBOARD_QUERIES = {"controller_version": "PolyscopeVersion", "program_state": "programState"}
@@ -95,18 +95,39 @@ def fk_comparison(joints, tcp_pose, tcp_offset, robot):
     return out
 
 
-def collect(link):
+def collect(link, robot=None):
     """Everything ``status`` shows, as the JSON-ready dict documented in docs/json.md.
 
     Reads one fresh state (ConnectionFailure when stale) and queries the
     dashboard; dashboard failures are recorded in ``dashboard_error``.
+    The arm's model is checked as ``run`` checks it (the controller's own
+    word, ``robot`` if given, and ur3dq's FK against the controller's TCP
+    pose); a mismatch makes ``ready`` false, with ``model_problem`` saying
+    why.  Simulation mode makes ``ready`` false too.
     """
     link.joints()            # raises ConnectionFailure when the data is stale
     st = link.status()
     problem = st.problem
+    identity = link.identity()
+    model_problem = None
+    try:
+        link.verify_model(robot, source="--robot" if robot is not None else None)
+    except UsageError as exc:
+        model_problem = str(exc).rstrip(".")
+    if problem is None and model_problem is not None:
+        problem = ("MODEL", model_problem)
+    if problem is None and not st.real_robot_enabled:
+        problem = ("SIMULATION", "the controller is in simulation mode: the real arm would not move "
+                                 "(ur3dq run asks for an explicit confirmation)")
     data = {
         "host": link.host,
         "robot": link.robot.name,
+        "controller_model": identity.model,
+        "model_sources": dict(identity.sources),
+        "model_problem": model_problem,
+        "real_robot_enabled": bool(st.real_robot_enabled),
+        "reduced": bool(st.reduced),
+        "speed_scaling": float(st.speed_scaling),
         "firmware": st.firmware,
         "controller_version": None,
         "robot_mode": st.robot_mode_name,
@@ -157,6 +178,11 @@ def _table(data):
     table.add_column("value")
     table.add_row("controller software", escape(data["controller_version"] or "(dashboard did not answer)"))
     table.add_row("firmware family", escape(data["firmware"]))
+    said = ", ".join(f"{k}: {v}" for k, v in data["model_sources"].items()) or "the controller did not say"
+    model = data["controller_model"] or "unknown"
+    table.add_row("arm model", escape(f"{model} ({said})"))
+    table.add_row("real robot", "[green]yes[/]" if data["real_robot_enabled"]
+                  else "[yellow]no: simulation mode, the arm will not move[/]")
     table.add_row("robot mode", f"[{state_style}]{data['robot_mode']}[/] ({data['robot_mode_code']})")
     table.add_row("safety mode", f"[{state_style}]{data['safety_mode']}[/] ({data['safety_mode_code']})")
     program = "running" if data["program_running"] else "paused" if data["program_paused"] else "not running"
@@ -178,6 +204,9 @@ def _table(data):
         table.add_row(escape("active TCP offset [mm, rad]"),
                       mm(data["tcp_offset_m_rad"]) + " / " + rv(data["tcp_offset_m_rad"]))
     table.add_row("speed slider", f"{100 * data['speed_fraction']:.0f} %")
+    if data["speed_scaling"] < 1.0 or data["reduced"]:
+        why = " (REDUCED mode)" if data["reduced"] else ""
+        table.add_row("controller speed scaling", f"{100 * data['speed_scaling']:.0f} %{why}")
     table.add_row(escape("data age [s]"), f"{data['data_age_s']:.2f}")
     return table
 
@@ -196,9 +225,15 @@ def status(ctx, as_json, require_ready):
     kinematics of the current joints beside the controller's pose with the
     difference in mm (a check of the model and of the arm's calibration).
 
-    A protective stop, emergency stop or powered-off robot is reported with
-    exit code 0 (use --require-ready to get exit code 4 instead).  Nothing
-    is sent that changes the robot's state.
+    It also shows which arm the controller says it is (dashboard, the
+    state stream's configuration and kinematics data) and whether that
+    agrees with ur3dq's model, whether the controller is in simulation
+    mode (the arm would not move), and the controller's own speed scaling
+    (REDUCED mode).
+
+    A protective stop, emergency stop, powered-off robot or a model
+    mismatch is reported with exit code 0 (use --require-ready to get exit
+    code 4 instead).  Nothing is sent that changes the robot's state.
 
     \b
     Examples:
@@ -210,9 +245,12 @@ def status(ctx, as_json, require_ready):
     from ur3dq.cli import Session
     from ur3dq.session import connect_from_session
 
+    from ur3dq.cli.robot import _explicit_robot
+
     session = ctx.obj if ctx.obj is not None else Session()
-    with connect_from_session(session) as link:
-        data = collect(link)
+    robot = _explicit_robot(ctx)
+    with connect_from_session(session, robot=robot, verify=False) as link:
+        data = collect(link, robot)
     if as_json:
         click.echo(json.dumps(data, indent=2))
     else:
