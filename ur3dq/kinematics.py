@@ -75,6 +75,7 @@ __all__ = [
     "fk_batch",
     "forward_kinematics",
     "ik_batch",
+    "ik_regular",
     "inverse_kinematics",
     "joint_positions",
     "pose_error",
@@ -1288,6 +1289,103 @@ def _ik_chunk(g, c, ref, out_sols, out_valid):
                 out_valid[i, k] = False
     if not out_valid.all():
         out_sols[~out_valid] = np.nan
+
+
+#: :func:`ik_regular` leaves a pose to the scalar solver when it lies within this × reach (m) of a domain
+#: limit (the shoulder cylinder, the stretched or folded elbow: 10 × DOMAIN_TOLERANCE, the widest band in
+#: which the scalar solver treats a pose specially), or when ``(sin θ5 / 2)²`` is below
+#: ``(2 NEAR_SINGULAR)²``: far more than the rounding by which the vectorised and the scalar arithmetic differ.
+REGULAR_MARGIN = 1e-8
+
+
+def ik_regular(poses, robot="UR3"):
+    """Which flange poses the scalar IK solves on its regular path alone, and how many solutions they have.
+
+    A vectorised mirror of the decisions of the scalar solver (:func:`solve`)
+    without its angles: for each pose, whether every branch is clear of the
+    special cases (shoulder double root or clamp, wrist singular or near it,
+    elbow stretched, folded or clamped) by :data:`REGULAR_MARGIN`, and the
+    number of solutions (0, 2, 4, 6 or 8).  For a regular pose the scalar
+    solver's solutions are exactly that many distinct regular branches, none
+    singular, so a batch planner can trust the count and leave only the
+    other poses to :func:`solve`.
+
+    Parameters
+    ----------
+    poses : array_like (N, 8)
+        Flange poses (dual-quaternion coefficients, unit within rounding).
+    robot : str or Robot, default "UR3"
+
+    Returns
+    -------
+    regular : ndarray (N,) of bool
+    count : ndarray (N,) of int
+        Meaningful where ``regular``.
+
+    Examples
+    --------
+    >>> q = np.array([[0.5, -1.2, 1.1, -0.7, 0.9, 0.3], [0.5, -1.2, 1.1, -0.7, 0.0, 0.3]])
+    >>> regular, count = ik_regular(fk_batch(q))
+    >>> regular.tolist(), int(count[0])
+    ([True, False], 8)
+    """
+    g = _geometry(robot)
+    c = np.asarray(poses, dtype=float)
+    if c.ndim != 2 or c.shape[1] != 8:
+        raise UsageError(f"poses: expected an array of shape (N, 8), got shape {c.shape}")
+    regular = np.empty(c.shape[0], dtype=bool)
+    count = np.empty(c.shape[0], dtype=np.int64)
+    with np.errstate(all="ignore"):
+        for start in range(0, c.shape[0], _CHUNK):
+            stop = start + _CHUNK
+            regular[start:stop], count[start:stop] = _ik_regular_chunk(g, c[start:stop])
+    return regular, count
+
+
+def _ik_regular_chunk(g, c):
+    """:func:`ik_regular` for one chunk: the quantities of :func:`_ik_core`'s regular path, vectorised."""
+    d1, a2, a3, d4, d5, d6x2, S2, D2, e0, sk, A2, a3s, L_lo2, L_hi2, tol, merge, S, D = g.fast
+    margin = REGULAR_MARGIN * g.robot.reach
+    rw, rx, ry, rz, dw, dx, dy, dz = c.T
+    inv = 1.0 / np.sqrt(rw * rw + rx * rx + ry * ry + rz * rz)
+    rw, rx, ry, rz = rw * inv, rx * inv, ry * inv, rz * inv
+    two = 2.0 * inv
+    tx = two * (dx * rw - dw * rx - dy * rz + dz * ry)
+    ty = two * (dy * rw - dw * ry + dx * rz - dz * rx)
+    tz = two * (dz * rw - dw * rz - dx * ry + dy * rx)
+    h02 = rx * rz + rw * ry
+    h12 = ry * rz - rw * rx
+    h22 = 0.5 - rx * rx - ry * ry
+    p5x = tx - d6x2 * h02
+    p5y = ty - d6x2 * h12
+    p5z = tz - d6x2 * h22
+    rho2 = p5x * p5x + p5y * p5y
+    rho = np.sqrt(rho2)
+    regular = rho - d4 > margin                      # NaN: not regular
+    w = np.sqrt((rho - d4) * (rho + d4))
+    vz = p5z - d1
+    px = p5x / rho2
+    py = p5y / rho2
+    count = np.zeros(c.shape[0], dtype=np.int64)
+    lo = D + margin
+    hi = S - margin
+    for sw in (w, -w):
+        c1 = px * sw - py * d4
+        s1 = py * sw + px * d4
+        ax = c1 * h02 + s1 * h12
+        hyp2 = ax * ax + h22 * h22
+        regular &= hyp2 >= (2.0 * NEAR_SINGULAR) ** 2
+        k = d5 / np.sqrt(hyp2)
+        ds = k * h22
+        dc = k * ax
+        for sign in (1.0, -1.0):
+            x4 = sw + sign * ds
+            z4 = vz - sign * dc
+            L = np.sqrt(x4 * x4 + z4 * z4)
+            inside = (L > lo) & (L < hi)
+            regular &= inside | (L > S + margin) | (L < D - margin)
+            count += 2 * inside
+    return regular, count
 
 
 # ---------------------------------------------------------------------------
