@@ -56,11 +56,15 @@ Example
 
 from __future__ import annotations
 
+import array
 import errno
+import gc
 import math
 import os
 import re
+import stat
 import tempfile
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -80,6 +84,7 @@ __all__ = [
     "read",
     "parse",
     "append",
+    "PoseFileAppender",
     "write",
     "format_pose_line",
     "header_lines",
@@ -284,25 +289,46 @@ def _numbers(tokens, what, line, problems):
     return values if ok else None
 
 
-def _parse_bytes(data: bytes, path: str) -> PoseFile:
-    problems = _Problems(path)
-    if not data.strip():
-        problems.add(1, f"empty file (expected the first line {MAGIC!r})")
-        problems.raise_if_any()
+#: Bytes a pose line may hold to take the reader's fast path: ASCII letters and digits, ``_ . + -``,
+#: blanks, and carriage returns at the end of the line.  Every other line (comments, headers,
+#: control characters, non-ASCII text) goes through the line rules of :class:`_Scan` one by one.
+_PLAIN_BYTES = bytes(range(0x30, 0x3A)) + bytes(range(0x41, 0x5B)) + bytes(range(0x61, 0x7B)) + b"_.+- \t\r"
+#: The vectorised checks of plain pose lines accept ``| |r| - 1 |`` and ``|r·d|`` up to TOLERANCE minus
+#: this (their sums may round differently from ``math.hypot``); lines nearer the limit, and every line
+#: with a problem, are judged (and reported) by the line-by-line rules.
+_FAST_MARGIN = 1e-12
+_NAN6 = (math.nan,) * 6
+_new_dq = DualQuaternion.__new__
+_set_dq = object.__setattr__
 
-    raw_lines = data.split(b"\n")
-    ends_with_newline = raw_lines[-1] == b""
-    if ends_with_newline:
-        raw_lines.pop()
-    last = len(raw_lines)
 
-    header = {}
-    header_line = {}
-    entries = []  # (line, name, numbers, truncated)
-    seen_pose = False
-    magic_ok = False
+@contextmanager
+def _gc_paused():
+    """The cyclic garbage collector paused (the reader creates a few objects per line, none cyclic)."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
 
-    for lineno, raw in enumerate(raw_lines, 1):
+
+class _Scan:
+    """The line rules of the reader (magic, bad bytes, headers, comments) applied to one line at a time."""
+
+    def __init__(self, problems, last, ends_with_newline):
+        self.problems = problems
+        self.last = last
+        self.ends_with_newline = ends_with_newline
+        self.header = {}
+        self.header_line = {}
+        self.seen_pose = False
+        self.magic_ok = False
+
+    def line(self, lineno, raw):
+        """Scan one raw line (bytes without its newline): None, or the pose entry ``(name, tokens, truncated)``."""
+        problems = self.problems
         try:
             text = raw.decode("utf-8")
         except UnicodeDecodeError as exc:
@@ -310,7 +336,7 @@ def _parse_bytes(data: bytes, path: str) -> PoseFile:
                 lineno,
                 f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at column {exc.start + 1}); is this a binary file?",
             )
-            continue
+            return None
         if lineno == 1:
             text = text.lstrip("\ufeff")
         text = text.rstrip("\r")
@@ -320,7 +346,7 @@ def _parse_bytes(data: bytes, path: str) -> PoseFile:
                 lineno,
                 f"control character U+{ord(bad.group()):04X} at column {bad.start() + 1}; is this a binary file?",
             )
-            continue
+            return None
 
         if lineno == 1:
             m = _MAGIC_RE.match(text.strip())
@@ -333,33 +359,171 @@ def _parse_bytes(data: bytes, path: str) -> PoseFile:
                 )
                 problems.raise_if_any()
             else:
-                magic_ok = True
-                continue
+                self.magic_ok = True
+                return None
 
         stripped = text.strip()
         if stripped.startswith("#"):
             m = _HEADER_RE.match(stripped)
             if m and m.group(1).lower() in _HEADER_KEYS:
                 key = m.group(1).lower()
-                if seen_pose:
+                if self.seen_pose:
                     problems.add(lineno, f"header {key!r} after the first pose; headers must come before the poses")
-                elif key in header:
-                    problems.add(lineno, f"header {key!r} given twice (first on line {header_line[key]})")
+                elif key in self.header:
+                    problems.add(lineno, f"header {key!r} given twice (first on line {self.header_line[key]})")
                 else:
-                    header[key] = m.group(2)
-                    header_line[key] = lineno
-            continue
+                    self.header[key] = m.group(2)
+                    self.header_line[key] = lineno
+            return None
         body = text.split("#", 1)[0].strip()
         if not body:
-            continue
-        seen_pose = True
+            return None
+        self.seen_pose = True
         tokens = body.split()
-        truncated = lineno == last and not ends_with_newline and len(tokens) - 1 not in (8, 14)
-        entries.append((lineno, tokens[0], tokens[1:], truncated))
+        truncated = lineno == self.last and not self.ends_with_newline and len(tokens) - 1 not in (8, 14)
+        return tokens[0], tokens[1:], truncated
 
-    if not magic_ok and data.strip() and not problems.items:
+
+def _check_name(lineno, name, first_line, problems) -> bool:
+    """The name rules of one pose line (valid, unique); records the first use in ``first_line``."""
+    if not _NAME_RE.match(name):
+        problems.add(
+            lineno,
+            f"bad name {_shorten(name)}: a name starts with a letter or '_' and holds only letters, digits, '_', '.', '-'",
+        )
+        return False
+    if name in first_line:
+        problems.add(lineno, f"duplicate name {name!r} (first used on line {first_line[name]})")
+        return False
+    first_line[name] = lineno
+    return True
+
+
+def _check_entry(lineno, name, toks, truncated, ok, robot, problems):
+    """The rules of one pose line after its name (numbers, unit, rigid, joint range): the Pose, or None."""
+    if truncated:
+        problems.add(
+            lineno,
+            f"truncated last line: no newline at the end and {len(toks)} numbers instead of 8 or 14",
+        )
+        return None
+    if len(toks) not in (8, 14):
+        problems.add(
+            lineno,
+            f"wrong field count: expected a name and 8 numbers (or 14 with joints), found {len(toks)} numbers",
+        )
+        return None
+    coeffs = _numbers(toks[:8], "pose", lineno, problems)
+    joints = _numbers(toks[8:], "joints", lineno, problems) if len(toks) == 14 else []
+    if coeffs is None or joints is None:
+        return None
+    c = np.array(coeffs, dtype=float)
+    # math.hypot and Python floats: huge finite values (1e308) give a large
+    # norm or inf, never numpy's overflow warning on the user's terminal
+    norm = math.hypot(*c[:4].tolist())
+    if not abs(norm - 1.0) <= TOLERANCE:
+        problems.add(lineno, f"|r| = {norm!r}, not 1 within {TOLERANCE:g}: the rotation is not a unit quaternion")
+        ok = False
+    dot = sum(a * b for a, b in zip(c[:4].tolist(), c[4:].tolist()))
+    if not abs(dot) <= TOLERANCE:
+        problems.add(lineno, f"r·d = {dot!r}, not 0 within {TOLERANCE:g}: not a rigid motion")
+        ok = False
+    q = None
+    if joints:
+        q = np.array(joints, dtype=float)
+        if robot is not None:
+            lim = np.asarray(robot.joint_limits, dtype=float)
+            for i in range(6):
+                if not lim[i, 0] <= q[i] <= lim[i, 1]:
+                    problems.add(
+                        lineno,
+                        f"joint {i + 1} = {float(q[i])!r} rad is outside the {robot.name} range "
+                        f"[{float(lim[i, 0])!r}, {float(lim[i, 1])!r}]",
+                    )
+                    ok = False
+    if ok:
+        return Pose(name=name, pose=DualQuaternion.from_coefficients(c), joints=q, line=lineno)
+    return None
+
+
+def _plain_rows_clean(values, has_joints, robot):
+    """Which plain pose lines (rows of 14 numbers, NaN joints where there are none) certainly pass every check."""
+    c = values[:, :8]
+    j = values[:, 8:]
+    with np.errstate(all="ignore"):           # 1e308² is inf here: such rows fail and are judged line by line
+        ok = np.isfinite(c).all(axis=1) & (np.isfinite(j).all(axis=1) | ~has_joints)
+        r0, r1, r2, r3, d0, d1, d2, d3 = c.T
+        norm = np.sqrt(((r0 * r0 + r1 * r1) + r2 * r2) + r3 * r3)
+        dot = ((r0 * d0 + r1 * d1) + r2 * d2) + r3 * d3
+        ok &= np.abs(norm - 1.0) <= TOLERANCE - _FAST_MARGIN
+        ok &= np.abs(dot) <= TOLERANCE - _FAST_MARGIN
+    if robot is not None:
+        lim = np.asarray(robot.joint_limits, dtype=float)
+        ok &= ((j >= lim[:, 0]) & (j <= lim[:, 1])).all(axis=1) | ~has_joints
+    return ok
+
+
+def _parse_bytes(data: bytes, path: str, fast: bool = True) -> PoseFile:
+    """Validate pose-file bytes.
+
+    Lines after the first pose that hold nothing but a name and 8 or 14
+    plain numbers are read with one ``split`` and ``float`` per number and
+    checked together (numpy); every other line, and every line that may
+    have a problem, goes through the line-by-line rules, which word the
+    problems.  Both give the same PoseFile and the same problems
+    (``fast=False``: every line by the rules, for the tests).
+    """
+    problems = _Problems(path)
+    if not data.strip():
+        problems.add(1, f"empty file (expected the first line {MAGIC!r})")
+        problems.raise_if_any()
+
+    raw_lines = data.split(b"\n")
+    ends_with_newline = raw_lines[-1] == b""
+    if ends_with_newline:
+        raw_lines.pop()
+    last = len(raw_lines)
+
+    scan = _Scan(problems, last, ends_with_newline)
+    # (line, name, tokens, truncated); tokens is an int for a plain line: its row in `values`
+    entries = []
+    values = array.array("d")          # 14 numbers per plain line (NaN joints when it has none)
+    has_joints = bytearray()
+    plain = _PLAIN_BYTES
+    with _gc_paused():
+        lineno = 0
+        for raw in raw_lines:
+            lineno += 1
+            if fast and scan.seen_pose and not raw.translate(None, plain) and (b"\r" not in raw
+                                                                     or b"\r" not in raw.rstrip(b"\r")):
+                toks = raw.split()
+                if not toks:
+                    continue
+                n = len(toks) - 1
+                name = toks[0]
+                if (n == 14 or n == 8) and raw.count(b"_") == name.count(b"_"):   # float() takes 1_0, the rules not
+                    mark = len(values)
+                    try:
+                        values.extend(map(float, toks[1:]))
+                    except ValueError:
+                        del values[mark:]
+                    else:
+                        if n == 8:
+                            values.extend(_NAN6)
+                        has_joints.append(n == 14)
+                        entries.append((lineno, name.decode("ascii"), len(has_joints) - 1, False))
+                        continue
+                entries.append((lineno, name.decode("ascii"), [t.decode("ascii") for t in toks[1:]],
+                                lineno == last and not ends_with_newline and n not in (8, 14)))
+                continue
+            entry = scan.line(lineno, raw)
+            if entry is not None:
+                entries.append((lineno, *entry))
+
+    if not scan.magic_ok and data.strip() and not problems.items:
         problems.add(1, f"not a ur3dq pose file: expected the first line {MAGIC!r}")
 
+    header, header_line = scan.header, scan.header_line
     # ---- headers
     robot = None
     if "robot" not in header:
@@ -411,63 +575,36 @@ def _parse_bytes(data: bytes, path: str) -> PoseFile:
         frame = FRAME_TCP
 
     # ---- poses
+    table = np.frombuffer(values, dtype=float).reshape(-1, 14)
+    mask = np.frombuffer(bytes(has_joints), dtype=np.uint8).astype(bool)
+    clean = _plain_rows_clean(table, mask, robot)
+    coefficients = table[:, :8].copy()              # the poses' coefficients (read-only views below)
+    coefficients.setflags(write=False)
+    joint_rows = table[:, 8:].copy()
+    del table
     poses = []
     first_line = {}
-    for lineno, name, toks, truncated in entries:
-        ok = True
-        if not _NAME_RE.match(name):
-            problems.add(
-                lineno,
-                f"bad name {_shorten(name)}: a name starts with a letter or '_' and holds only letters, digits, '_', '.', '-'",
-            )
-            ok = False
-        elif name in first_line:
-            problems.add(lineno, f"duplicate name {name!r} (first used on line {first_line[name]})")
-            ok = False
-        else:
-            first_line[name] = lineno
-        if truncated:
-            problems.add(
-                lineno,
-                f"truncated last line: no newline at the end and {len(toks)} numbers instead of 8 or 14",
-            )
-            continue
-        if len(toks) not in (8, 14):
-            problems.add(
-                lineno,
-                f"wrong field count: expected a name and 8 numbers (or 14 with joints), found {len(toks)} numbers",
-            )
-            continue
-        coeffs = _numbers(toks[:8], "pose", lineno, problems)
-        joints = _numbers(toks[8:], "joints", lineno, problems) if len(toks) == 14 else []
-        if coeffs is None or joints is None:
-            continue
-        c = np.array(coeffs, dtype=float)
-        # math.hypot and Python floats: huge finite values (1e308) give a large
-        # norm or inf, never numpy's overflow warning on the user's terminal
-        norm = math.hypot(*c[:4].tolist())
-        if not abs(norm - 1.0) <= TOLERANCE:
-            problems.add(lineno, f"|r| = {norm!r}, not 1 within {TOLERANCE:g}: the rotation is not a unit quaternion")
-            ok = False
-        dot = sum(a * b for a, b in zip(c[:4].tolist(), c[4:].tolist()))
-        if not abs(dot) <= TOLERANCE:
-            problems.add(lineno, f"r·d = {dot!r}, not 0 within {TOLERANCE:g}: not a rigid motion")
-            ok = False
-        q = None
-        if joints:
-            q = np.array(joints, dtype=float)
-            if robot is not None:
-                lim = np.asarray(robot.joint_limits, dtype=float)
-                for i in range(6):
-                    if not lim[i, 0] <= q[i] <= lim[i, 1]:
-                        problems.add(
-                            lineno,
-                            f"joint {i + 1} = {float(q[i])!r} rad is outside the {robot.name} range "
-                            f"[{float(lim[i, 0])!r}, {float(lim[i, 1])!r}]",
-                        )
-                        ok = False
-        if ok:
-            poses.append(Pose(name=name, pose=DualQuaternion.from_coefficients(c), joints=q, line=lineno))
+    name_re = _NAME_RE.match
+    with _gc_paused():
+        for lineno, name, toks, truncated in entries:
+            # _check_name inlined for the common case (a new, valid name)
+            if name_re(name) and name not in first_line:
+                first_line[name] = lineno
+                ok = True
+            else:
+                ok = _check_name(lineno, name, first_line, problems)
+            if type(toks) is int:
+                row = toks
+                if clean[row]:
+                    if ok:
+                        dq = _new_dq(DualQuaternion)
+                        _set_dq(dq, "_c", coefficients[row])
+                        poses.append(Pose(name, dq, joint_rows[row] if mask[row] else None, lineno))
+                    continue
+                toks = raw_lines[lineno - 1].decode("ascii").split()[1:]   # judged by the rules below
+            pose = _check_entry(lineno, name, toks, truncated, ok, robot, problems)
+            if pose is not None:
+                poses.append(pose)
 
     problems.raise_if_any()
     return PoseFile(path=path, robot=robot, tcp=tcp, units=units, frame=frame, poses=poses)
@@ -643,11 +780,204 @@ def _create_whole(path, data: bytes) -> bool:
     return True
 
 
+#: Bytes of the file's end an append index remembers and compares (with the file's identity and
+#: times) before it trusts what it knows about the file.
+_TAIL = 64
+#: At most this many files' append indexes are kept by :func:`append`.
+_INDEX_CACHE_SIZE = 8
+
+
+def _file_key(st):
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+
+
+class _AppendIndex:
+    """What appending to one pose file needs to know about it, taken from one full read.
+
+    ``names`` maps every pose name to its line; ``lines`` counts the newlines,
+    ``max_p`` is the largest k of the ``p<k>`` names.  ``key`` (device, inode,
+    size, modification and change times) and ``tail`` (its last bytes) say
+    which state of the file this describes.
+    """
+
+    __slots__ = ("key", "tail", "robot", "tcp", "names", "max_p", "lines", "ends_with_newline")
+
+    def __init__(self, data: bytes, pf, st):
+        self.key = _file_key(st)
+        self.tail = data[-_TAIL:]
+        self.robot = pf.robot.name
+        self.tcp = np.asarray(pf.tcp, dtype=float)
+        self.names = {p.name: p.line for p in pf.poses}
+        self.max_p = max((int(m.group(1)) for n in self.names if (m := _DEFAULT_NAME_RE.match(n))), default=0)
+        self.lines = data.count(b"\n")
+        self.ends_with_newline = data.endswith(b"\n")
+
+    def describes(self, fd, st) -> bool:
+        """True when the open file ``fd`` (fstat ``st``) is still exactly the state this index was taken from."""
+        if self.key != _file_key(st):
+            return False
+        n = min(_TAIL, st.st_size)
+        try:
+            return os.pread(fd, n, st.st_size - n) == self.tail
+        except OSError:
+            return False
+
+    def next_name(self) -> str:
+        k = self.max_p + 1
+        while f"p{k}" in self.names:     # never true, kept as _next_default_name has it
+            k += 1
+        return f"p{k}"
+
+    def add(self, name, text: bytes, st):
+        """Record that ``text`` (ending in a newline, holding the pose ``name``) was appended; ``st`` the new fstat."""
+        if not self.ends_with_newline:
+            self.lines += 1
+        self.lines += 1
+        self.names[name] = self.lines
+        m = _DEFAULT_NAME_RE.match(name)
+        if m:
+            self.max_p = max(self.max_p, int(m.group(1)))
+        self.ends_with_newline = True
+        self.tail = (self.tail + text)[-_TAIL:]
+        self.key = _file_key(st)
+
+
+def _read_fd(fd, size) -> bytes:
+    parts = []
+    offset = 0
+    while offset < size:
+        chunk = os.pread(fd, size - offset, offset)
+        if not chunk:
+            break
+        parts.append(chunk)
+        offset += len(chunk)
+    return b"".join(parts)
+
+
+def _read_indexed(path):
+    """:func:`read` and the append index of the bytes read (None if the file changed while it was read)."""
+    name = os.fspath(path)
+    try:
+        fd = os.open(name, os.O_RDONLY)
+    except FileNotFoundError:
+        raise PoseFileError([f"{name}: no such file"]) from None
+    except IsADirectoryError:
+        raise PoseFileError([f"{name}: is a directory, not a pose file"]) from None
+    except OSError as exc:
+        raise PoseFileError([f"{name}: cannot read it ({exc.strerror or exc})"]) from None
+    try:
+        before = os.fstat(fd)
+        if stat.S_ISDIR(before.st_mode):
+            raise PoseFileError([f"{name}: is a directory, not a pose file"])
+        try:
+            data = _read_fd(fd, before.st_size)
+            after = os.fstat(fd)
+        except IsADirectoryError:
+            raise PoseFileError([f"{name}: is a directory, not a pose file"]) from None
+        except OSError as exc:
+            raise PoseFileError([f"{name}: cannot read it ({exc.strerror or exc})"]) from None
+    finally:
+        os.close(fd)
+    pf = _parse_bytes(data, name)
+    same = _file_key(before) == _file_key(after) and len(data) == before.st_size
+    return pf, (_AppendIndex(data, pf, after) if same and data else None)
+
+
+_INDEXES = {}   # (st_dev, st_ino) -> _AppendIndex, for append()
+
+
+class _CacheSlot:
+    """Where :func:`append` keeps the index of a file: a small cache keyed by device and inode."""
+
+    def get(self, st):
+        return _INDEXES.get((st.st_dev, st.st_ino))
+
+    def put(self, index):
+        key = index.key[:2]
+        _INDEXES.pop(key, None)
+        while len(_INDEXES) >= _INDEX_CACHE_SIZE:
+            _INDEXES.pop(next(iter(_INDEXES)))
+        _INDEXES[key] = index
+
+
+class PoseFileAppender:
+    """Appends poses to one pose file without reading the whole file for every pose.
+
+    The fast path of :func:`append` for recording many poses (``ur3dq record``
+    uses one per run).  The file is read and validated whole once (at the
+    first append, or by whoever made the appender from a read); after that
+    each append checks, under the file lock, that the file is still in the
+    state it last saw (same device and inode, size, modification and change
+    time, and the same last 64 bytes: one ``fstat`` and one small read) and
+    then only writes.  If anyone else changed the file meanwhile (another
+    appender, an editor) it reads and validates the whole file again first,
+    exactly as :func:`append` always did.  Durability is :func:`append`'s:
+    every line is flushed and fsynced before the call returns, a new file
+    appears whole (header and first pose) or not at all, and a failed write
+    leaves the file as it was.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    robot : str or Robot
+        Model; must equal the file's ``robot`` header.
+    tcp : array_like, shape (6,), optional
+        TCP offset (m, rad); must equal the file's ``tcp`` header.
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> folder = tempfile.mkdtemp()
+    >>> log = PoseFileAppender(os.path.join(folder, "log.ur3dq"))
+    >>> log.append([1, 0, 0, 0, 0, 0.05, 0, 0]), log.append([1, 0, 0, 0, 0, 0.1, 0, 0], name="b")
+    ('p1', 'b')
+    >>> log.line_of("b")
+    8
+    """
+
+    def __init__(self, path, robot="UR3", tcp=None, _index=None):
+        self.path = os.fspath(path)
+        self.robot = get_robot(robot)
+        self.tcp = _check_tcp(tcp)
+        self._index = _index
+
+    def get(self, st):
+        return self._index
+
+    def put(self, index):
+        self._index = index
+
+    def append(self, pose, name=None, joints=None) -> str:
+        """Append one pose (see :func:`append`); returns the name written."""
+        return _append(self.path, pose, name, joints, self.robot, self.tcp, self)
+
+    def line_of(self, name) -> int:
+        """The line of a pose this appender wrote or found in the file (KeyError if there is none).
+
+        Known without reading the file, except after a race it could not
+        follow (the file changed between its creation and its first look).
+        """
+        if self._index is None or name not in self._index.names:
+            pf, index = _read_indexed(self.path)
+            if index is not None:
+                self._index = index
+            for pose in pf.poses:
+                if pose.name == name:
+                    return pose.line
+            raise KeyError(name)
+        return self._index.names[name]
+
+
 def append(path, pose, name=None, joints=None, robot="UR3", tcp=None) -> str:
     """Append one pose to a pose file, creating the file (with header) if needed.
 
     Earlier lines are never rewritten: the line is appended, flushed and
     fsynced before this returns, so a crash loses at most this pose.
+
+    The file is validated whole at the first append; later appends to the
+    same file trust what they learnt while the file stays as they left it
+    (see :class:`PoseFileAppender`, whose index this keeps for a few files),
+    so appending N poses reads the file once, not N times.
 
     Parameters
     ----------
@@ -679,8 +1009,11 @@ def append(path, pose, name=None, joints=None, robot="UR3", tcp=None) -> str:
         The file cannot be written (read-only, disk full; exit code 1); the
         file keeps exactly what it held before.
     """
-    path = os.fspath(path)
-    rob = get_robot(robot)
+    return _append(os.fspath(path), pose, name, joints, get_robot(robot), tcp, _CacheSlot())
+
+
+def _append(path, pose, name, joints, rob, tcp, slot) -> str:
+    """append() with the index kept in ``slot`` (get(fstat) -> index or None, put(index))."""
     c = _coefficients_of(pose)
     q = _check_joints(joints, rob)
     t = _check_tcp(tcp)
@@ -688,7 +1021,6 @@ def append(path, pose, name=None, joints=None, robot="UR3", tcp=None) -> str:
         raise UsageError(
             f"bad pose name {name!r}: a name starts with a letter or '_' and holds only letters, digits, '_', '.', '-'."
         )
-    existing = b""
     while True:
         try:
             fd = os.open(path, os.O_RDWR | os.O_APPEND)
@@ -698,33 +1030,41 @@ def append(path, pose, name=None, joints=None, robot="UR3", tcp=None) -> str:
             # crash between creating it and writing it must not leave an empty
             # file that every later read refuses.
             first = name or "p1"
-            if _create_whole(path, (header_lines(rob, t) + format_pose_line(first, c, q)).encode("utf-8")):
+            data = (header_lines(rob, t) + format_pose_line(first, c, q)).encode("utf-8")
+            if _create_whole(path, data):
+                _remember_new(path, data, slot)
                 return first
             # another process created it meanwhile: append to theirs
         except OSError as exc:
             raise _write_error(path, exc) from None
     try:
         _lock(fd)
-        if os.fstat(fd).st_size:
-            with open(path, "rb") as f:
-                existing = f.read()
-        if existing:
-            pf = _parse_bytes(existing, path)
-            if pf.robot.name != rob.name:
-                raise UsageError(f"{path} holds {pf.robot.name} poses; cannot append a {rob.name} pose.")
-            if not np.array_equal(pf.tcp, t):
+        st = os.fstat(fd)
+        size = st.st_size
+        index = None
+        if size:
+            index = slot.get(st)
+            if index is None or not index.describes(fd, st):
+                existing = _read_fd(fd, size)
+                pf = _parse_bytes(existing, path)
+                index = _AppendIndex(existing, pf, st)
+                size = len(existing)
+                slot.put(index)
+            if index.robot != rob.name:
+                raise UsageError(f"{path} holds {index.robot} poses; cannot append a {rob.name} pose.")
+            if not np.array_equal(index.tcp, t):
                 raise UsageError(
-                    f"{path} was recorded with tcp {' '.join(map(_num, pf.tcp))}, not {' '.join(map(_num, t))}."
+                    f"{path} was recorded with tcp {' '.join(map(_num, index.tcp))}, not {' '.join(map(_num, t))}."
                 )
             if name is None:
-                name = _next_default_name(pf.names())
-            elif name in pf.names():
-                raise UsageError(f"{path} already has a pose named {name!r} (line {pf[name].line}).")
-            text = ("" if existing.endswith(b"\n") else "\n") + format_pose_line(name, c, q)
+                name = index.next_name()
+            elif name in index.names:
+                raise UsageError(f"{path} already has a pose named {name!r} (line {index.names[name]}).")
+            line = format_pose_line(name, c, q).encode("utf-8")
+            data = line if index.ends_with_newline else b"\n" + line
         else:
             name = name or "p1"
-            text = header_lines(rob, t) + format_pose_line(name, c, q)
-        data = text.encode("utf-8")
+            data = (header_lines(rob, t) + format_pose_line(name, c, q)).encode("utf-8")
         try:
             written = 0
             while written < len(data):
@@ -732,14 +1072,34 @@ def append(path, pose, name=None, joints=None, robot="UR3", tcp=None) -> str:
             os.fsync(fd)
         except OSError as exc:
             try:
-                os.ftruncate(fd, len(existing))
+                os.ftruncate(fd, size)
                 os.fsync(fd)
             except OSError:
                 pass
             raise _write_error(path, exc, "the file is unchanged") from None
+        try:
+            after = os.fstat(fd)
+        except OSError:
+            after = None
+        if after is not None:          # else the index is left stale: the next append reads the file again
+            if index is not None:
+                index.add(name, data, after)
+                slot.put(index)
+            else:
+                slot.put(_AppendIndex(data, _parse_bytes(data, path), after))
     finally:
         os.close(fd)
     return name
+
+
+def _remember_new(path, data, slot):
+    """Index a file just created whole with ``data`` (if it is still that file when looked at)."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return
+    if st.st_size == len(data):
+        slot.put(_AppendIndex(data, _parse_bytes(data, path), st))
 
 
 def write(path, posefile: PoseFile) -> None:
