@@ -50,12 +50,18 @@ class NotStill(RobotNotReady):
 
 @dataclass
 class RecordTarget:
-    """Where poses go: the file, its model and TCP offset, the names taken so far."""
+    """Where poses go: the file, its model and TCP offset, the names taken so far.
+
+    ``appender`` (a :class:`ur3dq.posefile.PoseFileAppender`, made by
+    :func:`prepare` or at the first :func:`record`) writes the poses without
+    reading the whole file again for each one.
+    """
 
     path: str
     robot: object
     tcp: np.ndarray
     names: list = field(default_factory=list)
+    appender: object = field(default=None, repr=False, compare=False)
 
 
 @dataclass(frozen=True)
@@ -120,17 +126,18 @@ def prepare(path, robot=None, tcp=None) -> RecordTarget:
 
     path = os.fspath(path)
     if os.path.exists(path):
-        pf = posefile.read(path)
+        pf, index = posefile._read_indexed(path)       # read and validated once; the appender keeps what it learnt
         if robot is not None and get_robot(robot).name != pf.robot.name:
             raise UsageError(f"{path} holds {pf.robot.name} poses; it cannot take poses of a {get_robot(robot).name}.")
         file_tcp = np.asarray(pf.tcp, dtype=float)
         if tcp is not None and not np.array_equal(np.asarray(tcp, dtype=float), file_tcp):
             raise UsageError(f"{path} was recorded with tcp {' '.join(repr(float(x)) for x in file_tcp)}; "
                              f"use the same --tcp or a new file.")
-        return RecordTarget(path, pf.robot, file_tcp, pf.names())
+        return RecordTarget(path, pf.robot, file_tcp, pf.names(),
+                            posefile.PoseFileAppender(path, pf.robot, file_tcp, _index=index))
     rob = get_robot(robot or "UR3")
     t = np.zeros(6) if tcp is None else np.asarray(tcp, dtype=float).reshape(6)
-    return RecordTarget(path, rob, t, [])
+    return RecordTarget(path, rob, t, [], posefile.PoseFileAppender(path, rob, t))
 
 
 def names_for(target: RecordTarget, count: int, name=None) -> list:
@@ -214,14 +221,21 @@ def still_joints(link, timeout=STILL_TIMEOUT) -> np.ndarray:
 
 
 def record(link, target: RecordTarget, name=None) -> Recorded:
-    """Record the robot's current (still) pose into ``target`` and return what was written."""
+    """Record the robot's current (still) pose into ``target`` and return what was written.
+
+    The pose is appended (flushed and fsynced) by ``target.appender``,
+    which reads the file again only when someone else changed it since the
+    last pose; the line number comes from the same place.
+    """
     from ur3dq import posefile
 
     joints = still_joints(link)
     pose = _pose_of(joints, target)
-    written = posefile.append(target.path, pose, name=name, joints=joints, robot=target.robot, tcp=target.tcp)
+    if target.appender is None:
+        target.appender = posefile.PoseFileAppender(target.path, target.robot, target.tcp)
+    written = target.appender.append(pose, name=name, joints=joints)
     target.names.append(written)
-    line = posefile.read(target.path)[written].line
+    line = target.appender.line_of(written)
     return Recorded(written, line, target.path, joints, pose, target.tcp)
 
 
