@@ -109,6 +109,13 @@ class NotArrived(ConnectionFailure):
     """The controller reported the move done but the arm is not at the target (exit code 1)."""
 
 
+def _floats(values):
+    """``[float(x) for x in values]``; one ``tolist`` for a float64 array (the same floats)."""
+    if type(values) is np.ndarray and values.dtype == np.float64 and values.ndim == 1:
+        return values.tolist()
+    return [float(x) for x in values]
+
+
 @dataclass(frozen=True)
 class PlanStep:
     """One ``movej`` of a plan.
@@ -155,19 +162,23 @@ class PlanStep:
     pass_number: int = 1
 
     def to_dict(self):
-        return {
-            "index": self.index,
-            "name": self.name,
-            "line": self.line,
-            "pass": self.pass_number,
-            "target_rad": [float(x) for x in self.target],
-            "largest_move_rad": float(self.largest_move),
-            "leading_joint": JOINT_NAMES[self.leading_joint],
-            "estimated_time_s": float(self.duration),
-            "singular": bool(self.singular),
-            "configuration": dict(self.configuration),
-            "reference": self.reference,
-        }
+        return dict(self._json_pairs())
+
+    def _json_pairs(self):
+        """The (key, value) pairs of :meth:`to_dict`, in order (also written directly by ``run --json``)."""
+        return (
+            ("index", self.index),
+            ("name", self.name),
+            ("line", self.line),
+            ("pass", self.pass_number),
+            ("target_rad", _floats(self.target)),
+            ("largest_move_rad", float(self.largest_move)),
+            ("leading_joint", JOINT_NAMES[self.leading_joint]),
+            ("estimated_time_s", float(self.duration)),
+            ("singular", bool(self.singular)),
+            ("configuration", dict(self.configuration)),
+            ("reference", self.reference),
+        )
 
 
 @dataclass
@@ -196,6 +207,12 @@ class Plan:
         return [step for step in self.steps if step.pass_number == 1]
 
     def to_dict(self):
+        data = self._summary_dict()
+        data["steps"] = [step.to_dict() for step in self.steps]
+        return data
+
+    def _summary_dict(self):
+        """:meth:`to_dict` without ``steps`` (the key that comes last)."""
         return {
             "file": self.path,
             "robot": self.robot.name,
@@ -207,7 +224,6 @@ class Plan:
             "start_at": self.start_at,
             "start_joints_rad": None if self.start_joints is None else [float(x) for x in self.start_joints],
             "estimated_time_s": self.total_duration,
-            "steps": [step.to_dict() for step in self.steps],
         }
 
 
@@ -350,7 +366,7 @@ def _solve_one(pose, path, robot, tcp, reference, recorded=None):
     # A file accepts |r| = 1 and r·d = 0 within 1e-6 (hand-edited, rounded
     # numbers); solve and check against the nearest rigid pose, which the
     # closed-form IK reproduces exactly, not the raw coefficients.
-    rigid = pose.pose.normalized()
+    rigid = _rigid(pose)
     result = kinematics.solve(rigid, robot=robot, reference=reference, tcp=tcp)
     solutions = np.asarray(result.solutions, dtype=float).reshape(-1, 6)
     if len(solutions) == 0:
@@ -397,6 +413,422 @@ def _load(posefile_or_path):
     if isinstance(posefile_or_path, (str, Path)):
         return posefile.read(posefile_or_path)
     return posefile_or_path
+
+
+# --------------------------------------------------------------------------
+# batch planning
+#
+# plan() solves whole files with array kernels and arrives at exactly what
+# the pose-by-pose path (_solve_one in file order) gives: the same targets
+# bit for bit, the same flags, configurations, sources and errors.  Per
+# pose it decides only where the decision cannot differ:
+#
+# * recorded joints are replayed when the batch FK reproduces the rigid pose
+#   within IK_CHECK_TOLERANCE - _BATCH_MARGIN (refused beyond + margin; in
+#   between _solve_one decides);
+# * other poses take the scalar IK's own regular solutions (_ik_core, the
+#   arithmetic of kinematics.solve) and a vectorised kinematics.choose
+#   (every element operation as there); a near tie between two candidates
+#   goes to _solve_one;
+# * poses that are not clear of every special case of the IK
+#   (kinematics.ik_regular: singular or nearly singular wrist, shoulder or
+#   elbow at a domain limit), unreachable poses and poses whose FK re-check
+#   is not clearly within the tolerance go to _solve_one, which raises or
+#   handles them as always.
+
+#: Batch decisions within this of their threshold (FK checks [m, rad], ties between candidate
+#: solutions [rad]) are left to the pose-by-pose path.
+_BATCH_MARGIN = 1e-12
+#: Configuration and singularity decisions within this of their threshold [m, rad] are left to
+#: kinematics.configuration and check.singularities.
+_DESCRIBE_MARGIN = 1e-9
+_NAN48 = [math.nan] * 48
+
+
+class _NoBatch(Exception):
+    """The poses are not plain arrays (odd shapes, non-finite values, narrow joint limits): plan pose by pose."""
+
+
+def _rigid_rows(c):
+    """The nearest rigid poses of coefficients ``(..., 8)``: dq_normalize written element by element.
+
+    One pose and many poses give the same bits (no reductions whose order
+    numpy may choose); both planning paths use it.
+    """
+    c = np.asarray(c, dtype=float)
+    r0, r1, r2, r3 = c[..., 0], c[..., 1], c[..., 2], c[..., 3]
+    n = np.sqrt(((r0 * r0 + r1 * r1) + r2 * r2) + r3 * r3)[..., None]
+    r = c[..., :4] / n
+    d = c[..., 4:] / n
+    dot = ((r[..., 0] * d[..., 0] + r[..., 1] * d[..., 1]) + r[..., 2] * d[..., 2]) + r[..., 3] * d[..., 3]
+    return np.concatenate([r, d - dot[..., None] * r], axis=-1)
+
+
+def _rigid(pose):
+    """The nearest rigid pose of a posefile.Pose, a DualQuaternion."""
+    from ur3dq.dualquat import DualQuaternion
+
+    return DualQuaternion._from_array(_rigid_rows(pose.pose.coefficients))
+
+
+def _wide_limits(robot) -> bool:
+    """Every joint range holds [−π, π] (every IK angle as solved, and a 2π shift of any angle)."""
+    limits = np.asarray(robot.joint_limits, dtype=float)
+    return bool(np.all(limits[:, 0] <= -math.pi - 1e-9) and np.all(limits[:, 1] >= math.pi + 1e-9))
+
+
+def _within(err, tolerance):
+    """FK check in the batch: 1 passed, 0 failed, -1 too close to call (per row)."""
+    dp, dr = err
+    worst = np.maximum(dp, dr)
+    return np.where(worst <= tolerance - _BATCH_MARGIN, 1,
+                    np.where(worst > tolerance + _BATCH_MARGIN, 0, -1)).astype(np.int8)
+
+
+class _Batch:
+    """The poses of a plan as arrays, with what the batch planner computes once per pose."""
+
+    def __init__(self, poses, robot, tcp):
+        from ur3dq.dualquat import DualQuaternion, dq_conjugate, dq_multiply, dq_normalize
+
+        if not _wide_limits(robot):
+            raise _NoBatch("joint limits narrower than [-pi, pi]")
+        self.poses = poses
+        self.robot = robot
+        self.tcp = tcp
+        self.limits = np.asarray(robot.joint_limits, dtype=float)
+        n = len(poses)
+        try:
+            dq = DualQuaternion
+            coefficients = np.array([p.pose._c if type(p.pose) is dq else np.asarray(p.pose.coefficients, dtype=float)
+                                     for p in poses], dtype=float).reshape(n, 8)
+            recorded = [p.joints for p in poses]
+            self.has_joints = np.array([q is not None for q in recorded], dtype=bool).reshape(n)
+            self.joints = np.full((n, 6), np.nan)
+            if self.has_joints.any():
+                self.joints[self.has_joints] = np.array([q for q in recorded if q is not None],
+                                                        dtype=float).reshape(-1, 6)
+        except (ValueError, TypeError, AttributeError) as exc:
+            raise _NoBatch(str(exc)) from None
+        if not (np.all(np.isfinite(coefficients)) and np.all(np.isfinite(self.joints[self.has_joints]))):
+            raise _NoBatch("non-finite values")
+        with np.errstate(all="ignore"):
+            self.rigid = _rigid_rows(coefficients)
+        self.rigid.setflags(write=False)
+        offset = kinematics._tcp_dq(tcp)
+        self.flange = self.rigid if offset is None else dq_multiply(self.rigid, dq_conjugate(dq_normalize(offset)))
+        self.regular, self.count = kinematics.ik_regular(self.flange, robot)
+        self._exact = None
+        self._sols = None            # (n, 8, 6) IK solutions of _ik_core, filled on demand
+        self._nsol = np.full(n, -1, dtype=np.int64)
+
+    def exact(self):
+        """Per pose: 1 the recorded joints reproduce the pose (as _exact_solution), 0 they do not, -1 unclear."""
+        if self._exact is None:
+            n = len(self.poses)
+            state = np.zeros(n, dtype=np.int8)
+            rows = np.flatnonzero(self.has_joints)
+            if len(rows):
+                q = self.joints[rows]
+                lo, hi = self.limits[:, 0], self.limits[:, 1]
+                inside = ~(np.any(q < lo, axis=1) | np.any(q > hi, axis=1))
+                with np.errstate(all="ignore"):
+                    fk = kinematics.fk_batch(q, self.robot, tcp=self.tcp)
+                    state[rows] = np.where(inside, _within(pose_error(fk, self.rigid[rows]), IK_CHECK_TOLERANCE), 0)
+            self._exact = state
+        return self._exact
+
+    def solutions(self, idx):
+        """The scalar IK's solutions of poses ``idx`` (regular ones): (len(idx), 8, 6) NaN-padded, and counts.
+
+        A pose whose scalar solve turns out special (never expected: ik_regular
+        keeps a margin) gets count -1 and is left to the pose-by-pose path.
+        """
+        if self._sols is None:
+            self._sols = np.full((len(self.poses), 8, 6), np.nan)
+        need = idx[self._nsol[idx] == -1]
+        if len(need):
+            g = kinematics._geometry(self.robot)
+            core = kinematics._ik_core
+            rows = []
+            counts = []
+            for c in self.flange[need].tolist():
+                flat = core(g, c, None, False)
+                if flat[5]:
+                    counts.append(-2)
+                    rows.append(_NAN48)
+                else:
+                    flat = flat[4]
+                    counts.append(len(flat) // 6)
+                    rows.append(flat + _NAN48[len(flat):])
+            self._sols[need] = np.array(rows, dtype=float).reshape(-1, 8, 6)
+            counts = np.array(counts, dtype=np.int64)
+            counts[counts != self.count[need]] = -2     # the scalar path disagrees with ik_regular: let it decide
+            self._nsol[need] = counts
+        return self._sols[idx], self._nsol[idx]
+
+    def solve(self, idx, refs, use_recorded):
+        """Solve poses ``idx`` (int array) with references ``refs`` (len, 6) as _solve_one would.
+
+        ``use_recorded``: the recorded joints are replayed when exact (the
+        executed poses; not the skipped ones).  Returns targets (len, 6) and
+        ``done`` (len,): False where the pose-by-pose path must decide (its
+        target row is then meaningless).  Nothing solved here is singular.
+        """
+        idx = np.asarray(idx, dtype=np.int64)
+        m = len(idx)
+        targets = np.full((m, 6), np.nan)
+        done = np.zeros(m, dtype=bool)
+        if m == 0:
+            return targets, done
+        solvable = self.regular[idx] & (self.count[idx] > 0)
+        replay = np.zeros(m, dtype=bool)
+        if use_recorded:
+            exact = self.exact()[idx]
+            replay = solvable & self.has_joints[idx] & (exact == 1)
+            targets[replay] = self.joints[idx[replay]]
+            done[replay] = True
+            solvable &= ~(self.has_joints[idx] & (exact == -1))      # unclear: _solve_one decides
+        pick = np.flatnonzero(solvable & ~replay)
+        if len(pick):
+            sols, counts = self.solutions(idx[pick])
+            chosen, decided = _choose_rows(sols, counts, np.asarray(refs, dtype=float)[pick], self.limits)
+            lo, hi = self.limits[:, 0], self.limits[:, 1]
+            decided &= ~(np.any(chosen < lo, axis=1) | np.any(chosen > hi, axis=1))
+            ok = np.flatnonzero(decided)
+            if len(ok):
+                with np.errstate(all="ignore"):
+                    fk = kinematics.fk_batch(chosen[ok], self.robot, tcp=self.tcp)
+                    good = _within(pose_error(fk, self.rigid[idx[pick[ok]]]), IK_CHECK_TOLERANCE) == 1
+                decided[ok[~good]] = False
+            targets[pick[decided]] = chosen[decided]
+            done[pick[decided]] = True
+        return targets, done
+
+
+def _choose_rows(sols, counts, refs, limits):
+    """kinematics.choose for many poses at once, after kinematics.solve's shift towards the reference.
+
+    ``sols`` (m, 8, 6) NaN-padded solutions, ``counts`` (m,) how many rows
+    are solutions (< 1: none usable here), ``refs`` (m, 6).  Every element
+    operation is the one of ``_shift_near`` and ``choose``; only the
+    distance between a candidate and the reference is summed in another
+    order, so a near tie (within _BATCH_MARGIN) is left undecided.
+    Returns (chosen (m, 6), decided (m,)).
+    """
+    two_pi = kinematics.TWO_PI
+    eps = kinematics.LIMIT_SLACK
+    lo, hi = limits[:, 0], limits[:, 1]
+    m = sols.shape[0]
+    usable = np.arange(8)[None, :] < counts[:, None]
+    ref = refs[:, None, :]
+    with np.errstate(all="ignore"):
+        # kinematics._shift_near (solve with a reference)
+        k = np.round((ref - sols) / two_pi)
+        out = sols + k * two_pi
+        out = np.where(out > hi, out - two_pi, out)
+        out = np.where(out < lo, out + two_pi, out)
+        bad = (out < lo) | (out > hi)
+        s = np.where(bad, sols, out)
+        # kinematics.choose
+        k = np.round((ref - s) / two_pi)
+        cands = s[:, :, None, :] + (k[:, :, None, :] + np.array([-1.0, 0.0, 1.0])[:, None]) * two_pi
+        inside = (cands >= lo - eps) & (cands <= hi + eps)
+        dist = np.where(inside, np.abs(cands - ref[:, :, None, :]), np.inf)
+        j = np.argmin(dist, axis=2)[:, :, None, :]
+        dj = np.take_along_axis(dist, j, axis=2)[:, :, 0, :]
+        cand = np.take_along_axis(cands, j, axis=2)[:, :, 0, :]
+        nearest = np.all(np.isfinite(dj), axis=2)
+        m_lo = np.ceil((lo - eps - s) / two_pi)
+        m_hi = np.floor((hi + eps - s) / two_pi)
+        fits = ~np.any(m_lo > m_hi, axis=2)
+        cand = np.where(nearest[:, :, None], cand, s + np.clip(k, m_lo, m_hi) * two_pi)
+        usable &= nearest | fits
+        cand = np.clip(cand, lo, hi)
+        diff = cand - ref
+        d = np.sqrt(np.sum(diff * diff, axis=2))
+        d = np.where(usable, d, np.inf)
+    order = np.argsort(d, axis=1, kind="stable")
+    rows = np.arange(m)
+    best = d[rows, order[:, 0]]
+    second = d[rows, order[:, 1]]
+    decided = np.isfinite(best) & ~(second - best <= _BATCH_MARGIN)
+    chosen = cand[rows, order[:, 0]]
+    snap = np.max(np.abs(chosen - refs), axis=1) <= kinematics.CHOOSE_SNAP
+    chosen = np.where(snap[:, None], refs, chosen)
+    return chosen, decided
+
+
+def _configurations(targets, robot):
+    """kinematics.configuration of each row of ``targets`` (m, 6): a list of fresh dicts.
+
+    Shoulder: the sign of the wrist-2 point's coordinate along the arm
+    plane, ``a2 cos θ2 + a3 cos(θ2 + θ3) + d5 sin θ234`` (the ``v_x`` of
+    kinematics.configuration); rows within _DESCRIBE_MARGIN of 0 go to
+    kinematics.configuration itself.
+    """
+    robot_ = robot
+    q = np.asarray(targets, dtype=float)
+    if len(q) == 0:
+        return []
+    t2 = q[:, 1]
+    t23 = t2 + q[:, 2]
+    vx = robot_.a2 * np.cos(t2) + robot_.a3 * np.cos(t23) + robot_.d5 * np.sin(t23 + q[:, 3])
+    t3 = kinematics.wrap_angle(q[:, 2])
+    t5 = kinematics.wrap_angle(q[:, 4])
+    left = vx < 0
+    up = (t3 == 0) | ((t3 > 0) == left)
+    flipped = ~((t5 >= 0) | (t5 == -kinematics.PI))
+    templates = [{"shoulder": "left" if code & 4 else "right", "elbow": "up" if code & 2 else "down",
+                  "wrist": "flipped" if code & 1 else "not flipped"} for code in range(8)]
+    codes = (4 * left + 2 * up + flipped).tolist()
+    out = [dict(templates[code]) for code in codes]
+    for i in np.flatnonzero(np.abs(vx) <= _DESCRIBE_MARGIN).tolist():
+        try:
+            out[i] = dict(kinematics.configuration(q[i], robot_))
+        except Exception:  # a description only; never block a run on it
+            out[i] = {}
+    return out
+
+
+def _choose_scalar(poses, first, path, robot, tcp, current):
+    """The pose-by-pose choice: every pose through _solve_one in file order (the reference of the batch)."""
+    for pose in poses[:first]:
+        ref = pose.joints if pose.joints is not None else (current if current is not None else np.array(HOME))
+        _solve_one(pose, path, robot, tcp, np.asarray(ref, dtype=float))
+    chosen = []
+    previous = current
+    for k, pose in enumerate(poses[first:]):
+        if pose.joints is not None:
+            ref, source = np.asarray(pose.joints, dtype=float), "recorded"
+        elif previous is not None:
+            ref, source = previous, ("current" if k == 0 else "previous")
+        else:
+            ref, source = np.array(HOME), "home"
+        target, singular, configuration = _solve_one(pose, path, robot, tcp, ref, recorded=pose.joints)
+        chosen.append((target, singular, configuration, source))
+        previous = target
+    return chosen
+
+
+def _choose_batch(poses, first, path, robot, tcp, current, batch=None):
+    """What _choose_scalar returns, solved with the array kernels (see the notes above _BATCH_MARGIN).
+
+    Raises what _choose_scalar raises: the UnreachableError of the first
+    pose in its order (the skipped poses, then the executed ones) that
+    fails; raises _NoBatch when the poses are not plain arrays.
+    """
+    b = _Batch(poses, robot, tcp) if batch is None else batch
+    n = len(poses)
+    home = np.array(HOME)
+    start_ref = current if current is not None else home
+    failures = {}
+
+    # skipped poses (before start_at): only proved to be reachable
+    skipped = np.arange(first)
+    if first:
+        refs = np.where(b.has_joints[skipped, None], b.joints[skipped], start_ref)
+        _, done = b.solve(skipped, refs, use_recorded=False)
+        for i in skipped[~done].tolist():
+            ref = poses[i].joints if poses[i].joints is not None else start_ref
+            try:
+                _solve_one(poses[i], path, robot, tcp, np.asarray(ref, dtype=float))
+            except UnreachableError as exc:
+                failures[i] = exc
+                break           # the first failing skipped pose is the one raised
+
+    m = n - first
+    targets = np.full((m, 6), np.nan)
+    singular = np.zeros(m, dtype=bool)
+    configurations = [None] * m
+    scalar_done = np.zeros(m, dtype=bool)
+
+    def fallback(i, ref, recorded):
+        target, flag, configuration = _solve_one(poses[i], path, robot, tcp, ref, recorded=recorded)
+        targets[i - first] = target
+        singular[i - first] = flag
+        configurations[i - first] = configuration
+        scalar_done[i - first] = True
+
+    # executed poses with recorded joints (their own reference)
+    executed = np.arange(first, n)
+    with_joints = executed[b.has_joints[first:]]
+    t, done = b.solve(with_joints, b.joints[with_joints], use_recorded=True)
+    targets[with_joints[done] - first] = t[done]
+    for i in with_joints[~done].tolist():
+        try:
+            fallback(i, np.asarray(poses[i].joints, dtype=float), poses[i].joints)
+        except UnreachableError as exc:
+            failures[i] = exc
+            break
+
+    # executed poses without joints: each one's reference is the previous target; runs of them are
+    # solved one position at a time, all runs together
+    lacking = executed[~b.has_joints[first:]]
+    if len(lacking):
+        heads = lacking[(lacking == first) | ~np.isin(lacking - 1, lacking)]
+        ends = lacking[(lacking == n - 1) | ~np.isin(lacking + 1, lacking)]
+        lengths = ends - heads + 1
+        alive = np.ones(len(heads), dtype=bool)
+        for step in range(int(lengths.max())):
+            active = np.flatnonzero(alive & (lengths > step))
+            if not len(active):
+                break
+            idx = heads[active] + step
+            prev = idx - 1 - first
+            refs = np.where((idx == first)[:, None], start_ref, targets[np.maximum(prev, 0)])
+            blocked = (idx != first) & ~np.isfinite(targets[np.maximum(prev, 0), 0])
+            alive[active[blocked]] = False
+            keep = ~blocked
+            idx, refs, active = idx[keep], refs[keep], active[keep]
+            t, done = b.solve(idx, refs, use_recorded=False)
+            targets[idx[done] - first] = t[done]
+            for j in np.flatnonzero(~done).tolist():
+                try:
+                    fallback(int(idx[j]), refs[j].copy(), None)
+                except UnreachableError as exc:
+                    failures[int(idx[j])] = exc
+                    alive[active[j]] = False
+    if failures:
+        raise failures[min(failures)]
+
+    described = np.flatnonzero(~scalar_done)
+    for k, configuration in zip(described.tolist(), _configurations(targets[described], robot)):
+        configurations[k] = configuration
+    sources = []
+    for k in range(m):
+        pose = poses[first + k]
+        if pose.joints is not None:
+            sources.append("recorded")
+        elif k == 0:
+            sources.append("current" if current is not None else "home")
+        else:
+            sources.append("previous")
+    return [(target, flag, configuration, source) for target, flag, configuration, source
+            in zip(targets, singular.tolist(), configurations, sources)]
+
+
+def _plan_options(pf, robot, speed, acc, max_joint_move, loop, tcp):
+    """plan()'s checks of its options, in its order: (path, robot, tcp) or UsageError."""
+    path = str(pf.path)
+    from ur3dq.robots import get_robot
+
+    file_robot = get_robot(pf.robot)
+    if robot is not None and get_robot(robot).name != file_robot.name:
+        raise UsageError(
+            f"{path} was recorded for a {file_robot.name}, not a {get_robot(robot).name}; "
+            f"its poses cannot be replayed on another model."
+        )
+    robot = file_robot
+    _check_speed(speed, acc, robot)
+    if not (isinstance(max_joint_move, (int, float)) and max_joint_move > 0):   # inf: no limit; NaN fails
+        raise UsageError(f"--max-joint-move must be a positive angle in rad, not {max_joint_move!r}.")
+    if not isinstance(loop, int) or loop < 1:
+        raise UsageError(f"--loop must be a whole number of passes of at least 1, not {loop!r}.")
+    tcp = np.zeros(6) if tcp is None and pf.tcp is None else np.asarray(pf.tcp if tcp is None else tcp, dtype=float)
+    if tcp.shape != (6,) or not np.all(np.isfinite(tcp)):
+        raise UsageError("The TCP offset must be six finite numbers: x y z [m] rx ry rz [rad].")
+    return path, robot, tcp
 
 
 # --------------------------------------------------------------------------
@@ -458,24 +890,7 @@ def plan(posefile_or_path, robot=None, reference=None, speed=DEFAULT_SPEED, acc=
     (True, 0.0)
     """
     pf = _load(posefile_or_path)
-    path = str(pf.path)
-    from ur3dq.robots import get_robot
-
-    file_robot = get_robot(pf.robot)
-    if robot is not None and get_robot(robot).name != file_robot.name:
-        raise UsageError(
-            f"{path} was recorded for a {file_robot.name}, not a {get_robot(robot).name}; "
-            f"its poses cannot be replayed on another model."
-        )
-    robot = file_robot
-    _check_speed(speed, acc, robot)
-    if not (isinstance(max_joint_move, (int, float)) and max_joint_move > 0):   # inf: no limit; NaN fails
-        raise UsageError(f"--max-joint-move must be a positive angle in rad, not {max_joint_move!r}.")
-    if not isinstance(loop, int) or loop < 1:
-        raise UsageError(f"--loop must be a whole number of passes of at least 1, not {loop!r}.")
-    tcp = np.zeros(6) if tcp is None and pf.tcp is None else np.asarray(pf.tcp if tcp is None else tcp, dtype=float)
-    if tcp.shape != (6,) or not np.all(np.isfinite(tcp)):
-        raise UsageError("The TCP offset must be six finite numbers: x y z [m] rx ry rz [rad].")
+    path, robot, tcp = _plan_options(pf, robot, speed, acc, max_joint_move, loop, tcp)
     poses = list(pf.poses)
     if not poses:
         raise UsageError(f"{path} contains no poses; record some with 'ur3dq record {path}'.")
@@ -491,47 +906,87 @@ def plan(posefile_or_path, robot=None, reference=None, speed=DEFAULT_SPEED, acc=
         raise UsageError("The reference joints must be six finite numbers [rad].")
 
     # Solve every pose (the skipped ones only to prove they are reachable).
-    for pose in poses[:first]:
-        ref = pose.joints if pose.joints is not None else (current if current is not None else np.array(HOME))
-        _solve_one(pose, path, robot, tcp, np.asarray(ref, dtype=float))
-    chosen = []
-    previous = current
-    for k, pose in enumerate(poses[first:]):
-        if pose.joints is not None:
-            ref, source = np.asarray(pose.joints, dtype=float), "recorded"
-        elif previous is not None:
-            ref, source = previous, ("current" if k == 0 else "previous")
-        else:
-            ref, source = np.array(HOME), "home"
-        target, singular, configuration = _solve_one(pose, path, robot, tcp, ref, recorded=pose.joints)
-        chosen.append((pose, target, singular, configuration, source))
-        previous = target
-
-    start = current if current is not None else np.array(HOME)
-    steps = []
-    for pass_number in range(1, loop + 1):
-        for pose, target, singular, configuration, source in chosen:
-            delta = np.abs(target - start)
-            leading = int(np.argmax(delta))
-            largest = float(delta[leading])
-            if largest > max_joint_move:
-                origin = "the robot's current joints" if not steps and current is not None else (
-                    "the home position" if not steps else f"pose '{steps[-1].name}'")
-                raise MoveTooLarge(
-                    f"{_where(path, pose)}: the move from {origin} turns the {JOINT_NAMES[leading]} joint by "
-                    f"{_degrees(largest)}, more than the {_degrees(max_joint_move)} allowed; add an intermediate "
-                    f"pose or raise --max-joint-move."
-                )
-            steps.append(PlanStep(
-                index=len(steps), name=pose.name, line=pose.line, pose=pose.pose.normalized(), start=start.copy(),
-                target=target.copy(), largest_move=largest, leading_joint=leading,
-                duration=move_duration(largest, speed, acc), singular=singular,
-                configuration=configuration, reference=source, pass_number=pass_number,
-            ))
-            start = target
+    with _gc_paused():            # many small objects, no cycles: the collector would only rescan them
+        try:
+            batch = _Batch(poses, robot, tcp)
+            chosen = _choose_batch(poses, first, path, robot, tcp, current, batch)
+            rigid = batch.rigid[first:]
+        except _NoBatch:
+            chosen = _choose_scalar(poses, first, path, robot, tcp, current)
+            rigid = np.array([_rigid(pose).coefficients for pose in poses[first:]]).reshape(-1, 8)
+            rigid.setflags(write=False)
+        steps = _steps(poses[first:], chosen, rigid, path, current, loop, max_joint_move, speed, acc)
     return Plan(path=path, robot=robot, tcp=tcp, speed=float(speed), acc=float(acc),
                 max_joint_move=float(max_joint_move), start_joints=current, steps=steps, loop=loop,
                 start_at=start_at)
+
+
+def _durations(distance, speed, acc):
+    """move_duration of every element of ``distance`` (the same arithmetic)."""
+    distance = np.abs(np.asarray(distance, dtype=float))
+    with np.errstate(all="ignore"):
+        out = np.where(distance >= speed * speed / acc, distance / speed + speed / acc,
+                       2.0 * np.sqrt(distance / acc))
+    out[distance == 0.0] = 0.0
+    return out
+
+
+def _steps(selected, chosen, rigid, path, current, loop, max_joint_move, speed, acc):
+    """The PlanSteps of ``loop`` passes over the chosen targets; MoveTooLarge for the first move too large."""
+    from ur3dq.dualquat import DualQuaternion
+
+    m = len(chosen)
+    targets = np.array([c[0] for c in chosen], dtype=float).reshape(m, 6)
+    start = current if current is not None else np.array(HOME)
+    moves = []                      # per pass: (starts, leading, largest)
+    for pass_number in range(1, loop + 1):
+        first_start = start if pass_number == 1 else targets[-1]
+        starts = np.concatenate([first_start.reshape(1, 6), targets[:-1]])
+        delta = np.abs(targets - starts)
+        leading = np.argmax(delta, axis=1)
+        largest = delta[np.arange(m), leading]
+        over = np.flatnonzero(largest > max_joint_move)
+        if len(over):
+            k = int(over[0])
+            if k == 0 and pass_number == 1:
+                origin = "the robot's current joints" if current is not None else "the home position"
+            else:
+                origin = f"pose '{selected[k - 1].name}'"
+            raise MoveTooLarge(
+                f"{_where(path, selected[k])}: the move from {origin} turns the {JOINT_NAMES[int(leading[k])]} joint "
+                f"by {_degrees(float(largest[k]))}, more than the {_degrees(max_joint_move)} allowed; add an "
+                f"intermediate pose or raise --max-joint-move."
+            )
+        moves.append((starts, leading, largest))
+        if pass_number == 2:        # every later pass repeats the second
+            moves.extend([moves[-1]] * (loop - 2))
+            break
+    new = DualQuaternion.__new__
+    put = object.__setattr__
+    poses = []
+    for row in rigid:               # read-only rows: the poses share the array, each its own row
+        dq = new(DualQuaternion)
+        put(dq, "_c", row)
+        poses.append(dq)
+    steps = []
+    with _gc_paused():
+        for pass_number, (starts, leading, largest) in enumerate(moves, 1):
+            durations = _durations(largest, speed, acc).tolist()
+            own_starts = starts.copy()
+            own_targets = targets.copy()
+            for k, (pose, (_, singular, configuration, source), lead, big, duration) in enumerate(
+                    zip(selected, chosen, leading.tolist(), largest.tolist(), durations)):
+                # PlanStep(index, name, line, pose, start, target, largest_move, leading_joint, duration,
+                #          singular, configuration, reference, pass_number)
+                steps.append(PlanStep(len(steps), pose.name, pose.line, poses[k], own_starts[k], own_targets[k], big,
+                                      lead, duration, singular, configuration, source, pass_number))
+    return steps
+
+
+def _gc_paused():
+    from ur3dq.posefile import _gc_paused as paused
+
+    return paused()
 
 
 # --------------------------------------------------------------------------
