@@ -149,22 +149,26 @@ class PoseCheck:
 
     def to_dict(self):
         """JSON form (documented in docs/json.md, ``check``)."""
-        return {
-            "name": self.name,
-            "line": self.line,
-            "reachable": self.reachable,
-            "solutions": self.solutions,
-            "reason": self.reason,
-            "joints_rad": None if self.joints is None else [float(x) for x in self.joints],
-            "configuration": None if self.configuration is None else dict(self.configuration),
-            "singularities": list(self.singularities),
-            "reference": self.reference,
-            "move_from": self.move_from,
-            "largest_move_rad": self.largest_move,
-            "leading_joint": self.leading_joint,
-            "estimated_time_s": self.duration,
-            "move_too_large": self.move_too_large,
-        }
+        return dict(self._json_pairs())
+
+    def _json_pairs(self):
+        """The (key, value) pairs of :meth:`to_dict`, in order (also written directly by ``check --json``)."""
+        return (
+            ("name", self.name),
+            ("line", self.line),
+            ("reachable", self.reachable),
+            ("solutions", self.solutions),
+            ("reason", self.reason),
+            ("joints_rad", None if self.joints is None else runner._floats(self.joints)),
+            ("configuration", None if self.configuration is None else dict(self.configuration)),
+            ("singularities", list(self.singularities)),
+            ("reference", self.reference),
+            ("move_from", self.move_from),
+            ("largest_move_rad", self.largest_move),
+            ("leading_joint", self.leading_joint),
+            ("estimated_time_s", self.duration),
+            ("move_too_large", self.move_too_large),
+        )
 
 
 @dataclass
@@ -208,6 +212,12 @@ class CheckReport:
 
     def to_dict(self):
         """JSON form (documented in docs/json.md, ``check``)."""
+        data = self._summary_dict()
+        data["poses"] = [p.to_dict() for p in self.poses]
+        return data
+
+    def _summary_dict(self):
+        """:meth:`to_dict` without ``poses`` (the key that comes last)."""
         return {
             "file": self.path,
             "robot": self.robot.name,
@@ -220,7 +230,6 @@ class CheckReport:
             "all_reachable": self.all_reachable,
             "estimated_time_s": self.total_duration,
             "exit_code": self.exit_code,
-            "poses": [p.to_dict() for p in self.poses],
         }
 
 
@@ -230,6 +239,69 @@ def _count_solutions(pose, robot, tcp, reference):
     limits = np.asarray(robot.joint_limits, dtype=float)
     inside = np.all((sols >= limits[:, 0]) & (sols <= limits[:, 1]), axis=1)
     return int(np.count_nonzero(inside))
+
+
+def _singularities_rows(q, robot, tolerance=SINGULAR_TOLERANCE):
+    """:func:`singularities` of each row of ``q`` (m, 6): a list of lists.
+
+    The wrist-2 point's distance from the base axis is
+    ``hypot(a2 cos θ2 + a3 cos(θ2 + θ3) + d5 sin θ234, d4)``; rows within
+    1e-9 of a threshold go to :func:`singularities` itself.
+    """
+    q = np.asarray(q, dtype=float).reshape(-1, 6)
+    if not len(q):
+        return []
+    t2 = q[:, 1]
+    t23 = t2 + q[:, 2]
+    vx = robot.a2 * np.cos(t2) + robot.a3 * np.cos(t23) + robot.d5 * np.sin(t23 + q[:, 3])
+    d4 = abs(robot.d4)
+    rho = np.hypot(vx, d4)
+    angle = np.arccos(np.minimum(1.0, d4 / rho))
+    limit = math.sin(tolerance)
+    s3 = np.abs(np.sin(q[:, 2]))
+    s5 = np.abs(np.sin(q[:, 4]))
+    margin = runner._DESCRIBE_MARGIN
+    unclear = ((np.abs(angle - tolerance) <= margin) | (np.abs(s3 - limit) <= margin) | (np.abs(s5 - limit) <= margin)
+               | ~np.isfinite(angle))
+    names = [[name for bit, name in ((4, "shoulder"), (2, "elbow"), (1, "wrist")) if code & bit] for code in range(8)]
+    codes = (4 * (angle < tolerance) + 2 * (s3 < limit) + (s5 < limit)).tolist()
+    out = [list(names[code]) for code in codes]
+    for i in np.flatnonzero(unclear).tolist():
+        out[i] = singularities(q[i], robot, tolerance)
+    return out
+
+
+def _solve_each(poses, path, robot, tcp):
+    """Each pose solved alone, as a one-pose runner.plan solves it: (reason or None, solution count) per pose.
+
+    The reference is the pose's recorded joints, else HOME.  The array path
+    decides where it can (runner._Batch); every other pose goes through
+    runner._solve_one and _count_solutions.
+    """
+    home = np.array(runner.HOME)
+    n = len(poses)
+    reasons = [None] * n
+    counts = [0] * n
+    try:
+        batch = runner._Batch(poses, robot, tcp)
+    except runner._NoBatch:
+        batch = None
+        done = np.zeros(n, dtype=bool)
+    else:
+        refs = np.where(batch.has_joints[:, None], batch.joints, home)
+        _, done = batch.solve(np.arange(n), refs, use_recorded=True)
+        for i, count in zip(np.flatnonzero(done).tolist(), batch.count[done].tolist()):
+            counts[i] = count
+    for i in np.flatnonzero(~done).tolist():
+        pose = poses[i]
+        ref = np.asarray(pose.joints, dtype=float) if pose.joints is not None else home
+        try:
+            runner._solve_one(pose, path, robot, tcp, ref, recorded=pose.joints)
+        except UnreachableError as exc:
+            reasons[i] = exc.reason or str(exc)
+            continue
+        counts[i] = _count_solutions(runner._rigid(pose), robot, tcp, ref)
+    return reasons, counts
 
 
 def check_poses(posefile_or_path, robot=None, speed=runner.DEFAULT_SPEED, acc=runner.DEFAULT_ACC,
@@ -260,6 +332,12 @@ def check_poses(posefile_or_path, robot=None, speed=runner.DEFAULT_SPEED, acc=ru
     UsageError
         Bad speed, acceleration or max_joint_move, robot mismatch, no poses.
 
+    Notes
+    -----
+    Large files are solved with the array kernels (as
+    :func:`ur3dq.runner.plan` solves them); the report is the one the
+    pose-by-pose path gives, pose for pose.
+
     Examples
     --------
     >>> from ur3dq import posefile
@@ -283,55 +361,42 @@ def check_poses(posefile_or_path, robot=None, speed=runner.DEFAULT_SPEED, acc=ru
     # Options and the robot are validated by the planner (UsageError) before any pose.
     if not (isinstance(max_joint_move, (int, float)) and max_joint_move > 0):   # inf: no limit; NaN fails
         raise UsageError(f"--max-joint-move must be a positive angle in rad, not {max_joint_move!r}.")
-    checks = []
-    reachable = []
-    planned_robot = None
-    planned_tcp = None
-    for pose in pf.poses:
-        single = dataclasses.replace(base, poses=[pose])
-        try:
-            p = runner.plan(single, robot=robot, speed=speed, acc=acc, tcp=tcp, max_joint_move=inf)
-        except UnreachableError as exc:
-            checks.append(PoseCheck(pose.name, pose.line, False, 0, reason=exc.reason or str(exc)))
-            continue
-        planned_robot, planned_tcp = p.robot, p.tcp
-        ref = pose.joints if pose.joints is not None else np.array(runner.HOME)
-        count = _count_solutions(pose.pose.normalized(), p.robot, p.tcp, ref)
-        checks.append(PoseCheck(pose.name, pose.line, True, count))
-        reachable.append(pose)
     if not pf.poses:
         runner.plan(base, robot=robot, speed=speed, acc=acc, tcp=tcp)   # raises "contains no poses"
-    if planned_robot is None:                 # nothing reachable: validate the options anyway
-        from ur3dq.robots import get_robot
+    _, planned_robot, planned_tcp = runner._plan_options(pf, robot, speed, acc, inf, 1, tcp)
+    with runner._gc_paused():     # many small objects, no cycles
+        poses = list(pf.poses)
+        reasons, counts = _solve_each(poses, path, planned_robot, planned_tcp)
+        checks = [PoseCheck(pose.name, pose.line, reason is None, count if reason is None else 0, reason)
+                  for pose, reason, count in zip(poses, reasons, counts)]
+        reachable = [pose for pose, reason in zip(poses, reasons) if reason is None]
 
-        planned_robot = get_robot(pf.robot)
-        planned_tcp = np.zeros(6) if tcp is None and pf.tcp is None else np.asarray(
-            pf.tcp if tcp is None else tcp, dtype=float)
-
-    by_name = {c.name: c for c in checks}
-    while reachable:
-        try:
-            the_plan = runner.plan(dataclasses.replace(base, poses=reachable), robot=robot, speed=speed, acc=acc,
-                                   tcp=tcp, max_joint_move=inf)
-        except UnreachableError as exc:   # a reference changed the choice; should not happen, never hide it
-            bad = by_name[exc.pose_name]
-            bad.reachable, bad.solutions, bad.reason = False, 0, exc.reason or str(exc)
-            reachable = [p for p in reachable if p.name != exc.pose_name]
-            continue
-        previous = None
-        for step in the_plan.steps:
-            c = by_name[step.name]
-            c.joints = np.asarray(step.target, dtype=float).copy()
-            c.configuration = dict(step.configuration)
-            c.singularities = singularities(step.target, the_plan.robot)
-            c.reference = step.reference
-            if previous is not None:
-                c.move_from = previous
-                c.largest_move = float(step.largest_move)
-                c.leading_joint = runner.JOINT_NAMES[step.leading_joint]
-                c.duration = float(step.duration)
-                c.move_too_large = c.largest_move > max_joint_move
-            previous = step.name
-        break
+        by_name = {c.name: c for c in checks}
+        while reachable:
+            try:
+                the_plan = runner.plan(dataclasses.replace(base, poses=reachable), robot=robot, speed=speed, acc=acc,
+                                       tcp=tcp, max_joint_move=inf)
+            except UnreachableError as exc:   # a reference changed the choice; should not happen, never hide it
+                bad = by_name[exc.pose_name]
+                bad.reachable, bad.solutions, bad.reason = False, 0, exc.reason or str(exc)
+                reachable = [p for p in reachable if p.name != exc.pose_name]
+                continue
+            targets = np.array([step.target for step in the_plan.steps], dtype=float).reshape(-1, 6)
+            near = _singularities_rows(targets, the_plan.robot)
+            previous = None
+            for step, target, found in zip(the_plan.steps, targets, near):
+                c = by_name[step.name]
+                c.joints = target
+                c.configuration = dict(step.configuration)
+                c.singularities = found
+                c.reference = step.reference
+                if previous is not None:
+                    c.move_from = previous
+                    c.largest_move = float(step.largest_move)
+                    c.leading_joint = runner.JOINT_NAMES[step.leading_joint]
+                    c.duration = float(step.duration)
+                    c.move_too_large = c.largest_move > max_joint_move
+                previous = step.name
+            break
     return CheckReport(path=path, robot=planned_robot, tcp=np.asarray(planned_tcp, dtype=float), speed=float(speed),
                        acc=float(acc), max_joint_move=float(max_joint_move), poses=checks)
