@@ -63,6 +63,123 @@ def configuration_text(configuration):
 
 
 # --------------------------------------------------------------------------
+# large reports: a summary table, JSON written directly
+
+#: Reports and plans with more rows than this are printed as a summary: the first and the last
+#: SUMMARY_ROWS rows and a line that says how many were left out (``--json`` prints every one).
+TABLE_ROWS = 200
+SUMMARY_ROWS = 10
+#: Per-pose notes on stderr (out of reach, move too large) are listed up to this many; the rest are counted.
+NOTE_ROWS = 20
+
+_encode = json.encoder.encode_basestring_ascii
+
+
+def shown_rows(count):
+    """The row indices a table of ``count`` rows shows: all, or the first and last SUMMARY_ROWS.
+
+    >>> shown_rows(3), len(shown_rows(1000)), shown_rows(1000)[9:11]
+    ([0, 1, 2], 20, [9, 990])
+    """
+    if count <= TABLE_ROWS:
+        return list(range(count))
+    return list(range(SUMMARY_ROWS)) + list(range(count - SUMMARY_ROWS, count))
+
+
+def _json_float(x):
+    return float.__repr__(x) if x - x == 0.0 else json.dumps(x)
+
+
+def _json_value(x, ind):
+    """``x`` as ``json.dumps(x, indent=2)`` writes it at a key indented by ``ind``."""
+    kind = type(x)
+    if kind is float:
+        return float.__repr__(x) if x - x == 0.0 else json.dumps(x)
+    if kind is str:
+        return _encode(x)
+    if x is None:
+        return "null"
+    if x is True:
+        return "true"
+    if x is False:
+        return "false"
+    if kind is int:
+        return int.__repr__(x)
+    if kind is list:
+        if not x:
+            return "[]"
+        kinds = set(map(type, x))
+        if kinds == {float}:
+            return "[\n" + ind + "  " + (",\n" + ind + "  ").join(map(_json_float, x)) + "\n" + ind + "]"
+        if kinds == {str}:
+            return "[\n" + ind + "  " + (",\n" + ind + "  ").join(map(_encode, x)) + "\n" + ind + "]"
+    if kind is dict:
+        if not x:
+            return "{}"
+        if all(type(k) is str and type(v) is str for k, v in x.items()):
+            inner = ",\n" + ind + "  "
+            return "{\n" + ind + "  " + inner.join([f"{_encode(k)}: {_encode(v)}" for k, v in x.items()]) + "\n" + ind + "}"
+    return json.dumps(x, indent=2).replace("\n", "\n" + ind)
+
+
+def _json_record(pairs, ind):
+    """A JSON object of (key, value) pairs as json.dumps(indent=2) writes it, its keys indented by ``ind``."""
+    if not pairs:
+        return "{}"
+    inner = ",\n" + ind
+    return ("{\n" + ind + inner.join([f"{_encode(k)}: {_json_value(v, ind)}" for k, v in pairs]) + "\n"
+            + ind[:-2] + "}")
+
+
+def json_with_records(data, keys, records, pairs_of):
+    """``json.dumps(data, indent=2)`` with the list at ``data[keys[0]][keys[1]]…`` given as ``records``.
+
+    ``pairs_of(record)`` gives a record's (key, value) pairs, in the order
+    its ``to_dict`` has them: each record is written straight from them,
+    not through a dict and the pure-Python indenting encoder (which is what
+    makes ``json.dumps(indent=2)`` slow for 100,000 poses).  The text is the
+    same, byte for byte.
+    """
+    placeholder = "\x00records\x00"
+    inner = data
+    for key in keys[:-1]:
+        inner = inner[key]
+    inner[keys[-1]] = placeholder
+    depth = len(keys)               # of the list's key; its items one level deeper, their keys two
+    item = "  " * (depth + 1)
+    ind = "  " * (depth + 2)
+    if records:
+        # records of one class have the same keys: one %-template for them, values written one by one
+        kind = type(records[0])
+        names = [key for key, _ in pairs_of(records[0])]
+        template = ("{\n" + ",\n".join(ind + _encode(key).replace("%", "%%") + ": %s" for key in names) + "\n"
+                    + item + "}") if names else "{}"
+        value = _json_value
+        texts = []
+        for r in records:
+            pairs = pairs_of(r)
+            if type(r) is kind:
+                texts.append(template % tuple([value(v, ind) for _, v in pairs]))
+            else:
+                texts.append(_json_record(pairs, ind))
+        body = "[\n" + item + (",\n" + item).join(texts) + "\n" + "  " * depth + "]"
+    else:
+        body = "[]"
+    return json.dumps(data, indent=2).replace(_encode(placeholder), body, 1)
+
+
+def report_json(report):
+    """``json.dumps(report.to_dict(), indent=2)``, written without a dict per pose (the same text)."""
+    data = report._summary_dict()
+    data["poses"] = None
+    return json_with_records(data, ["poses"], report.poses, _pairs)
+
+
+def _pairs(record):
+    return record._json_pairs()
+
+
+# --------------------------------------------------------------------------
 # check
 
 
@@ -70,14 +187,24 @@ def _check_table(report):
     from rich.markup import escape
     from rich.table import Table
 
+    rows = shown_rows(len(report.poses))
+    caption = None
+    if len(rows) < len(report.poses):
+        caption = (f"the first and the last {SUMMARY_ROWS} of {len(report.poses)} poses; "
+                   f"--json lists every pose")
     table = Table(title=escape(f"{report.path}: {report.reachable_count} of {len(report.poses)} poses reachable "
-                               f"({report.robot.name}, {report.speed:g} rad/s, {report.acc:g} rad/s²)"))
+                               f"({report.robot.name}, {report.speed:g} rad/s, {report.acc:g} rad/s²)"),
+                  caption=caption)
     for header, justify in (("#", "right"), ("pose", "left"), ("line", "right"), ("reachable", "left"),
                             ("solutions", "right"), ("shoulder", "left"), ("elbow", "left"), ("wrist", "left"),
                             ("near singular", "left"), ("joints [deg]", "left"), ("largest move", "right"),
                             ("est. time [s]", "right")):
         table.add_column(escape(header), justify=justify, no_wrap=header in ("joints [deg]", "largest move"))
-    for k, p in enumerate(report.poses, 1):
+    for k in rows:
+        p = report.poses[k]
+        k += 1
+        if k == len(report.poses) - SUMMARY_ROWS + 1 and caption:
+            table.add_row("…", f"{len(report.poses) - 2 * SUMMARY_ROWS} more", *[""] * 10)
         conf = p.configuration or {}
         reach = "[green]yes[/]" if p.reachable else f"[red]no[/]: {escape(p.reason or '')}"
         if p.largest_move is None:
@@ -119,6 +246,10 @@ def check(ctx, file, speed, acc, max_joint_move, as_json):
     with the pose, else the previous pose's, else (first pose) the home
     position 0 -90 0 -90 0 0 deg.
 
+    A file of more than 200 poses is shown as a summary: the first and the
+    last 10 rows, and at most 20 of the out-of-reach and too-large notes;
+    --json lists every pose.
+
     \b
     Exit codes: 0 every pose reachable, 3 some pose out of reach (the table
     still lists every pose), 2 invalid file or a move above --max-joint-move.
@@ -140,18 +271,24 @@ def check(ctx, file, speed, acc, max_joint_move, as_json):
     )
     err = _stderr_console()
     if as_json:
-        _emit_json(report.to_dict())
+        click.echo(report_json(report))
     else:
         _stdout_console().print(_check_table(report))
         err.print(f"Estimated time of the moves between the poses: {report.total_duration:.1f} s.")
-    for p in report.poses:
-        if not p.reachable:
-            err.print("[red]Out of reach:[/] " + escape(f"{report.path}:{p.line}: pose '{p.name}': {p.reason}."))
-    for p in report.too_large:
+    large = len(report.poses) > TABLE_ROWS
+    unreachable = [p for p in report.poses if not p.reachable]
+    for p in unreachable[:NOTE_ROWS] if large else unreachable:
+        err.print("[red]Out of reach:[/] " + escape(f"{report.path}:{p.line}: pose '{p.name}': {p.reason}."))
+    if large and len(unreachable) > NOTE_ROWS:
+        err.print(f"[red]Out of reach:[/] … and {len(unreachable) - NOTE_ROWS} more poses (--json lists every pose).")
+    too_large = report.too_large
+    for p in too_large[:NOTE_ROWS] if large else too_large:
         err.print("[red]Move too large:[/] " + escape(
             f"{report.path}:{p.line}: {p.move_from} → {p.name} turns the {p.leading_joint} joint by "
             f"{math.degrees(p.largest_move):.1f}°, more than {math.degrees(report.max_joint_move):.1f}°; "
             f"run would refuse it (add an intermediate pose or raise --max-joint-move)."))
+    if large and len(too_large) > NOTE_ROWS:
+        err.print(f"[red]Move too large:[/] … and {len(too_large) - NOTE_ROWS} more moves (--json lists every pose).")
     return report.exit_code
 
 

@@ -94,8 +94,11 @@ TCP_HELP = 'TCP offset "x y z rx ry rz" (m, rad, as on the pendant; spaces or co
 
 
 def _plan_table(plan, blended=None):
+    """The plan as a rich table: every move, or for more than 200 the first and last 10 (--json has all)."""
     from rich.markup import escape
     from rich.table import Table
+
+    from ur3dq.cli.offline import SUMMARY_ROWS, shown_rows
 
     if blended is None:
         title = (f"Plan: {escape(plan.path)} ({len(plan.steps)} moves, about {plan.total_duration:.1f} s "
@@ -103,7 +106,15 @@ def _plan_table(plan, blended=None):
     else:
         title = (f"Plan: {escape(plan.path)} ({len(plan.steps)} moves, blended, R = {blended.radius:g} m, "
                  f"at most {blended.duration:.1f} s at {plan.speed:g} rad/s, {plan.acc:g} rad/s²)")
-    table = Table(title=title)
+    rows = shown_rows(len(plan.steps))
+    caption = None
+    if len(rows) < len(plan.steps):
+        singular = sum(1 for step in plan.steps if step.singular)
+        caption = (f"the first and the last {SUMMARY_ROWS} of {len(plan.steps)} moves"
+                   + (f"; {singular} at a wrist singularity" if singular else "")
+                   + f"; largest move {math.degrees(max(step.largest_move for step in plan.steps)):.1f}°"
+                   + "; --json lists every move")
+    table = Table(title=title, caption=caption)
     from ur3dq.runner import JOINT_NAMES
 
     table.add_column("#", justify="right")
@@ -116,7 +127,10 @@ def _plan_table(plan, blended=None):
     table.add_column("singular")
     if blended is not None:
         table.add_column("blend \\[mm]", justify="right")
-    for k, step in enumerate(plan.steps):
+    for k in rows:
+        step = plan.steps[k]
+        if caption and k == len(plan.steps) - SUMMARY_ROWS:
+            table.add_row("…", f"{len(plan.steps) - 2 * SUMMARY_ROWS} more", *[""] * (6 if blended is None else 7))
         conf = step.configuration
         conf_text = "/".join(conf[k].replace("not flipped", "normal") for k in ("shoulder", "elbow", "wrist") if k in conf)
         table.add_row(
@@ -361,11 +375,16 @@ def _blended(the_plan, radius, link):
 
 
 def _show_plan(console, the_plan, as_json, note=None, blended=None, show_program=False):
+    """The plan for people (a table, summarised above 200 moves) or as JSON (every move, always)."""
     if as_json:
-        data = {"plan": the_plan.to_dict(), "dry_run": True}
+        from ur3dq.cli.offline import json_with_records
+
+        data = {"plan": the_plan._summary_dict(), "dry_run": True}
         if blended is not None:
             data["blend"] = blended.to_dict()
-        _emit_json(data)
+        # json.dumps(indent=2) of the plan's to_dict(), the steps written without a dict each
+        data["plan"]["steps"] = None
+        click.echo(json_with_records(data, ["plan", "steps"], the_plan.steps, lambda step: step._json_pairs()))
     else:
         console.print(_plan_table(the_plan, blended))
         if blended is not None:
