@@ -394,7 +394,8 @@ def test_speed_slider_mid_move_stretches_the_move_and_lands_exactly(make_mock, r
     cruise_slow = [abs(s.qd_actual[0]) for s in samples if s.speed_scaling == 0.3 and 0.32 < s.q_actual[0] < 0.48]
     assert cruise_slow and all(x == pytest.approx(0.3 * v) for x in cruise_slow)
     packets = rec.since(start)
-    assert any(p["speed_scaling"] == 0.3 for p in packets)
+    # the slider is not the controller's own limiting: speed scaling stays 1 on the wire
+    assert packets and all(p["speed_scaling"] == 1.0 for p in packets)
     st = state_messages(mock.host, 1)[0]["robot_mode"]
     assert st["targetSpeedFraction"] == 1.0 and st["speedScaling"] == 1.0
 
@@ -407,7 +408,7 @@ def test_slider_and_reduced_combine_in_robot_mode_data(make_mock):
     assert mock.wait_for(lambda: mock.program_running, timeout=3)
     mock.set_reduced(True)
     rm = state_messages(mock.host, 1)[0]["robot_mode"]
-    assert rm["targetSpeedFraction"] == 0.4 and rm["speedScaling"] == pytest.approx(0.4)
+    assert rm["targetSpeedFraction"] == 0.4 and rm["speedScaling"] == pytest.approx(1.0)   # not binding
     mock.set_speed_slider(1.0)                        # now the reduced limit binds: π/2 / 3
     assert mock.wait_for(lambda: mock.sample().speed_scaling == pytest.approx(HALF_PI / 3), timeout=2)
     rm = state_messages(mock.host, 1)[0]["robot_mode"]

@@ -61,8 +61,9 @@ from urx.urrobot import URRobot
 
 from ur3dq.controller_lock import ControllerLock
 from ur3dq.errors import ConnectionFailure, RobotNotReady, UsageError
-from ur3dq.robot_messages import PRIMARY_PORT, PrimaryMonitor
+from ur3dq.robot_messages import PRIMARY_PORT, PrimaryMonitor, close_reader
 from ur3dq.robots import get_robot
+from ur3dq.tolerances import joint_tolerance
 from ur3dq.runner import move_duration as trapezoid_duration  # one trapezoid formula for plan and wait
 
 __all__ = [
@@ -352,12 +353,7 @@ class _SecondaryMonitor(ursecmon.SecondaryMonitor):
 
     def close(self, timeout=1.0):
         self._trystop = True
-        with contextlib.suppress(OSError):
-            self._s_secondary.shutdown(socket.SHUT_RDWR)
-        if self.is_alive() and threading.current_thread() is not self:
-            self.join(timeout)
-        with contextlib.suppress(OSError):
-            self._s_secondary.close()
+        close_reader(self, self._s_secondary, timeout)
 
 
 class _URRobot(URRobot):
@@ -642,13 +638,11 @@ class Link:
     def tolerance(self) -> float:
         """Joint tolerance [rad] for "the program ended at its target".
 
-        Default: :func:`ur3dq.runner.joint_tolerance` of :attr:`robot` (a
+        Default: :func:`ur3dq.tolerances.joint_tolerance` of :attr:`robot` (a
         joint error that moves the flange by at most 0.1 mm).
         """
         if self._tolerance is not None:
             return self._tolerance
-        from ur3dq.runner import joint_tolerance
-
         return joint_tolerance(self.robot)
 
     @tolerance.setter
@@ -882,7 +876,7 @@ class Link:
             if not st.program_running:
                 problem = self._paused_cross_check()
             else:
-                problem = ("PROGRAM_PAUSED", f"a program is pausing on the controller ({self._program_state_text()}); "
+                problem = ("PROGRAM_PAUSED", f"a program is paused on the controller, still stopping ({self._program_state_text()}); "
                                              f"stop it on the pendant (or let it finish) before ur3dq moves the arm")
         if problem is None and not self._lock.held:
             holder = self._lock.holder()
@@ -1132,7 +1126,8 @@ class Link:
         if expected is not None and not self._keys() and expected < MIN_OBSERVABLE_PROGRAM:
             pad = format_number(MIN_OBSERVABLE_PROGRAM - float(expected))
             text = text[: -len("end\n")] + f"sleep({pad})\nend\n"
-        self._own = {"name": name, "sent_at": time.monotonic(), "seen_running": False, "ended": False}
+        before = time.monotonic()
+        self._own = {"name": name, "sent_at": before, "before_send": before, "seen_running": False, "ended": False}
         self._send(text)
         self._own["sent_at"] = time.monotonic()
         return name
@@ -1399,6 +1394,7 @@ class Link:
             own = self._send_own(program, expected)
             sent = True
             t0 = self._own["sent_at"]
+            asked = self._own["before_send"]        # a rejection may be timestamped before send() returned
             last = time.monotonic()
             motion_time = 0.0
             scale = st.effective_speed
@@ -1428,7 +1424,7 @@ class Link:
                 if ended and dist <= self.tolerance:
                     self._own["ended"] = True
                     return st
-                rejected = self._rejection(own, t0)
+                rejected = self._rejection(own, asked)
                 if rejected:
                     raise ConnectionFailure(f"The controller at {self.host} rejected {name}: {rejected}.")
                 if ended:

@@ -34,7 +34,7 @@ import struct
 import threading
 import time
 
-__all__ = ["PrimaryMonitor", "parse_robot_message", "PRIMARY_PORT"]
+__all__ = ["PrimaryMonitor", "parse_robot_message", "close_reader", "PRIMARY_PORT"]
 
 log = logging.getLogger("ur3dq.link")
 
@@ -177,16 +177,16 @@ class PrimaryMonitor(threading.Thread):
                     return fields
         return None
 
-    def wait(self, timeout: float):
-        """Wait up to ``timeout`` s for the next robot message (or the reader's end)."""
-        with self._cond:
-            self._cond.wait(timeout)
-
     def close(self, timeout=0.5):
         self._closing = True
-        with contextlib.suppress(OSError):
-            self._sock.shutdown(socket.SHUT_RDWR)
-        if self.is_alive() and threading.current_thread() is not self:
-            self.join(timeout)
-        with contextlib.suppress(OSError):
-            self._sock.close()
+        close_reader(self, self._sock, timeout)
+
+
+def close_reader(thread: threading.Thread, sock, timeout: float):
+    """End a socket reader thread: shut the socket down, join the thread (not from itself), close."""
+    with contextlib.suppress(OSError):
+        sock.shutdown(socket.SHUT_RDWR)
+    if thread.is_alive() and threading.current_thread() is not thread:
+        thread.join(timeout)
+    with contextlib.suppress(OSError):
+        sock.close()

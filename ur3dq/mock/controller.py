@@ -57,8 +57,10 @@ Not an ideal robot (each off by default; constructor parameters and setters):
   the model's maximum speeds **[decision]**): motion time is scaled by
   ``min(1, R_i / (slider·peak_i))`` of the running motion at once
   (``ur3dq.mock.machine``), so slower moves are not slowed; leaving restores
-  full speed at once.  speedScaling reports slider × that factor,
-  targetSpeedFraction the slider.
+  full speed at once.  RobotModeData.speedScaling (and the RT speed
+  scaling) report that factor alone, targetSpeedFraction the slider: the
+  arm runs at their product, the convention of UR's ROS driver
+  (``speed_scaling × target_speed_fraction``) **[decision]**.
 - :meth:`set_speed_slider` acts on the running motion at once (motion
   time), not only on later moves.
 - Operator program: ``load <file>.urp`` + ``play`` on the dashboard (or
@@ -889,6 +891,9 @@ class MockController:
         else:
             q, qt, qd, tcp = tuple(s.q_actual), tuple(s.q_target), tuple(s.qd_actual), tuple(s.tcp)
             running, dout, scaling = bool(s.program_running), int(s.digital_out), float(s.speed_scaling)
+            # on the wire speedScaling is the controller's own limiting (REDUCED mode) alone; the
+            # slider is targetSpeedFraction; the arm runs at their product (UR's ROS driver convention)
+            scaling = min(1.0, scaling / max(0.01, self._speed_fraction))
             hint = getattr(s, "pose_hint", None)
             t = s.time - self._t0 if getattr(s, "time", None) is not None else self._now()
         qd_target = qd
