@@ -606,6 +606,10 @@ class _Batch:
         return targets, done
 
 
+#: Poses per call of the vectorised choose (its temporaries are 144 numbers per pose).
+_CHOOSE_CHUNK = 4096
+
+
 def _choose_rows(sols, counts, refs, limits):
     """kinematics.choose for many poses at once, after kinematics.solve's shift towards the reference.
 
@@ -616,10 +620,14 @@ def _choose_rows(sols, counts, refs, limits):
     order, so a near tie (within _BATCH_MARGIN) is left undecided.
     Returns (chosen (m, 6), decided (m,)).
     """
+    m = sols.shape[0]
+    if m > _CHOOSE_CHUNK:           # (m, 8, 3, 6) temporaries: a chunk at a time
+        parts = [_choose_rows(sols[i:i + _CHOOSE_CHUNK], counts[i:i + _CHOOSE_CHUNK], refs[i:i + _CHOOSE_CHUNK],
+                              limits) for i in range(0, m, _CHOOSE_CHUNK)]
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
     two_pi = kinematics.TWO_PI
     eps = kinematics.LIMIT_SLACK
     lo, hi = limits[:, 0], limits[:, 1]
-    m = sols.shape[0]
     usable = np.arange(8)[None, :] < counts[:, None]
     ref = refs[:, None, :]
     with np.errstate(all="ignore"):
@@ -652,11 +660,88 @@ def _choose_rows(sols, counts, refs, limits):
     rows = np.arange(m)
     best = d[rows, order[:, 0]]
     second = d[rows, order[:, 1]]
-    decided = np.isfinite(best) & ~(second - best <= _BATCH_MARGIN)
+    with np.errstate(invalid="ignore"):            # inf - inf: no second candidate
+        decided = np.isfinite(best) & ~(second - best <= _BATCH_MARGIN)
     chosen = cand[rows, order[:, 0]]
     snap = np.max(np.abs(chosen - refs), axis=1) <= kinematics.CHOOSE_SNAP
     chosen = np.where(snap[:, None], refs, chosen)
     return chosen, decided
+
+
+def _choose_one(sols, ref, lo, hi):
+    """:func:`_choose_rows` for one pose in Python floats (the pose-after-pose chains of files without joints).
+
+    ``sols``: list of the pose's solutions (lists of 6 floats), ``ref``,
+    ``lo``, ``hi``: lists of 6.  Returns the chosen joints (a list), or None
+    where the batch leaves the pose to the pose-by-pose path (no candidate
+    near the reference within the limits, a near tie).  Every element
+    operation is the one of ``_shift_near`` and ``choose`` (Python's float
+    arithmetic is numpy's; ``np.round`` is ``round`` keeping the sign of
+    zero).  Solutions whose lower bound on the distance (their 2π-wrapped
+    difference from the reference, less LIMIT_SLACK) cannot beat the best
+    are not worked out.
+    """
+    two_pi = kinematics.TWO_PI
+    eps = kinematics.LIMIT_SLACK
+    slack = 2.0 * eps
+    copysign = math.copysign
+    bounds = []
+    for number, s in enumerate(sols):
+        total = 0.0
+        for sj, rj in zip(s, ref):
+            w = (sj - rj) % two_pi
+            w = min(w, two_pi - w) - slack
+            if w > 0.0:
+                total += w * w
+        bounds.append((total, number))
+    bounds.sort()
+    best = second = math.inf
+    best_cand = None
+    for bound, number in bounds:
+        if math.sqrt(bound) > second + _BATCH_MARGIN:
+            break
+        cand = []
+        total = 0.0
+        for sj, rj, low, high in zip(sols[number], ref, lo, hi):
+            x = (rj - sj) / two_pi
+            out = sj + copysign(float(round(x)), x) * two_pi          # _shift_near
+            if out > high:
+                out = out - two_pi
+            if out < low:
+                out = out + two_pi
+            if out < low or out > high:
+                out = sj
+            x = (rj - out) / two_pi                                  # choose
+            k = copysign(float(round(x)), x)
+            pick = None
+            nearest = math.inf
+            low_e = low - eps
+            high_e = high + eps
+            for m in (-1.0, 0.0, 1.0):
+                c = out + (k + m) * two_pi
+                if c >= low_e and c <= high_e:
+                    dist = abs(c - rj)
+                    if dist < nearest:
+                        nearest, pick = dist, c
+            if pick is None:
+                return None                 # choose's "any shift that fits" case: left to the pose-by-pose path
+            if not pick >= low:
+                pick = low
+            if not pick <= high:
+                pick = high
+            cand.append(pick)
+            diff = pick - rj
+            total += diff * diff
+        d = math.sqrt(total)
+        if d < best:
+            best, second, best_cand = d, best, cand
+        elif d < second:
+            second = d
+    if best_cand is None or not second - best > _BATCH_MARGIN:
+        return None
+    if max(abs(c - r) for c, r in zip(best_cand, ref)) <= kinematics.CHOOSE_SNAP:
+        return list(ref)
+    return best_cand
 
 
 def _configurations(targets, robot):
@@ -762,33 +847,10 @@ def _choose_batch(poses, first, path, robot, tcp, current, batch=None):
             failures[i] = exc
             break
 
-    # executed poses without joints: each one's reference is the previous target; runs of them are
-    # solved one position at a time, all runs together
+    # executed poses without joints: each one's reference is the previous target
     lacking = executed[~b.has_joints[first:]]
     if len(lacking):
-        heads = lacking[(lacking == first) | ~np.isin(lacking - 1, lacking)]
-        ends = lacking[(lacking == n - 1) | ~np.isin(lacking + 1, lacking)]
-        lengths = ends - heads + 1
-        alive = np.ones(len(heads), dtype=bool)
-        for step in range(int(lengths.max())):
-            active = np.flatnonzero(alive & (lengths > step))
-            if not len(active):
-                break
-            idx = heads[active] + step
-            prev = idx - 1 - first
-            refs = np.where((idx == first)[:, None], start_ref, targets[np.maximum(prev, 0)])
-            blocked = (idx != first) & ~np.isfinite(targets[np.maximum(prev, 0), 0])
-            alive[active[blocked]] = False
-            keep = ~blocked
-            idx, refs, active = idx[keep], refs[keep], active[keep]
-            t, done = b.solve(idx, refs, use_recorded=False)
-            targets[idx[done] - first] = t[done]
-            for j in np.flatnonzero(~done).tolist():
-                try:
-                    fallback(int(idx[j]), refs[j].copy(), None)
-                except UnreachableError as exc:
-                    failures[int(idx[j])] = exc
-                    alive[active[j]] = False
+        _solve_chains(b, lacking, first, start_ref, targets, fallback, failures)
     if failures:
         raise failures[min(failures)]
 
@@ -806,6 +868,119 @@ def _choose_batch(poses, first, path, robot, tcp, current, batch=None):
             sources.append("previous")
     return [(target, flag, configuration, source) for target, flag, configuration, source
             in zip(targets, singular.tolist(), configurations, sources)]
+
+
+def _solve_chains(b, lacking, first, start_ref, targets, fallback, failures):
+    """The executed poses without joints (``lacking``), each chosen nearest the target before it.
+
+    Their IK solutions are computed once; runs of consecutive such poses are
+    then chosen one position at a time, all runs together (a file without
+    joints is one run, chosen pose after pose); the FK re-check of those
+    targets is done for all of them at the end.  ``fallback(i, ref, None)``
+    (_solve_one) takes every pose the batch cannot decide; its
+    UnreachableError goes into ``failures`` and ends that run.
+    """
+    n = len(b.poses)
+    count = len(lacking)
+    sols = np.full((count, 8, 6), np.nan)
+    counts = np.full(count, -2, dtype=np.int64)
+    solvable = b.regular[lacking] & (b.count[lacking] > 0)
+    if solvable.any():
+        sols[solvable], counts[solvable] = b.solutions(lacking[solvable])
+    where = np.full(n, -1, dtype=np.int64)
+    where[lacking] = np.arange(count)
+    heads = lacking[~np.isin(lacking - 1, lacking)]
+    ends = lacking[~np.isin(lacking + 1, lacking)]
+    lengths = ends - heads + 1
+    alive = np.ones(len(heads), dtype=bool)
+    lo, hi = b.limits[:, 0], b.limits[:, 1]
+    lo_list, hi_list = lo.tolist(), hi.tolist()
+    chosen_here = np.zeros(len(targets), dtype=bool)
+    if len(heads) <= 4:
+        # a few runs (a file without joints is one): each pose after pose in Python floats
+        for head, length in zip(heads.tolist(), lengths.tolist()):
+            if head == first:
+                prev = start_ref.tolist()
+            elif np.isfinite(targets[head - 1 - first, 0]):
+                prev = targets[head - 1 - first].tolist()
+            else:
+                continue                                  # after a pose that failed
+            for i in range(head, head + length):
+                row = int(where[i])
+                k = int(counts[row])
+                one = _choose_one(sols[row, :k].tolist(), prev, lo_list, hi_list) if k > 0 else None
+                if one is not None and all(a <= c <= z for a, c, z in zip(lo_list, one, hi_list)):
+                    targets[i - first] = one
+                    chosen_here[i - first] = True
+                    prev = one
+                    continue
+                try:
+                    fallback(i, np.array(prev), None)
+                except UnreachableError as exc:
+                    failures[i] = exc
+                    break
+                prev = targets[i - first].tolist()
+        lengths = lengths[:0]
+    for step in range(int(lengths.max()) if len(lengths) else 0):
+        active = np.flatnonzero(alive & (lengths > step))
+        if not len(active):
+            break
+        idx = heads[active] + step
+        prev = np.maximum(idx - 1 - first, 0)
+        refs = np.where((idx == first)[:, None], start_ref, targets[prev])
+        blocked = (idx != first) & ~np.isfinite(targets[prev, 0])      # after a pose that failed
+        if blocked.any():
+            alive[active[blocked]] = False
+            idx, refs, active = idx[~blocked], refs[~blocked], active[~blocked]
+        w = where[idx]
+        if len(idx) <= 4:           # a few long runs: Python floats beat numpy's per-call cost
+            chosen = np.full((len(idx), 6), np.nan)
+            decided = np.zeros(len(idx), dtype=bool)
+            for j, (row, k) in enumerate(zip(w.tolist(), counts[w].tolist())):
+                if k > 0:
+                    one = _choose_one(sols[row, :k].tolist(), refs[j].tolist(), lo_list, hi_list)
+                    if one is not None:
+                        chosen[j] = one
+                        decided[j] = True
+        else:
+            chosen, decided = _choose_rows(sols[w], counts[w], refs, b.limits)
+        decided &= ~(np.any(chosen < lo, axis=1) | np.any(chosen > hi, axis=1))
+        targets[idx[decided] - first] = chosen[decided]
+        chosen_here[idx[decided] - first] = True
+        for j in np.flatnonzero(~decided).tolist():
+            try:
+                fallback(int(idx[j]), refs[j].copy(), None)
+            except UnreachableError as exc:
+                failures[int(idx[j])] = exc
+                alive[active[j]] = False
+    rows = np.flatnonzero(chosen_here)
+    if not len(rows):
+        return
+    with np.errstate(all="ignore"):
+        fk = kinematics.fk_batch(targets[rows], b.robot, tcp=b.tcp)
+        state = _within(pose_error(fk, b.rigid[rows + first]), IK_CHECK_TOLERANCE)
+    for k in rows[state != 1].tolist():
+        # the re-check is not clearly passed: _solve_one decides (it chooses the same target, then raises or not)
+        i = k + first
+        if i != first and not np.isfinite(targets[k - 1, 0]):
+            continue                                   # after a pose that failed
+        before = targets[k].copy()
+        ref = start_ref if i == first else targets[k - 1].copy()
+        try:
+            fallback(i, ref, None)
+        except UnreachableError as exc:
+            failures[i] = exc
+            continue
+        j = i + 1
+        while j < n and where[j] >= 0 and targets[j - first - 1].tobytes() != before.tobytes():
+            # (never expected) another target than the batch's: the rest of the run follows it, pose by pose
+            before = targets[j - first].copy()
+            try:
+                fallback(j, targets[j - first - 1].copy(), None)
+            except UnreachableError as exc:
+                failures[j] = exc
+                break
+            j += 1
 
 
 def _plan_options(pf, robot, speed, acc, max_joint_move, loop, tcp):
@@ -889,6 +1064,26 @@ def plan(posefile_or_path, robot=None, reference=None, speed=DEFAULT_SPEED, acc=
     >>> p.steps[0].target.tolist() == q, p.steps[0].largest_move
     (True, 0.0)
     """
+    core = _plan_core(posefile_or_path, robot, reference, speed, acc, tcp, max_joint_move, start_at, loop)
+    with _gc_paused():            # many small objects, no cycles: the collector would only rescan them
+        steps = _make_steps(core, speed, acc)
+    return Plan(path=core.path, robot=core.robot, tcp=core.tcp, speed=float(speed), acc=float(acc),
+                max_joint_move=float(max_joint_move), start_joints=core.current, steps=steps, loop=loop,
+                start_at=start_at)
+
+
+class _Core:
+    """What plan() has decided before it makes the PlanSteps (check_poses reads it directly)."""
+
+    __slots__ = ("path", "robot", "tcp", "current", "selected", "chosen", "rigid", "targets", "moves")
+
+    def __init__(self, **values):
+        for key, value in values.items():
+            setattr(self, key, value)
+
+
+def _plan_core(posefile_or_path, robot, reference, speed, acc, tcp, max_joint_move, start_at, loop) -> _Core:
+    """plan() up to the PlanSteps: options checked, every pose solved, every move checked (MoveTooLarge)."""
     pf = _load(posefile_or_path)
     path, robot, tcp = _plan_options(pf, robot, speed, acc, max_joint_move, loop, tcp)
     poses = list(pf.poses)
@@ -915,10 +1110,11 @@ def plan(posefile_or_path, robot=None, reference=None, speed=DEFAULT_SPEED, acc=
             chosen = _choose_scalar(poses, first, path, robot, tcp, current)
             rigid = np.array([_rigid(pose).coefficients for pose in poses[first:]]).reshape(-1, 8)
             rigid.setflags(write=False)
-        steps = _steps(poses[first:], chosen, rigid, path, current, loop, max_joint_move, speed, acc)
-    return Plan(path=path, robot=robot, tcp=tcp, speed=float(speed), acc=float(acc),
-                max_joint_move=float(max_joint_move), start_joints=current, steps=steps, loop=loop,
-                start_at=start_at)
+    selected = poses[first:]
+    targets = np.array([c[0] for c in chosen], dtype=float).reshape(len(chosen), 6)
+    moves = _moves(selected, targets, path, current, loop, max_joint_move)
+    return _Core(path=path, robot=robot, tcp=tcp, current=current, selected=selected, chosen=chosen, rigid=rigid,
+                 targets=targets, moves=moves)
 
 
 def _durations(distance, speed, acc):
@@ -931,12 +1127,9 @@ def _durations(distance, speed, acc):
     return out
 
 
-def _steps(selected, chosen, rigid, path, current, loop, max_joint_move, speed, acc):
-    """The PlanSteps of ``loop`` passes over the chosen targets; MoveTooLarge for the first move too large."""
-    from ur3dq.dualquat import DualQuaternion
-
-    m = len(chosen)
-    targets = np.array([c[0] for c in chosen], dtype=float).reshape(m, 6)
+def _moves(selected, targets, path, current, loop, max_joint_move):
+    """Per pass (starts (m, 6), leading joints (m,), largest moves (m,)); MoveTooLarge for the first move too large."""
+    m = len(targets)
     start = current if current is not None else np.array(HOME)
     moves = []                      # per pass: (starts, leading, largest)
     for pass_number in range(1, loop + 1):
@@ -961,6 +1154,14 @@ def _steps(selected, chosen, rigid, path, current, loop, max_joint_move, speed, 
         if pass_number == 2:        # every later pass repeats the second
             moves.extend([moves[-1]] * (loop - 2))
             break
+    return moves
+
+
+def _make_steps(core, speed, acc):
+    """The PlanSteps of every pass (independent start and target arrays, one rigid pose per file pose)."""
+    from ur3dq.dualquat import DualQuaternion
+
+    selected, chosen, rigid, targets = core.selected, core.chosen, core.rigid, core.targets
     new = DualQuaternion.__new__
     put = object.__setattr__
     poses = []
@@ -970,7 +1171,7 @@ def _steps(selected, chosen, rigid, path, current, loop, max_joint_move, speed, 
         poses.append(dq)
     steps = []
     with _gc_paused():
-        for pass_number, (starts, leading, largest) in enumerate(moves, 1):
+        for pass_number, (starts, leading, largest) in enumerate(core.moves, 1):
             durations = _durations(largest, speed, acc).tolist()
             own_starts = starts.copy()
             own_targets = targets.copy()
