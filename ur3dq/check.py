@@ -97,7 +97,7 @@ def singularities(q, robot="UR3", tolerance=SINGULAR_TOLERANCE):
     return found
 
 
-@dataclass
+@dataclass(slots=True)        # slots: a report of a large file holds one per pose
 class PoseCheck:
     """What ``check`` found for one pose.
 
@@ -374,29 +374,32 @@ def check_poses(posefile_or_path, robot=None, speed=runner.DEFAULT_SPEED, acc=ru
         by_name = {c.name: c for c in checks}
         while reachable:
             try:
-                the_plan = runner.plan(dataclasses.replace(base, poses=reachable), robot=robot, speed=speed, acc=acc,
-                                       tcp=tcp, max_joint_move=inf)
+                # runner.plan() of the reachable poses, read before it makes its PlanSteps
+                core = runner._plan_core(dataclasses.replace(base, poses=reachable), robot, None, speed, acc, tcp,
+                                         inf, None, 1)
             except UnreachableError as exc:   # a reference changed the choice; should not happen, never hide it
                 bad = by_name[exc.pose_name]
                 bad.reachable, bad.solutions, bad.reason = False, 0, exc.reason or str(exc)
                 reachable = [p for p in reachable if p.name != exc.pose_name]
                 continue
-            targets = np.array([step.target for step in the_plan.steps], dtype=float).reshape(-1, 6)
-            near = _singularities_rows(targets, the_plan.robot)
+            _, leading, largest = core.moves[0]
+            durations = runner._durations(largest, speed, acc).tolist()
+            near = _singularities_rows(core.targets, core.robot)
             previous = None
-            for step, target, found in zip(the_plan.steps, targets, near):
-                c = by_name[step.name]
+            for pose, (_, _, configuration, source), target, found, lead, big, duration in zip(
+                    core.selected, core.chosen, core.targets, near, leading.tolist(), largest.tolist(), durations):
+                c = by_name[pose.name]
                 c.joints = target
-                c.configuration = dict(step.configuration)
+                c.configuration = dict(configuration)
                 c.singularities = found
-                c.reference = step.reference
+                c.reference = source
                 if previous is not None:
                     c.move_from = previous
-                    c.largest_move = float(step.largest_move)
-                    c.leading_joint = runner.JOINT_NAMES[step.leading_joint]
-                    c.duration = float(step.duration)
+                    c.largest_move = big
+                    c.leading_joint = runner.JOINT_NAMES[lead]
+                    c.duration = duration
                     c.move_too_large = c.largest_move > max_joint_move
-                previous = step.name
+                previous = pose.name
             break
     return CheckReport(path=path, robot=planned_robot, tcp=np.asarray(planned_tcp, dtype=float), speed=float(speed),
                        acc=float(acc), max_joint_move=float(max_joint_move), poses=checks)
