@@ -124,7 +124,7 @@ class PoseFileWriteError(UR3DQError):
     """
 
 
-@dataclass
+@dataclass(slots=True)        # slots: a 100,000-pose file holds 100,000 of them
 class Pose:
     """One pose of a pose file.
 
@@ -238,7 +238,9 @@ def read(path) -> PoseFile:
         raise PoseFileError([f"{name}: is a directory, not a pose file"]) from None
     except OSError as exc:
         raise PoseFileError([f"{name}: cannot read it ({exc.strerror or exc})"]) from None
-    return _parse_bytes(data, name)
+    owned = [data]
+    del data                       # the reader frees the bytes once it has split them into lines
+    return _parse_bytes(owned, name)
 
 
 def parse(text, path: str = "<string>") -> PoseFile:
@@ -473,12 +475,15 @@ def _parse_bytes(data: bytes, path: str, fast: bool = True) -> PoseFile:
     problems.  Both give the same PoseFile and the same problems
     (``fast=False``: every line by the rules, for the tests).
     """
+    if type(data) is list:          # [bytes]: handed over, freed after the split
+        data = data.pop()
     problems = _Problems(path)
     if not data.strip():
         problems.add(1, f"empty file (expected the first line {MAGIC!r})")
         problems.raise_if_any()
 
     raw_lines = data.split(b"\n")
+    del data
     ends_with_newline = raw_lines[-1] == b""
     if ends_with_newline:
         raw_lines.pop()
@@ -489,6 +494,7 @@ def _parse_bytes(data: bytes, path: str, fast: bool = True) -> PoseFile:
     entries = []
     values = array.array("d")          # 14 numbers per plain line (NaN joints when it has none)
     has_joints = bytearray()
+    row_lines = array.array("q")       # the line of each plain row
     plain = _PLAIN_BYTES
     with _gc_paused():
         lineno = 0
@@ -511,6 +517,7 @@ def _parse_bytes(data: bytes, path: str, fast: bool = True) -> PoseFile:
                         if n == 8:
                             values.extend(_NAN6)
                         has_joints.append(n == 14)
+                        row_lines.append(lineno)
                         entries.append((lineno, name.decode("ascii"), len(has_joints) - 1, False))
                         continue
                 entries.append((lineno, name.decode("ascii"), [t.decode("ascii") for t in toks[1:]],
@@ -520,7 +527,7 @@ def _parse_bytes(data: bytes, path: str, fast: bool = True) -> PoseFile:
             if entry is not None:
                 entries.append((lineno, *entry))
 
-    if not scan.magic_ok and data.strip() and not problems.items:
+    if not scan.magic_ok and not problems.items:        # (the data is not blank: checked above)
         problems.add(1, f"not a ur3dq pose file: expected the first line {MAGIC!r}")
 
     header, header_line = scan.header, scan.header_line
@@ -578,6 +585,9 @@ def _parse_bytes(data: bytes, path: str, fast: bool = True) -> PoseFile:
     table = np.frombuffer(values, dtype=float).reshape(-1, 14)
     mask = np.frombuffer(bytes(has_joints), dtype=np.uint8).astype(bool)
     clean = _plain_rows_clean(table, mask, robot)
+    # the plain lines that may have a problem are judged by the rules: keep those lines, free the others
+    recheck = {row_lines[row]: raw_lines[row_lines[row] - 1] for row in np.flatnonzero(~clean).tolist()}
+    del raw_lines
     coefficients = table[:, :8].copy()              # the poses' coefficients (read-only views below)
     coefficients.setflags(write=False)
     joint_rows = table[:, 8:].copy()
@@ -601,7 +611,7 @@ def _parse_bytes(data: bytes, path: str, fast: bool = True) -> PoseFile:
                         _set_dq(dq, "_c", coefficients[row])
                         poses.append(Pose(name, dq, joint_rows[row] if mask[row] else None, lineno))
                     continue
-                toks = raw_lines[lineno - 1].decode("ascii").split()[1:]   # judged by the rules below
+                toks = recheck[lineno].decode("ascii").split()[1:]   # judged by the rules below
             pose = _check_entry(lineno, name, toks, truncated, ok, robot, problems)
             if pose is not None:
                 poses.append(pose)
