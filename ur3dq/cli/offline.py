@@ -138,41 +138,62 @@ def json_with_records(data, keys, records, pairs_of):
     its ``to_dict`` has them: each record is written straight from them,
     not through a dict and the pure-Python indenting encoder (which is what
     makes ``json.dumps(indent=2)`` slow for 100,000 poses).  The text is the
-    same, byte for byte.
+    same, byte for byte.  :func:`iter_json_with_records` gives it in pieces.
     """
+    return "".join(iter_json_with_records(data, keys, records, pairs_of))
+
+
+def iter_json_with_records(data, keys, records, pairs_of, chunk=1000):
+    """:func:`json_with_records` as pieces of text (``chunk`` records each), for writing as it is made."""
     placeholder = "\x00records\x00"
     inner = data
     for key in keys[:-1]:
         inner = inner[key]
     inner[keys[-1]] = placeholder
+    head, tail = json.dumps(data, indent=2).split(_encode(placeholder), 1)
+    yield head
+    if not records:
+        yield "[]" + tail
+        return
     depth = len(keys)               # of the list's key; its items one level deeper, their keys two
     item = "  " * (depth + 1)
     ind = "  " * (depth + 2)
-    if records:
-        # records of one class have the same keys: one %-template for them, values written one by one
-        kind = type(records[0])
-        names = [key for key, _ in pairs_of(records[0])]
-        template = ("{\n" + ",\n".join(ind + _encode(key).replace("%", "%%") + ": %s" for key in names) + "\n"
-                    + item + "}") if names else "{}"
-        value = _json_value
+    # records of one class have the same keys: one %-template for them, values written one by one
+    kind = type(records[0])
+    names = [key for key, _ in pairs_of(records[0])]
+    template = ("{\n" + ",\n".join(ind + _encode(key).replace("%", "%%") + ": %s" for key in names) + "\n"
+                + item + "}") if names else "{}"
+    value = _json_value
+    separator = ",\n" + item
+    for start in range(0, len(records), chunk):
         texts = []
-        for r in records:
+        for r in records[start:start + chunk]:
             pairs = pairs_of(r)
             if type(r) is kind:
                 texts.append(template % tuple([value(v, ind) for _, v in pairs]))
             else:
                 texts.append(_json_record(pairs, ind))
-        body = "[\n" + item + (",\n" + item).join(texts) + "\n" + "  " * depth + "]"
-    else:
-        body = "[]"
-    return json.dumps(data, indent=2).replace(_encode(placeholder), body, 1)
+        yield ("[\n" + item if start == 0 else separator) + separator.join(texts)
+    yield "\n" + "  " * depth + "]" + tail
+
+
+def echo_pieces(pieces):
+    """Write text pieces to stdout as they come, then a newline (as ``click.echo`` of their join)."""
+    for piece in pieces:
+        click.echo(piece, nl=False)
+    click.echo("")
 
 
 def report_json(report):
     """``json.dumps(report.to_dict(), indent=2)``, written without a dict per pose (the same text)."""
+    return "".join(iter_report_json(report))
+
+
+def iter_report_json(report):
+    """:func:`report_json` in pieces."""
     data = report._summary_dict()
     data["poses"] = None
-    return json_with_records(data, ["poses"], report.poses, _pairs)
+    return iter_json_with_records(data, ["poses"], report.poses, _pairs)
 
 
 def _pairs(record):
@@ -271,7 +292,7 @@ def check(ctx, file, speed, acc, max_joint_move, as_json):
     )
     err = _stderr_console()
     if as_json:
-        click.echo(report_json(report))
+        echo_pieces(iter_report_json(report))
     else:
         _stdout_console().print(_check_table(report))
         err.print(f"Estimated time of the moves between the poses: {report.total_duration:.1f} s.")

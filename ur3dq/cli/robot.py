@@ -377,14 +377,14 @@ def _blended(the_plan, radius, link):
 def _show_plan(console, the_plan, as_json, note=None, blended=None, show_program=False):
     """The plan for people (a table, summarised above 200 moves) or as JSON (every move, always)."""
     if as_json:
-        from ur3dq.cli.offline import json_with_records
+        from ur3dq.cli.offline import echo_pieces, iter_json_with_records
 
         data = {"plan": the_plan._summary_dict(), "dry_run": True}
         if blended is not None:
             data["blend"] = blended.to_dict()
         # json.dumps(indent=2) of the plan's to_dict(), the steps written without a dict each
         data["plan"]["steps"] = None
-        click.echo(json_with_records(data, ["plan", "steps"], the_plan.steps, lambda step: step._json_pairs()))
+        echo_pieces(iter_json_with_records(data, ["plan", "steps"], the_plan.steps, lambda step: step._json_pairs()))
     else:
         console.print(_plan_table(the_plan, blended))
         if blended is not None:
