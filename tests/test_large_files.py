@@ -665,3 +665,34 @@ def test_vectorised_choose_is_kinematics_choose():
         shifted = kinematics._shift_near(sols[i, :counts[i]], refs[i], limits)
         assert chosen[i].tobytes() == kinematics.choose(shifted, refs[i], limits).tobytes(), i
     assert all(chosen[i].tobytes() == refs[i].tobytes() for i in range(50, 60))
+
+
+def test_choose_of_one_pose_in_python_floats_is_kinematics_choose():
+    """The pose-after-pose chains (files without joints) choose in Python floats: the same bits as choose()."""
+    from ur3dq import kinematics
+
+    rng = np.random.default_rng(9)
+    limits = UR3.joint_limits
+    lo, hi = limits[:, 0].tolist(), limits[:, 1].tolist()
+    decided = 0
+    for i in range(3000):
+        k = int(rng.integers(1, 9))
+        sols = rng.uniform(-PI, PI, (k, 6))
+        if i % 7 == 0:
+            sols[:, rng.integers(6)] = rng.choice([-PI, PI, 0.0, -0.0])
+        ref = rng.uniform(-TWO_PI, TWO_PI, 6)
+        if i % 5 == 0:
+            ref = rng.choice([-TWO_PI, TWO_PI, TWO_PI - 1e-10, -0.0, 0.0, PI, 3.2], 6)
+        if i % 11 == 0:
+            ref = sols[0] + rng.choice([0.0, 1e-10, -1e-10, 1e-3], 6)
+        if i % 13 == 0 and k > 1:
+            sols[1] = sols[0]                                          # a tie
+        one = runner._choose_one(sols.tolist(), ref.tolist(), lo, hi)
+        rows, ok = runner._choose_rows(np.pad(sols, ((0, 8 - k), (0, 0)))[None], np.array([k]), ref[None], limits)
+        assert (one is not None) == bool(ok[0]) or one is None      # never decides where the arrays would not
+        if one is not None:
+            decided += 1
+            shifted = kinematics._shift_near(sols, ref, limits)
+            assert np.array(one).tobytes() == kinematics.choose(shifted, ref, limits).tobytes(), i
+            assert np.array(one).tobytes() == rows[0].tobytes()
+    assert decided > 2500
