@@ -67,6 +67,7 @@ from ur3dq.errors import (
     UnreachableError,
     UsageError,
 )
+from ur3dq.tolerances import JOINT_TOLERANCE, POSITION_TOLERANCE, ROTATION_TOLERANCE, joint_tolerance
 
 #: Position [m] and rotation [rad] difference of two poses (sign-insensitive);
 #: ``ur3dq.kinematics.pose_error``.
@@ -82,15 +83,10 @@ PENDANT_SPEED = math.radians(60)
 PENDANT_ACC = math.radians(80)
 #: Largest joint change allowed in one move by default [rad].
 DEFAULT_MAX_JOINT_MOVE = math.pi
-#: Arrival tolerances: TCP position [m] (0.1 mm, the UR3's specified
-#: repeatability) and TCP rotation [rad].  The joint tolerance follows from
-#: the position tolerance (:func:`joint_tolerance`): a joint error of that
-#: size moves the TCP by at most POSITION_TOLERANCE, so the two checks agree
-#: in millimetres at the TCP (UR3 1.6e-4 rad, UR10 7.1e-5 rad).
-#: :data:`JOINT_TOLERANCE` is its upper bound for every model.
-JOINT_TOLERANCE = 1e-3
-POSITION_TOLERANCE = 1e-4
-ROTATION_TOLERANCE = 1e-3
+#: Arrival tolerances JOINT_TOLERANCE, POSITION_TOLERANCE, ROTATION_TOLERANCE and
+#: joint_tolerance() live in ``ur3dq.tolerances`` (shared with the link) and are
+#: re-exported here.
+_joint_tolerance_for = joint_tolerance     # verify_arrival's parameter of the same name shadows it
 #: After a move, how long the arm may take to be seen at rest before it counts as a failure [s].
 SETTLE_TIMEOUT = 2.0
 #: How closely a chosen IK solution must reproduce its pose before it is sent.
@@ -1201,32 +1197,13 @@ def _last(results):
 def _context(step, results, moving=True):
     last = _last(results)
     if not moving and not results:
-        return f"before the first move (to pose '{step.name}', line {step.line}); no pose was reached"
+        return f"before the first move (to pose '{step.name}', line {step.line}); no pose was reached yet"
     reached = f"the last pose reached was '{last}'" if last else "no pose was reached yet"
     return f"during the move to pose '{step.name}' (line {step.line}); {reached}"
 
 
 def _sentence(exc):
     return str(exc).strip().rstrip(".")
-
-
-def joint_tolerance(robot, tcp=None, position_tolerance=POSITION_TOLERANCE) -> float:
-    """The joint tolerance [rad] that agrees with ``position_tolerance`` [m] at the TCP.
-
-    A rotation of any one joint by ε moves the TCP by at most ε times its
-    distance from that joint's axis, which is below the model's reach plus
-    the TCP offset's length; so ``position_tolerance / (reach + |tcp|)``
-    (capped at :data:`JOINT_TOLERANCE`).
-
-    >>> round(joint_tolerance("UR3"), 7), round(joint_tolerance("UR10"), 8)
-    (0.0001573, 7.13e-05)
-    """
-    from ur3dq.robots import get_robot
-
-    lever = float(get_robot(robot).reach)
-    if tcp is not None:
-        lever += float(np.linalg.norm(np.asarray(tcp, dtype=float).reshape(6)[:3]))
-    return min(JOINT_TOLERANCE, float(position_tolerance) / lever)
 
 
 def verify_arrival(step, actual, robot, tcp, joint_tolerance=None,
@@ -1237,7 +1214,7 @@ def verify_arrival(step, actual, robot, tcp, joint_tolerance=None,
     Returns (joint_error rad, position_error m, rotation_error rad, reached).
     """
     if joint_tolerance is None:
-        joint_tolerance = globals()["joint_tolerance"](robot, tcp, position_tolerance)
+        joint_tolerance = _joint_tolerance_for(robot, tcp, position_tolerance)
     actual = np.asarray(actual, dtype=float).reshape(6)
     joint_error = float(np.max(np.abs(actual - step.target)))
     position_error, rotation_error = pose_error(kinematics.forward_kinematics(actual, robot=robot, tcp=tcp), step.pose)
