@@ -1048,6 +1048,18 @@ def plan(posefile_or_path, robot=None, reference=None, speed=DEFAULT_SPEED, acc=
         A pose without an IK solution within the joint limits, named with
         its file line and the reason (exit code 3).
 
+    Notes
+    -----
+    The whole file is solved with array kernels (``kinematics.fk_batch``,
+    ``kinematics.ik_regular``, the scalar IK's own regular solutions and a
+    vectorised ``kinematics.choose``; files without joints pose after pose
+    in Python floats).  Every pose those cannot decide exactly (a wrist at or
+    near its singularity, a shoulder or elbow at a domain limit, no
+    solution, an FK check or a tie between two solutions too close to call)
+    goes through the pose-by-pose path.  The plan is the pose-by-pose one,
+    bit for bit, with the same errors (``tests/test_large_files.py``);
+    100,000 poses take about half a second.
+
     Examples
     --------
     >>> from ur3dq import posefile
