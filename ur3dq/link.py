@@ -1099,6 +1099,15 @@ class Link:
             return st.program_running
         return st.program_running or time.monotonic() - own["sent_at"] <= START_WINDOW
 
+    def _idle_after_own_motion(self) -> bool:
+        """This link has sent motion before and no program runs now (a stopj then aborts nobody's work)."""
+        if self._own is None:
+            return False
+        try:
+            return not self.status().program_running
+        except ConnectionFailure:
+            return False
+
     # ---- sending
     def _send(self, program: str):
         text = program if program.endswith("\n") else program + "\n"
@@ -1152,16 +1161,19 @@ class Link:
         """Stop ur3dq's own program with ``stopj(acc)``; never raises.  True if it was sent
         (now, or already for the last program this link sent).
 
-        Sent only while a program this link started may be running
-        (:meth:`our_program_running`), so a refusal or a failure before
-        motion never aborts the operator's or another client's program;
-        ``force=True`` sends it regardless.  Tries urx's socket first; if
+        Sent while a program this link started may be running
+        (:meth:`our_program_running`), or after this link's own motion while
+        no program runs at all (Ctrl-C between two moves still sends it; it
+        aborts nobody's work).  Never before this link's first motion and
+        never into a program that is not ours, so a refusal never aborts the
+        operator's or another client's program.  ``force=True`` sends it
+        regardless.  Tries urx's socket first; if
         that is gone, a fresh short connection to port 30002 (1 s timeout).
         """
         own = self._own
         if not force and own is not None and own.get("stop_sent"):
             return True               # already stopped (idempotent: the failure path that sent it said so)
-        if not force and not self.our_program_running():
+        if not force and not self.our_program_running() and not self._idle_after_own_motion():
             log.debug("stopj not sent to %s: no program of this ur3dq is running", self.host)
             return False
         if own is not None:
