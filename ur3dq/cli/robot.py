@@ -280,6 +280,7 @@ def run(ctx, file, speed, acc, yes, dry_run, start_at, loop, max_joint_move, tcp
     first = offline.first_pass[0]
     first_pose = pf.poses[pf.index(first.name)]
     sim_joints = first_pose.joints if first_pose.joints is not None else None
+    del offline, first                  # only its checks were needed: do not hold two plans of a large file
     with connect_from_session(session, robot=pf.robot.name, joints=sim_joints, source=str(file)) as link:
         current = link.joints()
         the_plan = runner.plan(pf, reference=current, **options)
