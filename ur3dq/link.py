@@ -633,6 +633,7 @@ class Link:
         self._own = None                 # the last program this link sent: {name, sent_at, seen_running, ended}
         self._lock = ControllerLock(address or host)
         self._identity = None
+        self._ended = None               # (message number, status, time) where our last program was seen ending
 
     @property
     def tolerance(self) -> float:
@@ -942,7 +943,9 @@ class Link:
         rad (default 1e-4) of its mean over those messages.  The returned
         joints are that mean: encoder noise (σ ≈ 1e-5 rad) averages down
         instead of failing the test.  A joint creeping at 1e-3 rad/s moves
-        2e-4 rad across the window and is not at rest.
+        2e-4 rad across the window and is not at rest.  The state in which
+        this link's last program was seen ending counts as the window's
+        first message when no newer one has arrived since.
 
         Raises
         ------
@@ -954,6 +957,11 @@ class Link:
         deadline = time.monotonic() + timeout
         count = self._snapshot()[0]
         window = []
+        ended = self._ended
+        if ended is not None and ended[0] == count and time.monotonic() - ended[2] <= self.stale_after:
+            st = ended[1]     # the state in which our program was seen ending is the latest: it counts
+            if not st.program_running and float(np.max(np.abs(st.joint_speeds))) < speed_tolerance:
+                window = [st.joints]
         while True:
             st, count = self._next_status(count)
             still = not st.program_running and float(np.max(np.abs(st.joint_speeds))) < speed_tolerance
@@ -1435,6 +1443,7 @@ class Link:
                     progress(st, motion_time, expected)
                 if ended and dist <= self.tolerance:
                     self._own["ended"] = True
+                    self._ended = (count, st, now)
                     return st
                 rejected = self._rejection(own, asked)
                 if rejected:
