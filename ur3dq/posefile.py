@@ -211,6 +211,15 @@ class PoseFile:
 # reading
 
 
+def _read_error(name, exc: OSError) -> PoseFileError:
+    """The one-sentence error for a pose file that cannot be opened or read."""
+    if isinstance(exc, FileNotFoundError):
+        return PoseFileError([f"{name}: no such file"])
+    if isinstance(exc, IsADirectoryError):
+        return PoseFileError([f"{name}: is a directory, not a pose file"])
+    return PoseFileError([f"{name}: cannot read it ({exc.strerror or exc})"])
+
+
 def read(path) -> PoseFile:
     """Read and validate a pose file.
 
@@ -232,12 +241,8 @@ def read(path) -> PoseFile:
     try:
         with open(name, "rb") as f:
             data = f.read()
-    except FileNotFoundError:
-        raise PoseFileError([f"{name}: no such file"]) from None
-    except IsADirectoryError:
-        raise PoseFileError([f"{name}: is a directory, not a pose file"]) from None
     except OSError as exc:
-        raise PoseFileError([f"{name}: cannot read it ({exc.strerror or exc})"]) from None
+        raise _read_error(name, exc) from None
     owned = [data]
     del data                       # the reader frees the bytes once it has split them into lines
     return _parse_bytes(owned, name)
@@ -869,12 +874,8 @@ def _read_indexed(path):
     name = os.fspath(path)
     try:
         fd = os.open(name, os.O_RDONLY)
-    except FileNotFoundError:
-        raise PoseFileError([f"{name}: no such file"]) from None
-    except IsADirectoryError:
-        raise PoseFileError([f"{name}: is a directory, not a pose file"]) from None
     except OSError as exc:
-        raise PoseFileError([f"{name}: cannot read it ({exc.strerror or exc})"]) from None
+        raise _read_error(name, exc) from None
     try:
         before = os.fstat(fd)
         if stat.S_ISDIR(before.st_mode):
