@@ -109,7 +109,7 @@ def test_reduced_mode_before_and_during_a_move(make_mock, tmp_path):
     mock.set_reduced(True)
     path = _long_move_file(tmp_path)
     r = cli("--host", mock.host, "run", path, "--yes", "--dry-run")
-    assert r.code == 0, r.err and "REDUCED mode" in r.err
+    assert r.code == 0, r.err
     assert "REDUCED mode" in r.err
     mock.set_reduced(False)
     thread, fired = when(lambda: mock.program_running, lambda: mock.set_reduced(True))
@@ -186,7 +186,8 @@ def test_a_second_clients_motion_gets_no_stopj_from_a_refusal(make_mock, tmp_pat
         assert mock.wait_for(lambda: mock.program_running, 3.0)
         before = script_bytes(mock)
         r = cli("--host", mock.host, "run", path, "--yes", *FAST)
-        assert r.code == 4, r.err and "did not send" in r.err
+        assert r.code == 4, r.err
+        assert "did not send" in r.err
         assert script_bytes(mock) == before                      # not one byte from ur3dq
         assert mock.program_running                              # their move goes on
     finally:

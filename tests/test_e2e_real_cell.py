@@ -10,17 +10,15 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
-from e2e_helpers import CONFIGS, FAST, cli, motion_programs, spawn, stopj_count, unwrap, when, write_taught_file
+from e2e_helpers import CONFIGS, FAST, cli, spawn, stopj_count, unwrap, when, write_taught_file
 
 from ur3dq import posefile
+from ur3dq.kinematics import forward_kinematics
 from ur3dq.controller_lock import ControllerLock
-from ur3dq.errors import RobotNotReady
+from ur3dq.errors import ConnectionFailure, RobotNotReady, UsageError
 from ur3dq.link import Link
-
-HOME = (0.0, -1.5707963267948966, 0.0, -1.5707963267948966, 0.0, 0.0)
 
 
 @pytest.fixture(autouse=True)
@@ -52,7 +50,9 @@ def test_record_without_robot_writes_the_controllers_model(make_mock, tmp_path):
     assert "Recording UR5e poses" in r.err
     pf = posefile.read(path)
     assert pf.robot.name == "UR5e"
-    assert pf.poses[0].pose.isclose(posefile.read(path).poses[0].pose)
+    # the pose is the UR5e's kinematics of the joints (a UR3's would be hundreds of mm off)
+    assert pf.poses[0].pose.isclose(forward_kinematics(CONFIGS[1], robot="UR5e"), atol=1e-12)
+    assert not pf.poses[0].pose.isclose(forward_kinematics(CONFIGS[1], robot="UR3"), atol=1e-3)
     assert mock.programs_on() == []            # recording sends no script
     # and replaying it on the same arm works, with the UR5e's kinematics
     r = cli("--host", mock.host, "run", path, "--yes", *FAST)
@@ -90,8 +90,8 @@ def test_the_fk_cross_check_refuses_an_arm_whose_kinematics_differ(make_mock, tm
                                               alpha=mock._robot_info.alpha)   # KinematicsInfo without d
     mock._dashboard.handle = lambda line: ("could not understand: '%s'" % line, False)
     with Link.connect(mock.host) as link:
-        assert link.identity().model is None or link.identity().model == "UR3"
-        with pytest.raises(Exception) as info:
+        assert link.identity().model == "UR3"      # robot type 3 on CB3 software, no usable DH: it looks like a UR3
+        with pytest.raises(UsageError) as info:
             link.verify_model("UR3")
     assert info.value.exit_code == 2
     assert "mm from where the controller" in str(info.value) and "not a UR3" in str(info.value)
@@ -143,7 +143,7 @@ def test_another_clients_program_replacing_ours_is_named_and_not_stopped(make_mo
         with Link.connect(mock.host) as link:
             thread, fired = when(lambda: mock.program_running,
                                  lambda: other.send_program("def intruder():\n  movej([0.5,-1.5,0,-1.5,0,0], a=1, v=0.5)\nend"))
-            with pytest.raises(Exception) as info:
+            with pytest.raises(ConnectionFailure) as info:
                 link.movej(CONFIGS[3], 1.0, 0.3)
             thread.join(5)
         assert fired.is_set()

@@ -1431,10 +1431,6 @@ class Link:
                     state, text = problem
                     raise RobotNotReady(f"The robot stopped during the {noun}: {text} ({st.state}).", state=state)
                 started, ended, replaced = self._program_phase(own, st, seen_running)
-                if replaced:
-                    raise ConnectionFailure(
-                        f"Another program ({replaced}) replaced {name} on the controller; some other client is "
-                        f"sending programs to {self.host}.")
                 seen_running = seen_running or started
                 if started:
                     self._own["seen_running"] = True
@@ -1445,6 +1441,10 @@ class Link:
                     self._own["ended"] = True
                     self._ended = (count, st, now)
                     return st
+                if replaced:      # (after the success check: a program started just after ours ended is no replacement)
+                    raise ConnectionFailure(
+                        f"Another program ({replaced}) replaced {name} on the controller; some other client is "
+                        f"sending programs to {self.host}.")
                 rejected = self._rejection(own, asked)
                 if rejected:
                     raise ConnectionFailure(f"The controller at {self.host} rejected {name}: {rejected}.")
