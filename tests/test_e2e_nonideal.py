@@ -222,3 +222,34 @@ def test_a_program_that_never_starts_is_still_a_failure(make_mock):
             link.movej([0.2, -1.5, 0.1, -1.5, 0.0, 0.0], 1.0, 1.0)
         assert time.monotonic() - t0 < 2.5
     assert mock.wait_for(lambda: stopj_count(mock) >= 1, 2.0)
+
+
+@pytest.mark.parametrize("answer", ["y", "n"])
+def test_simulation_mode_is_asked_separately_at_a_terminal(make_mock, tmp_path, answer):
+    import os
+    import pty
+
+    from reliability_scenarios import CliProcess, poll_until
+
+    mock = make_mock(joints=CONFIGS[0], real_robot=False)
+    path = write_taught_file(tmp_path / "p.ur3dq", CONFIGS[:2])
+    master, slave = pty.openpty()
+    proc = CliProcess("--host", mock.host, "run", path, *FAST, stdin=slave)
+    os.close(slave)
+    try:
+        assert poll_until(lambda: "SIMULATION mode" in proc.err, 20, stop=lambda: not proc.running()), proc.err
+        assert script_bytes(mock) == 0                    # nothing before the answer
+        os.write(master, (answer + "\n").encode())
+        if answer == "y":
+            assert poll_until(lambda: "Move the robot through" in proc.err, 20, stop=lambda: not proc.running())
+            os.write(master, b"y\n")
+            assert proc.wait(30) == 0, proc.err
+            assert list(mock.joints) == list(CONFIGS[1])
+        else:
+            assert proc.wait(30) == 1, proc.err
+            assert "Not confirmed; nothing moved" in proc.err
+            assert script_bytes(mock) == 0
+    finally:
+        if proc.running():
+            proc.kill()
+        os.close(master)
