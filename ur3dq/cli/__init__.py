@@ -85,7 +85,8 @@ class LazyGroup(click.Group):
 @click.option("--sim", is_flag=True,
               help="Start the bundled mock controller in-process on a free loopback address and use it.")
 @click.option("--robot", default="UR3", show_default=True, metavar="MODEL",
-              help="Robot model: UR3, UR5, UR10, UR3e, UR5e, UR10e, UR16e.")
+              help="Robot model: UR3, UR5, UR10, UR3e, UR5e, UR10e, UR16e.  Connected, the default is the "
+                   "model the controller reports, and a different one is refused; offline it is UR3.")
 @click.option("-v", "--verbose", is_flag=True, help="Show tracebacks and debug messages.")
 @click.version_option(package_name="ur3dq")
 @click.pass_context
