@@ -68,7 +68,7 @@ def test_check_blend_refuses_everything_else_with_a_usage_error(bad):
 
 
 def test_blend_max_is_ur_rtde_limit():
-    assert blend.UR_BLEND_MAX == 2.0 and runner.UR_BLEND_MAX == 2.0
+    assert blend.UR_BLEND_MAX == 2.0
 
 
 # --------------------------------------------------------------------------

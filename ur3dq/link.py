@@ -64,7 +64,7 @@ from ur3dq.errors import ConnectionFailure, RobotNotReady, UsageError
 from ur3dq.robot_messages import PRIMARY_PORT, PrimaryMonitor, close_reader
 from ur3dq.robots import get_robot
 from ur3dq.tolerances import joint_tolerance
-from ur3dq.runner import move_duration as trapezoid_duration  # one trapezoid formula for plan and wait
+from ur3dq.timing import move_duration as trapezoid_duration  # one trapezoid formula for plan and wait
 
 __all__ = [
     "Link",
@@ -877,8 +877,9 @@ class Link:
             if not st.program_running:
                 problem = self._paused_cross_check()
             else:
-                problem = ("PROGRAM_PAUSED", f"a program is paused on the controller, still stopping ({self._program_state_text()}); "
-                                             f"stop it on the pendant (or let it finish) before ur3dq moves the arm")
+                problem = ("PROGRAM_PAUSED",
+                           f"a program is paused on the controller, still stopping ({self._program_state_text()}); "
+                           f"stop it on the pendant (or let it finish) before ur3dq moves the arm")
         if problem is None and not self._lock.held:
             holder = self._lock.holder()
             if holder is not None:

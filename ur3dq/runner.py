@@ -67,6 +67,7 @@ from ur3dq.errors import (
     UnreachableError,
     UsageError,
 )
+from ur3dq.timing import move_duration
 from ur3dq.tolerances import JOINT_TOLERANCE, POSITION_TOLERANCE, ROTATION_TOLERANCE, joint_tolerance
 
 #: Position [m] and rotation [rad] difference of two poses (sign-insensitive);
@@ -281,39 +282,6 @@ class Progress:
 
 # --------------------------------------------------------------------------
 # helpers
-
-
-def move_duration(distance, speed, acc):
-    """Duration of a URScript ``movej`` trapezoid [s].
-
-    Parameters
-    ----------
-    distance : float
-        Largest joint change D [rad].
-    speed, acc : float
-        Leading-axis speed v [rad/s] and acceleration a [rad/s²].
-
-    Returns
-    -------
-    float
-        ``D/v + v/a`` when the cruise speed is reached (D ≥ v²/a), else the
-        triangular ``2·√(D/a)``.
-
-    Examples
-    --------
-    >>> move_duration(1.0, 0.5, 1.0)          # 1/0.5 + 0.5/1
-    2.5
-    >>> round(move_duration(0.04, 1.0, 1.0), 12)   # 2·√0.04
-    0.4
-    >>> move_duration(0.0, 1.0, 1.0)
-    0.0
-    """
-    distance = abs(float(distance))
-    if distance == 0.0:
-        return 0.0
-    if distance >= speed * speed / acc:
-        return distance / speed + speed / acc
-    return 2.0 * math.sqrt(distance / acc)
 
 
 def _wrap(angles):
@@ -1381,15 +1349,5 @@ __all__ = [
 ]
 
 
-#: Blended paths (``run --blend R``) live in ``ur3dq.blend``; these names are
-#: also reachable here (``runner.blended_program``, ``runner.execute_blended``),
-#: loaded on first use so that this module does not import the link.
-_BLEND_NAMES = ("UR_BLEND_MAX", "BlendedPath", "blend_radii", "blended_program", "execute_blended")
-
-
-def __getattr__(name):
-    if name in _BLEND_NAMES:
-        from ur3dq import blend
-
-        return getattr(blend, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+#: Blended paths (``run --blend R``) live in ``ur3dq.blend``, which builds on this module
+#: (this module does not reach up to it).
