@@ -441,7 +441,9 @@ class Server:
                 return
             client.blocked = False
             client.out.popleft()
-            client.last_chunk_at = now
+            # slow writes keep a fixed grid (the piece's due time, not its late send time), so wakeup
+            # jitter does not add up over the ~100 pieces of a state message
+            client.last_chunk_at = entry[0] if self.slow_delay and entry[0] else now
         self._want_write(client, False)
         if not client.out and client.closing:
             self._close(client, reset=False)
