@@ -833,7 +833,8 @@ def random_configs(rng, n):
     return out
 
 
-def sigkill_record_trial(workdir, rng=None, count=4, firmware="3.4", existing=None, max_kill=None) -> KillOutcome:
+def sigkill_record_trial(workdir, rng=None, count=4, firmware="3.4", existing=None, max_kill=None,
+                         min_kill=0.2) -> KillOutcome:
     """``record --count`` killed with SIGKILL at a random moment; judge the file left behind.
 
     ``existing``: start from a file holding two poses (default: a coin
@@ -856,7 +857,7 @@ def sigkill_record_trial(workdir, rng=None, count=4, firmware="3.4", existing=No
     host = next_address()
     with MockController(host=host, joints=configs[0], firmware=firmware) as mock:
         proc = CliProcess("--host", host, "record", path, "--count", count, "--wait", "20")
-        out.kill_after = rng.uniform(0.2, max_kill or (1.0 + 0.45 * count))
+        out.kill_after = rng.uniform(min_kill, max(min_kill, max_kill or (1.0 + 0.45 * count)))
         deadline = time.monotonic() + out.kill_after
         moved_to = 0
 

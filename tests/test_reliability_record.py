@@ -47,7 +47,10 @@ def test_sigkill_at_random_moments_loses_nothing(tmp_path):
 
 def test_sigkill_after_the_last_pose_keeps_all_of_them(tmp_path):
     """Killed late (after every pose was written): all N poses are there, in order, with their joints."""
-    out = sigkill_record_trial(tmp_path, random.Random(f"{SEED}-late"), count=3, existing=True, max_kill=30)
+    # "late": never before the command could have recorded all three (it ends by itself after ~2 s;
+    # a kill drawn below that, as 0.2..30 s allowed, made this test fail by chance)
+    out = sigkill_record_trial(tmp_path, random.Random(f"{SEED}-late"), count=3, existing=True, min_kill=10,
+                               max_kill=30)
     assert out.ok, out.problems
     assert out.reported == out.in_file == 3
 
