@@ -47,7 +47,7 @@ def test_ci_runs_the_readme_test_command():
 
 @pytest.mark.timeout(120)
 def test_python_example_runs_and_records_then_replays(tmp_path):
-    (block,) = code_blocks("python")
+    (block,) = [b for b in code_blocks("python") if "import ur3dq" in b]
     done = subprocess.run([sys.executable, "-c", block], cwd=tmp_path, capture_output=True,
                           text=True, timeout=110)
     assert done.returncode == 0, done.stderr
@@ -56,3 +56,28 @@ def test_python_example_runs_and_records_then_replays(tmp_path):
     # the last printed line is the replayed pose and its position error [mm]
     name, error_mm = done.stdout.strip().splitlines()[-1].split()
     assert name == "p1" and float(error_mm) < 0.1
+
+
+@pytest.mark.timeout(120)
+def test_own_urx_robot_example_runs_against_the_simulator(make_mock, tmp_path):
+    # The README's urx.Robot example, as written, with the mock's address for
+    # the simulator's default one (tests bind an address of their own).
+    (block,) = [b for b in code_blocks("python") if "urx.Robot(" in b]
+    assert '"127.0.0.1"' in block
+    mock = make_mock()
+    script = block.replace('"127.0.0.1"', repr(mock.host)) + "\nprint(pose)\n"
+    done = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=110)
+    assert done.returncode == 0, done.stderr[-2000:]
+    pose = [float(v) for v in done.stdout.strip().splitlines()[-1].strip("[]").split(",")]
+    assert len(pose) == 6
+    programs = [p for p in mock.programs_on() if p.startswith("movel(")]
+    assert len(programs) == 1, mock.programs_on()
+    assert mock.wait_for(lambda: not mock.program_running, timeout=10)
+    import numpy as np
+    from ur3dq.dualquat import dq_to_pose_vector
+    from ur3dq.kinematics import fk_batch
+    from ur3dq.robots import get_robot
+
+    now = dq_to_pose_vector(fk_batch(np.array([mock.joints]), get_robot("UR3")))[0]
+    np.testing.assert_allclose(now[:3], np.array(pose[:3]) - [0, 0, 0.01], atol=1e-4)   # 1 cm down
