@@ -1,9 +1,9 @@
 """``ur3dq record`` as a session: q at the name prompt, one message on Ctrl-C, stale data survived,
-the live view erased, ``--json`` in the file's sign (issue 11 item 6)."""
+the live view erased on a real terminal (pyte), ``--json`` in the file's sign (issue 11 item 6)."""
 
 from __future__ import annotations
 
-import io
+import os
 import signal
 import subprocess
 
@@ -127,18 +127,129 @@ def test_a_lost_connection_still_ends_the_session(make_mock, tmp_path):
     assert "connection" in proc.err.lower()
 
 
-def test_the_echoed_enter_is_erased_with_the_live_view(monkeypatch):
-    from rich.console import Console
+class Terminal:
+    """``python -m ur3dq ARGS`` on a pseudo-terminal of COLS x ROWS, seen through pyte (a VT100 emulator).
 
-    from ur3dq.cli import robot
+    stdin, stdout and stderr are the terminal, as for an operator; ``type``
+    sends keys, ``screen()`` is what the operator would see now.
+    """
 
-    out = io.StringIO()
-    console = Console(file=out, force_terminal=True, width=80)
-    monkeypatch.setattr(robot, "_has_terminal", lambda: True)
-    robot._erase_echoed_line(console)
-    assert out.getvalue() == "\x1b[1A\x1b[2K"                 # up one line (the echoed Enter), erase the border
-    out.truncate(0)
-    out.seek(0)
-    monkeypatch.setattr(robot, "_has_terminal", lambda: False)  # piped input echoes nothing: nothing to erase
-    robot._erase_echoed_line(console)
-    assert out.getvalue() == ""
+    def __init__(self, *args, cols=80, rows=30):
+        import fcntl
+        import pty
+        import struct
+        import sys
+        import termios
+        import threading
+
+        from reliability_scenarios import ROOT, _default_sigint, cli_env
+
+        self.master, self.slave = pty.openpty()
+        fcntl.ioctl(self.slave, termios.TIOCSWINSZ, struct.pack("HHHH", rows, cols, 0, 0))
+        env = cli_env()
+        env.pop("COLUMNS", None)
+        env.pop("LINES", None)
+        env["TERM"] = "xterm-256color"
+
+        def controlling_terminal():        # in the child: its own session, the pty its terminal (Ctrl-C works)
+            _default_sigint()
+            os.setsid()
+            fcntl.ioctl(0, termios.TIOCSCTTY, 0)
+
+        self.proc = subprocess.Popen([sys.executable, "-m", "ur3dq", *map(str, args)], cwd=str(ROOT), env=env,
+                                     stdin=self.slave, stdout=self.slave, stderr=self.slave,
+                                     preexec_fn=controlling_terminal)
+        self.cols, self.rows = cols, rows
+        self.output = bytearray()
+        self._reader = threading.Thread(target=self._pump, daemon=True)
+        self._reader.start()
+
+    def _pump(self):
+        while True:
+            try:
+                chunk = os.read(self.master, 65536)
+            except OSError:
+                return
+            if not chunk:
+                return
+            self.output.extend(chunk)
+
+    def type(self, keys: str):
+        os.write(self.master, keys.encode())
+
+    def echo(self) -> bool:
+        """Whether the terminal echoes typed keys now."""
+        import termios
+
+        return bool(termios.tcgetattr(self.slave)[3] & termios.ECHO)
+
+    def text(self) -> str:
+        return bytes(self.output).decode("utf-8", "replace")
+
+    def screen(self) -> list[str]:
+        import pyte
+
+        screen = pyte.Screen(self.cols, self.rows)
+        pyte.ByteStream(screen).feed(bytes(self.output))
+        return [line.rstrip() for line in screen.display]
+
+    def close(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait(10)
+        for fd in (self.slave, self.master):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+
+LIVE_TITLE = "Enter: record a pose, q Enter: finish"
+BOX = set("┌┬┐│├┼┤└┴┘─")
+
+
+def _leftovers(screen):
+    """Lines of the live view (its title or its box) still on the screen."""
+    return [line for line in screen if LIVE_TITLE in line or BOX & set(line)]
+
+
+@pytest.mark.parametrize("cols", [80, 120])
+def test_the_live_view_leaves_nothing_on_a_real_terminal(make_mock, tmp_path, cols):
+    # At 80 columns the view's last line fills the width, so an echoed "q"
+    # wrapped onto a line of its own and a line of the view stayed behind.
+    mock = make_mock(joints=CONFIGS[0])
+    path = tmp_path / "term.ur3dq"
+    term = Terminal("--host", mock.host, "record", path, cols=cols)
+    try:
+        assert poll_until(lambda: LIVE_TITLE in term.text(), 30, stop=lambda: term.proc.poll() is not None), term.text()
+        assert poll_until(lambda: not term.echo(), 5)          # keys typed at the live view are not echoed
+        term.type("\r")                                         # Enter: the name prompt
+        assert poll_until(lambda: "Name [p1]" in term.text(), 20), term.text()
+        assert poll_until(term.echo, 5)                         # the name is echoed as it is typed
+        term.type("\r")                                         # the default name
+        assert poll_until(lambda: term.text().count(LIVE_TITLE) >= 2 and not term.echo(), 20), term.text()
+        term.type("q\r")
+        assert term.proc.wait(30) == 0, term.text()
+        screen = term.screen()
+        assert term.echo()                                      # the terminal is left as it was found
+    finally:
+        term.close()
+    assert any("Recorded p1 (line 7)" in line for line in screen), screen
+    assert any("Wrote 1 pose(s)" in line for line in screen), screen
+    assert not _leftovers(screen), screen
+    assert [p.name for p in posefile.read(path).poses] == ["p1"]
+
+
+def test_ctrl_c_at_the_live_view_restores_the_echo(make_mock, tmp_path):
+    mock = make_mock(joints=CONFIGS[0])
+    term = Terminal("--host", mock.host, "record", tmp_path / "c.ur3dq")
+    try:
+        assert poll_until(lambda: LIVE_TITLE in term.text() and not term.echo(), 30,
+                          stop=lambda: term.proc.poll() is not None), term.text()
+        term.type("\x03")                                       # Ctrl-C: SIGINT from the terminal
+        assert term.proc.wait(30) == 130, term.text()
+        assert term.echo()
+        screen = term.screen()
+    finally:
+        term.close()
+    assert not _leftovers(screen), screen

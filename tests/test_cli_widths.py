@@ -242,6 +242,8 @@ def test_record_live_view_fits_the_width(width):
         assert_whole(text, [f"{math.degrees(v):.2f}" for v in q])
         assert_whole(text, [f"{1000 * v:.2f}" for v in pose.translation])
         assert_whole(text, ["approach_above_the_conveyor_belt", "still"])
+        (joints_line,) = [line for line in text.splitlines() if "joints" in line]
+        assert joints_line.split("│")[2].split() == [f"{math.degrees(v):.2f}" for v in q]   # six on one line
     dq_numbers = repr(pose).split()
     assert_whole(texts[True], dq_numbers)                  # --wide: every row, wrapped to the terminal
     if width == 80:

@@ -602,7 +602,8 @@ def _live_table(snapshot, recorded_count, message, width=80, wide=False):
         if snapshot.stale:
             state = "[red]stale data[/]"
         table.add_row("state", f"{snapshot.mode} / {snapshot.safety}, {state}")
-        table.add_row("joints \\[deg]", _deg(snapshot.joints))
+        # 7 wide (-360.00 at most): six joints fit one line at 80 columns
+        table.add_row("joints \\[deg]", " ".join(f"{math.degrees(float(v)):7.2f}" for v in snapshot.joints))
         table.add_row("position \\[mm]", " ".join(f"{1000 * v:9.2f}" for v in p))
         table.add_row("rotation vector \\[rad]", " ".join(f"{v:8.4f}" for v in pose.rotation_vector()),
                       drop=0 if wide else 1)
@@ -658,13 +659,50 @@ class _Lines:
 FINISH = ("q", "quit", "exit")
 
 
-def _erase_echoed_line(console):
-    """A terminal echoed the operator's Enter below the live view: erase that line too (else the border stays)."""
-    from rich.control import Control
-    from rich.segment import ControlType
+class _KeysNotEchoed:
+    """While the live view is drawn, the terminal does not echo what the operator types.
 
-    if console.is_terminal and _has_terminal():
-        console.control(Control((ControlType.CURSOR_UP, 1), (ControlType.ERASE_IN_LINE, 2)))
+    The live view redraws itself in place, counting its own lines; an echoed
+    ``q`` and Enter add lines it does not know of (two when its last line
+    fills the width: the ``q`` wraps), so a line of it stayed on screen.
+    Line input still works (canonical mode is kept); only ECHO and ECHONL
+    are off, and the previous settings come back on leaving, also on Ctrl-C.
+    Does nothing when stdin is not a terminal.
+    """
+
+    def __init__(self, stream):
+        self.stream = stream
+        self.saved = None
+
+    def __enter__(self):
+        try:
+            import termios
+        except ImportError:                 # not POSIX: echo stays as it is
+            return self
+        try:
+            fd = self.stream.fileno()
+            if not os.isatty(fd):
+                return self
+            saved = termios.tcgetattr(fd)
+            quiet = list(saved)
+            quiet[3] &= ~(termios.ECHO | termios.ECHONL)   # lflag
+            termios.tcsetattr(fd, termios.TCSANOW, quiet)
+            self.saved = (fd, saved)
+        except (OSError, ValueError, AttributeError, termios.error):
+            self.saved = None
+        return self
+
+    def __exit__(self, *exc):
+        if self.saved is not None:
+            import termios
+
+            fd, saved = self.saved
+            try:
+                termios.tcsetattr(fd, termios.TCSANOW, saved)
+            except (OSError, termios.error):
+                pass
+            self.saved = None
+        return False
 
 
 def _record_interactive(console, link, target, default_name, written, wide=False):
@@ -685,7 +723,7 @@ def _record_interactive(console, link, target, default_name, written, wide=False
     lines = _Lines(sys.stdin)
     while True:
         line = None
-        with Live(console=console, refresh_per_second=10, transient=True) as live:
+        with _KeysNotEchoed(sys.stdin), Live(console=console, refresh_per_second=10, transient=True) as live:
             while line is None:
                 snapshot = watcher.snapshot()
                 gone = recorder.lost(link)          # stale data is shown and waited through; a lost link ends
@@ -695,7 +733,6 @@ def _record_interactive(console, link, target, default_name, written, wide=False
                 line = lines.poll(0.1)
                 if line is None and lines.eof:
                     line = "q"                     # end of input finishes
-        _erase_echoed_line(console)
         if line.strip().lower() in FINISH:
             return written
         suggestion = first_name or recorder.names_for(target, 1, None)[0]
