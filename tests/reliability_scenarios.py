@@ -703,6 +703,15 @@ def _planning_file(path):
     return path
 
 
+#: Time from ``proc.signal`` to the signal reaching the command's handler on a loaded machine [s].
+SIGNAL_LATENCY = 0.05
+
+
+def _motion_sent_before(mock, t) -> bool:
+    """Whether the mock received a motion program (not stopj) before wall time ``t``."""
+    return any(e[1] == "program" and e[0] < t and not is_stopj(e[2].get("text", "")) for e in list(mock.events))
+
+
 def _first_event(mock, kind):
     return next((e[0] for e in list(mock.events) if e[1] == kind), None)
 
@@ -772,6 +781,10 @@ def sigint_trial(phase, workdir, rng=None, firmware="3.4") -> SigintOutcome:
             out.observed = "no motion yet" if n == 0 else ("moving" if moving else "standing after motion")
             t = time.time()
             proc.signal(signal.SIGINT)
+            if n == 0 and _motion_sent_before(mock, t + SIGNAL_LATENCY):
+                # the command sent its first move between the look above and the signal's
+                # delivery: judge it as a signal during motion (then stopj is required below)
+                out.observed = "moving"
             if phase == "repeated":         # people press Ctrl-C several times
                 gap = rng.uniform(0.0, 0.005)
                 for _ in range(rng.choice((1, 2, 4))):
