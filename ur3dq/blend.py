@@ -66,6 +66,7 @@ import numpy as np
 from ur3dq import kinematics
 from ur3dq.dualquat import dq_translation
 from ur3dq.errors import ConnectionFailure, Interrupted, RobotNotReady, UsageError, in_context
+from ur3dq.moves import BLEND_MAX
 from ur3dq.runner import (
     POSITION_TOLERANCE,
     ROTATION_TOLERANCE,
@@ -76,6 +77,7 @@ from ur3dq.runner import (
     Progress,
     StepResult,
     check_first_move,
+    check_segment_start,
     execute,
     _stop_note,
     _with_advice,
@@ -85,7 +87,7 @@ from ur3dq.runner import (
 )
 
 #: Largest blend radius accepted [m] (ur_rtde's ``UR_BLEND_MAX``).
-UR_BLEND_MAX = 2.0
+UR_BLEND_MAX = BLEND_MAX
 #: Name of the URScript function the path is sent as.
 PROGRAM_NAME = "ur3dq_path"
 
@@ -176,10 +178,17 @@ def blend_radii(plan: Plan, blend, start=None, tcps=()) -> np.ndarray:
         p = dq_translation(kinematics.fk_batch(q, plan.robot, tcp=None if not np.any(tcp) else tcp))
         d = np.linalg.norm(np.diff(p, axis=0), axis=1)          # (n,): chord of move k
         chords = d if chords is None else np.minimum(chords, d)
+    requested = requested_radii(plan, radius)
     radii = np.zeros(n)
     for k in range(n - 1):
-        radii[k] = min(radius, 0.5 * chords[k], 0.5 * chords[k + 1])
+        radii[k] = min(requested[k], 0.5 * chords[k], 0.5 * chords[k + 1])
     return radii
+
+
+def requested_radii(plan: Plan, blend) -> np.ndarray:
+    """The radius asked for at every pose [m], shape (n,): the pose's own ``r=`` (v2 files), else ``blend``."""
+    radius = check_blend(blend)
+    return np.array([radius if getattr(s, "blend", None) is None else float(s.blend) for s in plan.steps])
 
 
 @dataclass(frozen=True)
@@ -201,6 +210,8 @@ class BlendedPath:
         moves' trapezoids (blending only shortens it).
     start : ndarray, shape (6,)
         The joints the program starts from [rad].
+    requested : ndarray, shape (n,)
+        The radius asked for at each pose [m]: its own ``r=`` or R.
     """
 
     radius: float
@@ -209,6 +220,7 @@ class BlendedPath:
     program: str
     duration: float
     start: np.ndarray
+    requested: np.ndarray | None = None
 
     def to_dict(self):
         return {
@@ -242,24 +254,26 @@ def prepare(plan: Plan, blend, start=None, tcps=()) -> BlendedPath:
     >>> path.duration            # 3 × (0.4/0.5 + 0.5/1.0)
     3.9000000000000004
     """
-    from ur3dq.link import format_number
+    from ur3dq import motion_program
 
     radius = check_blend(blend)
     if not plan.steps:
         raise UsageError(f"{plan.path} has no moves to blend.")
     q = _points(plan, start)
     radii = blend_radii(plan, radius, start=q[0], tcps=tcps)
-    acc, vel = format_number(plan.acc), format_number(plan.speed)
-    lines = [f"def {PROGRAM_NAME}():"]
-    for step, r in zip(plan.steps, radii):
-        joints = ",".join(format_number(x) for x in step.target)
-        lines.append(f"  movej([{joints}], a={acc}, v={vel}, r={format_number(r)})")
-    lines.append("end")
-    duration = sum(move_duration(float(np.max(np.abs(q[k + 1] - q[k]))), plan.speed, plan.acc)
-                   for k in range(len(plan.steps)))
-    clamped = tuple(step.name for step, r in zip(plan.steps[:-1], radii[:-1]) if r < radius)
-    return BlendedPath(radius=radius, radii=radii, clamped=clamped, program="\n".join(lines) + "\n",
-                       duration=float(duration), start=q[0].copy())
+    text = motion_program.program(PROGRAM_NAME, plan.steps, radii, plan.speed, plan.acc, plan.tcp)
+    duration = 0.0
+    for k, step in enumerate(plan.steps):
+        if step.move == "j":
+            v = plan.speed if step.speed is None else step.speed
+            a = plan.acc if step.acc is None else step.acc
+            duration += move_duration(float(np.max(np.abs(q[k + 1] - q[k]))), v, a)
+        else:
+            duration += float(step.duration)
+    requested = requested_radii(plan, radius)
+    clamped = tuple(step.name for step, r, want in zip(plan.steps[:-1], radii[:-1], requested[:-1]) if r < want)
+    return BlendedPath(radius=radius, radii=radii, clamped=clamped, program=text,
+                       duration=float(duration), start=q[0].copy(), requested=requested)
 
 
 def blended_program(plan: Plan, blend, start=None, tcps=()) -> str:
@@ -389,7 +403,7 @@ def execute_blended(plan: Plan, link, blend, on_progress: Callable[[Progress], N
         none was).
     """
     radius = check_blend(blend)
-    if radius == 0.0 or len(plan.steps) <= 1:
+    if not np.any(requested_radii(plan, radius)[:-1] > 0) or len(plan.steps) <= 1:
         return execute(plan, link, on_progress=on_progress, joint_tolerance=joint_tolerance,
                        position_tolerance=position_tolerance, rotation_tolerance=rotation_tolerance,
                        timeout=timeout)
@@ -422,6 +436,7 @@ def execute_blended(plan: Plan, link, blend, on_progress: Callable[[Progress], N
         status = link.check_ready()
         current = np.asarray(status.joints, dtype=float).reshape(6)
         check_first_move(plan, steps[0], current)
+        check_segment_start(plan, steps[0], current)
         tcps = [] if status.tcp_offset is None else [status.tcp_offset]
         path = prepare(plan, radius, start=current, tcps=tcps)
         tracker = PathTracker(np.vstack([current] + [s.target for s in steps]))

@@ -130,6 +130,14 @@ class PoseCheck:
         Trapezoid estimate of that move [s] at the report's speed and acc.
     move_too_large : bool
         ``largest_move`` exceeds the report's ``max_joint_move``.
+    move : str
+        The kind of move into the pose (v2 files): ``"j"``, ``"l"`` (straight
+        line) or ``"s"`` (screw motion).
+    segment : ur3dq.segments.SegmentCheck or None
+        For ``l``/``s`` moves from a previous pose: the checked path (samples,
+        peak joint speeds, closest approach to each singularity, verdict).
+        None for joint moves and for a first Cartesian move (it starts
+        wherever the arm is: ``run`` checks it from there).
     """
 
     name: str
@@ -146,6 +154,13 @@ class PoseCheck:
     leading_joint: str | None = None
     duration: float | None = None
     move_too_large: bool = False
+    move: str = "j"
+    segment: object = None
+
+    @property
+    def path_refused(self) -> bool:
+        """The Cartesian path into this pose cannot be followed (exit code 3)."""
+        return self.segment is not None and not self.segment.ok
 
     def to_dict(self):
         """JSON form (documented in docs/json.md, ``check``)."""
@@ -168,6 +183,8 @@ class PoseCheck:
             ("leading_joint", self.leading_joint),
             ("estimated_time_s", self.duration),
             ("move_too_large", self.move_too_large),
+            ("move", self.move),
+            ("segment", None if self.segment is None else self.segment.to_dict()),
         )
 
 
@@ -202,9 +219,14 @@ class CheckReport:
         return [p for p in self.poses if p.move_too_large]
 
     @property
+    def refused_paths(self) -> list:
+        """The poses whose Cartesian path in cannot be followed."""
+        return [p for p in self.poses if p.path_refused]
+
+    @property
     def exit_code(self) -> int:
-        """0 all fine, 3 a pose unreachable, 2 a move above ``max_joint_move``."""
-        if not self.all_reachable:
+        """0 all fine, 3 a pose unreachable or a Cartesian path refused, 2 a move above ``max_joint_move``."""
+        if not self.all_reachable or self.refused_paths:
             return EXIT_UNREACHABLE
         if self.too_large:
             return EXIT_USAGE
@@ -304,8 +326,44 @@ def _solve_each(poses, path, robot, tcp):
     return reasons, counts
 
 
+def _check_paths(core, by_name, speed, acc, tcp_speed, tcp_acc, max_joint_move):
+    """The Cartesian segments of a v2 file, each checked from the previous reachable pose (all reported)."""
+    from ur3dq import moves
+
+    if not moves.has_motion_attributes(core.selected):
+        return
+    tcp_speed, tcp_acc = moves.check_tcp_speed(moves.DEFAULT_TCP_SPEED if tcp_speed is None else tcp_speed,
+                                               moves.DEFAULT_TCP_ACC if tcp_acc is None else tcp_acc)
+    tcp_arg = None if not np.any(core.tcp) else core.tcp
+    steps = runner._make_steps(core, speed, acc)[:len(core.selected)]
+
+    def resolve(pose, reference):
+        return runner._solve_one(pose, core.path, core.robot, tcp_arg, reference, None)
+
+    def fk(joints):
+        return kinematics.fk_batch(np.asarray(joints, dtype=float).reshape(1, 6), core.robot, tcp=tcp_arg)[0]
+
+    planned = moves.apply(steps, core.selected, path=core.path, robot=core.robot, tcp=core.tcp, speed=speed,
+                          acc=acc, tcp_speed=tcp_speed, tcp_acc=tcp_acc, start_joints=None, resolve=resolve, fk=fk,
+                          on_refusal=lambda index, segment: None)
+    for k, (pose, step) in enumerate(zip(core.selected, planned)):
+        c = by_name[pose.name]
+        c.move = step.move
+        c.segment = step.segment
+        c.joints = step.target
+        if k:                     # the first pose has no incoming move in a check
+            c.largest_move = step.largest_move
+            c.leading_joint = runner.JOINT_NAMES[step.leading_joint]
+            c.duration = step.duration
+            c.move_too_large = step.move == "j" and step.largest_move > max_joint_move
+        try:
+            c.configuration = dict(kinematics.configuration(step.target, core.robot))
+        except Exception:
+            pass
+
+
 def check_poses(posefile_or_path, robot=None, speed=runner.DEFAULT_SPEED, acc=runner.DEFAULT_ACC,
-                max_joint_move=runner.DEFAULT_MAX_JOINT_MOVE, tcp=None) -> CheckReport:
+                max_joint_move=runner.DEFAULT_MAX_JOINT_MOVE, tcp=None, tcp_speed=None, tcp_acc=None) -> CheckReport:
     """Solve and plan every pose of a file without a robot.
 
     Parameters
@@ -320,6 +378,9 @@ def check_poses(posefile_or_path, robot=None, speed=runner.DEFAULT_SPEED, acc=ru
         Moves above this [rad] are flagged (``move_too_large``, exit code 2).
     tcp : array_like, shape (6,), optional
         TCP offset ``x y z rx ry rz`` [m, rad]; default the file's header.
+    tcp_speed, tcp_acc : float, optional
+        TCP speed [m/s] and acceleration [m/s²] of Cartesian moves without
+        their own ``v``/``a`` (``ur3dq.moves`` defaults).
 
     Returns
     -------
@@ -400,6 +461,7 @@ def check_poses(posefile_or_path, robot=None, speed=runner.DEFAULT_SPEED, acc=ru
                     c.duration = duration
                     c.move_too_large = c.largest_move > max_joint_move
                 previous = pose.name
+            _check_paths(core, by_name, speed, acc, tcp_speed, tcp_acc, max_joint_move)
             break
     return CheckReport(path=path, robot=planned_robot, tcp=np.asarray(planned_tcp, dtype=float), speed=float(speed),
                        acc=float(acc), max_joint_move=float(max_joint_move), poses=checks)

@@ -143,6 +143,18 @@ class PlanStep:
         ``"current"`` (robot joints) or ``"home"``.
     pass_number : int
         1 … ``loop``.
+    move : str
+        The kind of move into the pose: ``"j"`` (``movej``), ``"l"``
+        (straight TCP line) or ``"s"`` (screw motion); see ``ur3dq.moves``.
+    speed, acc : float or None
+        This move's own speed and acceleration (rad/s, rad/s² of the
+        leading joint for ``j``; m/s, m/s² of the TCP for ``l``/``s``);
+        None: the plan's.
+    blend : float or None
+        The pose's own blend radius [m] (``r=``); None: the run's ``--blend``.
+    segment : ur3dq.segments.SegmentCheck or None
+        The checked Cartesian path of an ``l``/``s`` move (None for ``j``,
+        and for a first Cartesian move planned offline).
     """
 
     index: int
@@ -158,6 +170,11 @@ class PlanStep:
     configuration: dict
     reference: str
     pass_number: int = 1
+    move: str = "j"
+    speed: float | None = None
+    acc: float | None = None
+    blend: float | None = None
+    segment: object = None
 
     def to_dict(self):
         return dict(self._json_pairs())
@@ -176,6 +193,11 @@ class PlanStep:
             ("singular", bool(self.singular)),
             ("configuration", dict(self.configuration)),
             ("reference", self.reference),
+            ("move", self.move),
+            ("speed", None if self.speed is None else float(self.speed)),
+            ("acc", None if self.acc is None else float(self.acc)),
+            ("blend_m", None if self.blend is None else float(self.blend)),
+            ("segment", None if self.segment is None else self.segment.to_dict()),
         )
 
 
@@ -231,7 +253,9 @@ class StepResult:
 
     ``actual`` (6,) are the joints read after the move [rad]; errors are the
     largest joint error [rad], the TCP position error [m] and rotation error
-    [rad] of FK(actual) against the stored pose.
+    [rad] of FK(actual) against the stored pose.  ``path_deviation`` [m]: for
+    a Cartesian move, the largest distance of the measured TCP (forward
+    kinematics of the joints in each state message) from the planned path.
     """
 
     step: PlanStep
@@ -241,10 +265,16 @@ class StepResult:
     rotation_error: float
     reached: bool
     elapsed: float
+    path_deviation: float | None = None
 
     @property
     def position_error_mm(self) -> float:
         return self.position_error * 1000.0
+
+    @property
+    def path_deviation_mm(self) -> float | None:
+        """Largest distance of the measured TCP from the planned path of a Cartesian move [mm] (None for j)."""
+        return None if self.path_deviation is None else self.path_deviation * 1000.0
 
     def to_dict(self):
         return {
@@ -258,6 +288,7 @@ class StepResult:
             "position_error_mm": float(self.position_error_mm),
             "rotation_error_rad": float(self.rotation_error),
             "elapsed_s": float(self.elapsed),
+            "path_deviation_mm": self.path_deviation_mm,
         }
 
 
@@ -976,7 +1007,7 @@ def _plan_options(pf, robot, speed, acc, max_joint_move, loop, tcp):
 
 
 def plan(posefile_or_path, robot=None, reference=None, speed=DEFAULT_SPEED, acc=DEFAULT_ACC, tcp=None,
-         max_joint_move=DEFAULT_MAX_JOINT_MOVE, start_at=None, loop=1) -> Plan:
+         max_joint_move=DEFAULT_MAX_JOINT_MOVE, start_at=None, loop=1, tcp_speed=None, tcp_acc=None) -> Plan:
     """Read, validate and solve a whole pose file into a checked :class:`Plan`.
 
     Parameters
@@ -1001,6 +1032,11 @@ def plan(posefile_or_path, robot=None, reference=None, speed=DEFAULT_SPEED, acc=
         still solved).
     loop : int
         Number of passes over the selected poses (≥ 1).
+    tcp_speed, tcp_acc : float, optional
+        TCP speed [m/s] and acceleration [m/s²] of Cartesian moves
+        (``move=l``/``move=s`` in a v2 file) without their own ``v``/``a``;
+        default :data:`ur3dq.moves.DEFAULT_TCP_SPEED` / ``DEFAULT_TCP_ACC``
+        (PolyScope's 250 mm/s, 1200 mm/s²).
 
     Returns
     -------
@@ -1041,12 +1077,46 @@ def plan(posefile_or_path, robot=None, reference=None, speed=DEFAULT_SPEED, acc=
     >>> p.steps[0].target.tolist() == q, p.steps[0].largest_move
     (True, 0.0)
     """
+    from ur3dq import moves
+
+    tcp_speed, tcp_acc = moves.check_tcp_speed(moves.DEFAULT_TCP_SPEED if tcp_speed is None else tcp_speed,
+                                               moves.DEFAULT_TCP_ACC if tcp_acc is None else tcp_acc)
     core = _plan_core(posefile_or_path, robot, reference, speed, acc, tcp, max_joint_move, start_at, loop)
     with _gc_paused():            # many small objects, no cycles: the collector would only rescan them
         steps = _make_steps(core, speed, acc)
+    if moves.has_motion_attributes(core.selected):
+        steps = _apply_moves(core, steps, speed, acc, tcp_speed, tcp_acc, max_joint_move)
     return Plan(path=core.path, robot=core.robot, tcp=core.tcp, speed=float(speed), acc=float(acc),
                 max_joint_move=float(max_joint_move), start_joints=core.current, steps=steps, loop=loop,
                 start_at=start_at)
+
+
+def _apply_moves(core, steps, speed, acc, tcp_speed, tcp_acc, max_joint_move):
+    """``ur3dq.moves.apply`` on the steps (v2 motion attributes), then the joint moves re-checked."""
+    from ur3dq import moves
+
+    robot, tcp, path = core.robot, core.tcp, core.path
+    tcp_arg = None if not np.any(tcp) else tcp
+
+    def resolve(pose, reference):
+        return _solve_one(pose, path, robot, tcp_arg, reference, None)
+
+    def fk(joints):
+        return kinematics.fk_batch(np.asarray(joints, dtype=float).reshape(1, 6), robot, tcp=tcp_arg)[0]
+
+    out = moves.apply(steps, core.selected, path=path, robot=robot, tcp=tcp, speed=speed, acc=acc,
+                      tcp_speed=tcp_speed, tcp_acc=tcp_acc, start_joints=core.current, resolve=resolve, fk=fk)
+    n = len(core.selected)
+    for i, step in enumerate(out):
+        if step.move == "j" and step.largest_move > max_joint_move:
+            pose = core.selected[i % n]
+            origin = (f"pose '{out[i - 1].name}'" if i else
+                      "the robot's current joints" if core.current is not None else "the home position")
+            raise MoveTooLarge(
+                f"{_where(path, pose)}: the move from {origin} turns the {JOINT_NAMES[step.leading_joint]} joint "
+                f"by {_degrees(step.largest_move)}, more than the {_degrees(max_joint_move)} allowed; add an "
+                f"intermediate pose or raise --max-joint-move.")
+    return out
 
 
 class _Core:
@@ -1210,6 +1280,84 @@ def verify_arrival(step, actual, robot, tcp, joint_tolerance=None,
     return joint_error, position_error, rotation_error, reached
 
 
+#: A Cartesian move is stopped when the measured TCP is farther than this from its planned path [m].
+#: Generous on purpose: the controller follows the line in its own calibrated model, which differs
+#: from the nominal one by millimetres, mostly alike at nearby joints.
+PATH_TOLERANCE = 0.01
+#: A Cartesian first move needs the robot where the plan checked the path from [rad].
+SEGMENT_START_TOLERANCE = 1e-3
+
+
+class LeftPath(ConnectionFailure):
+    """The TCP left the planned path of a Cartesian move by more than :data:`PATH_TOLERANCE` (exit code 1)."""
+
+
+class _Deviation:
+    """The largest distance of measured TCP positions from a planned polyline (a Cartesian segment)."""
+
+    def __init__(self, plan, step):
+        from ur3dq.dualquat import dq_translation
+
+        self.robot = plan.robot
+        self.tcp = None if not np.any(plan.tcp) else plan.tcp
+        self.points = dq_translation(np.asarray(step.segment.poses, dtype=float))
+        self.largest = 0.0
+        self.step = step
+
+    def update(self, joints, fraction):
+        from ur3dq.dualquat import dq_translation
+        from ur3dq.motion_program import _segment_distance
+
+        p = dq_translation(kinematics.fk_batch(np.asarray(joints, dtype=float).reshape(1, 6), self.robot,
+                                                tcp=self.tcp))[0]
+        a, b = self.points[:-1], self.points[1:]
+        ab = b - a
+        nn = np.einsum("ij,ij->i", ab, ab)
+        t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.where(nn > 0, nn, 1.0), 0.0, 1.0)
+        d = float(np.min(np.linalg.norm(p - (a + t[:, None] * ab), axis=1)))
+        self.largest = max(self.largest, d)
+        if d > PATH_TOLERANCE:
+            kind = "straight line" if self.step.move == "l" else "screw path"
+            raise LeftPath(f"the TCP left the planned {kind} to pose '{self.step.name}' (line {self.step.line}) by "
+                           f"{d * 1000:.1f} mm at {100 * fraction:.0f} % (more than {PATH_TOLERANCE * 1000:g} mm)")
+
+
+def check_segment_start(plan: Plan, step: PlanStep, current) -> None:
+    """Refuse a Cartesian move whose checked path does not start where the arm is (UsageError, nothing sent).
+
+    Its path was checked sample by sample from ``step.start``; the arm's
+    actual joints ``current`` (6,) [rad] must be within
+    :data:`SEGMENT_START_TOLERANCE` of them.  Joint moves pass.
+    """
+    if step.move == "j":
+        return
+    what = "straight line" if step.move == "l" else "screw path"
+    if step.segment is None:
+        raise UsageError(f"{plan.path}:{step.line}: pose '{step.name}': the {what} into it was planned without "
+                         "knowing where it starts; plan with the robot's current joints.")
+    moved = float(np.max(np.abs(np.asarray(current, dtype=float).reshape(6) - step.start)))
+    if moved > SEGMENT_START_TOLERANCE:
+        raise UsageError(
+            f"{plan.path}:{step.line}: pose '{step.name}': the {what} into it was checked from the joints the arm "
+            f"had when the plan was made, and it has moved {_degrees(moved)} since; run again.")
+
+
+def _run_segment(plan, step, link, current, timeout, moving):
+    """Execute one Cartesian move as its own program; returns its :class:`_Deviation`."""
+    from ur3dq import motion_program
+
+    check_segment_start(plan, step, current)
+    deviation = _Deviation(plan, step)
+
+    def progress(fraction, joints):
+        deviation.update(joints, fraction)
+        moving(fraction, joints)
+
+    text = motion_program.program("ur3dq_move", [step], [0.0], plan.speed, plan.acc, plan.tcp)
+    link.run_program(text, step.duration, on_progress=progress, timeout=timeout, target=step.target)
+    return deviation
+
+
 def check_first_move(plan: Plan, step: PlanStep, current) -> None:
     """Refuse the first move when the robot is no longer where the plan assumed.
 
@@ -1222,6 +1370,8 @@ def check_first_move(plan: Plan, step: PlanStep, current) -> None:
     MoveTooLarge
         Naming the file, line, pose and joint (nothing has moved).
     """
+    if step.move != "j":
+        return          # a Cartesian move checks its start against the checked path (_run_segment)
     delta = np.abs(step.target - np.asarray(current, dtype=float).reshape(6))
     if float(np.max(delta)) > plan.max_joint_move:
         leading = int(np.argmax(delta))
@@ -1289,8 +1439,14 @@ def execute(plan: Plan, link, on_progress: Callable[[Progress], None] | None = N
 
             sent_before = getattr(link, "programs_sent", None)
             moving = True
+            deviation = None
             try:
-                link.movej(step.target, acc=plan.acc, vel=plan.speed, timeout=timeout, on_progress=_moving)
+                if step.move == "j":
+                    link.movej(step.target, acc=plan.acc if step.acc is None else step.acc,
+                               vel=plan.speed if step.speed is None else step.speed, timeout=timeout,
+                               on_progress=_moving)
+                else:
+                    deviation = _run_segment(plan, step, link, current, timeout, _moving)
             except BaseException:
                 moving = sent_before is None or link.programs_sent != sent_before   # nothing sent: nothing moved
                 raise
@@ -1307,7 +1463,7 @@ def execute(plan: Plan, link, on_progress: Callable[[Progress], None] | None = N
                     last_pose=_last(results),
                 )
             result = StepResult(step, actual, joint_error, position_error, rotation_error, True,
-                                time.monotonic() - began)
+                                time.monotonic() - began, None if deviation is None else deviation.largest)
             results.append(result)
             current = actual
             moving = False
@@ -1367,7 +1523,7 @@ def _stop_note(sent) -> str:
 __all__ = [
     "DEFAULT_SPEED", "DEFAULT_ACC", "PENDANT_SPEED", "PENDANT_ACC", "DEFAULT_MAX_JOINT_MOVE",
     "JOINT_TOLERANCE", "POSITION_TOLERANCE", "ROTATION_TOLERANCE", "HOME", "JOINT_NAMES",
-    "MoveTooLarge", "NotArrived", "PlanStep", "Plan", "StepResult", "Progress",
+    "MoveTooLarge", "NotArrived", "LeftPath", "PATH_TOLERANCE", "check_segment_start", "PlanStep", "Plan", "StepResult", "Progress",
     "move_duration", "pose_error", "joint_tolerance", "verify_arrival", "stop_own_motion", "plan",
     "check_first_move", "execute",
 ]

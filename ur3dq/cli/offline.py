@@ -222,11 +222,14 @@ def _check_table(report):
             ("joints [deg]", "left", 1, 2), ("largest move", "right", 0, True),
             ("est. time [s]", "right", 3, False)):
         table.add_column(header, justify=justify, drop=drop, wrap=wrap)
+    paths = any(p.move != "j" for p in report.poses)
+    if paths:
+        table.add_column("path in", justify="left", drop=0, wrap=True)
     for k in rows:
         p = report.poses[k]
         k += 1
         if k == len(report.poses) - SUMMARY_ROWS + 1 and caption:
-            table.add_row("…", f"{len(report.poses) - 2 * SUMMARY_ROWS} more", *[""] * 10)
+            table.add_row("…", f"{len(report.poses) - 2 * SUMMARY_ROWS} more", *[""] * (10 + paths))
         conf = p.configuration or {}
         reach = "[green]yes[/]" if p.reachable else f"[red]no[/]: {escape(p.reason or '')}"
         if p.largest_move is None:
@@ -240,8 +243,29 @@ def _check_table(report):
             conf.get("shoulder", ""), conf.get("elbow", ""), conf.get("wrist", ""),
             ", ".join(p.singularities), "" if p.joints is None else _deg(p.joints), move,
             "—" if p.duration is None else f"{p.duration:.2f}",
+            *((path_text(p, k == 1),) if paths else ()),
         )
     return table
+
+
+def path_text(p, first):
+    """The verdict on the Cartesian path into a pose, for people (short; the notes say the whole sentence)."""
+    import numpy as np
+
+    if p.move == "j":
+        return "movej"
+    kind = "line" if p.move == "l" else "screw"
+    seg = p.segment
+    if seg is None:
+        return f"{kind}: not checked (starts where the arm is)" if first or p.move_from is None else f"{kind}"
+    if not seg.ok:
+        return f"[red]{kind} refused[/]" + (f": at most {seg.max_speed:.3g} m/s" if math.isfinite(seg.max_speed)
+                                            and seg.max_speed < seg.speed else "")
+    peak = float(np.max(seg.peak_joint_speed))
+    near = min(seg.closest.items(), key=lambda kv: kv[1][0] / (1.0 if kv[0] == "wrist" else 10.0))
+    unit = "°" if near[0] == "wrist" else " mm"
+    return (f"[green]{kind} ok[/] {1000 * seg.length:.1f} mm, peak {peak:.2f} rad/s, "
+            f"{near[0]} {near[1][0]:.1f}{unit}")
 
 
 @click.command(short_help=COMMANDS["check"][1])
@@ -253,10 +277,15 @@ def _check_table(report):
 @click.option("--max-joint-move", type=float, default=None, metavar="RAD",
               help="Flag a move that turns any joint by more than this, rad (exit code 2, as run would refuse "
                    "it) [default: π = 180°].")
+@click.option("--tcp-speed", type=float, default=None, metavar="M/S",
+              help="TCP speed of straight (move=l) and screw (move=s) moves without their own v=, m/s "
+                   "[default: 0.25, as run].")
+@click.option("--tcp-acc", type=float, default=None, metavar="M/S²",
+              help="TCP acceleration of those moves without their own a=, m/s² [default: 1.2, as run].")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
 @click.option("--wide", is_flag=True, help=WIDE_HELP)
 @click.pass_context
-def check(ctx, file, speed, acc, max_joint_move, as_json, wide):
+def check(ctx, file, speed, acc, max_joint_move, tcp_speed, tcp_acc, as_json, wide):
     """Validate and solve every pose of FILE offline; no robot is needed.
 
     Prints one row per pose: reachable or why not, the number of inverse
@@ -273,9 +302,18 @@ def check(ctx, file, speed, acc, max_joint_move, as_json, wide):
     last 10 rows, and at most 20 of the out-of-reach and too-large notes;
     --json lists every pose.
 
+    In a version 2 file, a straight (move=l) or screw (move=s) path into a
+    pose is sampled densely and checked as run checks it: one IK branch
+    followed from the previous pose, joint speeds and accelerations within
+    the model's limits at the move's TCP speed; the "path in" column gives
+    the verdict, the peak joint speed and the closest singularity, and a
+    refused path is explained below the table (with the largest feasible
+    speed where speed is the reason).
+
     \b
-    Exit codes: 0 every pose reachable, 3 some pose out of reach (the table
-    still lists every pose), 2 invalid file or a move above --max-joint-move.
+    Exit codes: 0 every pose reachable, 3 some pose out of reach or a path
+    that cannot be followed (the table still lists every pose), 2 invalid
+    file or a move above --max-joint-move.
 
     \b
     Example:
@@ -291,6 +329,7 @@ def check(ctx, file, speed, acc, max_joint_move, as_json, wide):
         speed=runner.DEFAULT_SPEED if speed is None else speed,
         acc=runner.DEFAULT_ACC if acc is None else acc,
         max_joint_move=runner.DEFAULT_MAX_JOINT_MOVE if max_joint_move is None else max_joint_move,
+        tcp_speed=tcp_speed, tcp_acc=tcp_acc,
     )
     err = _stderr_console()
     if as_json:
@@ -304,6 +343,8 @@ def check(ctx, file, speed, acc, max_joint_move, as_json, wide):
         err.print("[red]Out of reach:[/] " + escape(f"{report.path}:{p.line}: pose '{p.name}': {p.reason}."))
     if large and len(unreachable) > NOTE_ROWS:
         err.print(f"[red]Out of reach:[/] … and {len(unreachable) - NOTE_ROWS} more poses (--json lists every pose).")
+    for p in report.refused_paths:
+        err.print("[red]Path refused:[/] " + escape(f"{report.path}:{p.line}: pose '{p.name}': {p.segment.problem}"))
     too_large = report.too_large
     for p in too_large[:NOTE_ROWS] if large else too_large:
         err.print("[red]Move too large:[/] " + escape(

@@ -106,7 +106,8 @@ def _plan_table(plan, blended=None):
         title = (f"Plan: {escape(plan.path)} ({len(plan.steps)} moves, about {plan.total_duration:.1f} s "
                  f"at {plan.speed:g} rad/s, {plan.acc:g} rad/s²)")
     else:
-        title = (f"Plan: {escape(plan.path)} ({len(plan.steps)} moves, blended, R = {blended.radius:g} m, "
+        radius = f"R = {blended.radius:g} m" if blended.radius > 0 else "radii from the file"
+        title = (f"Plan: {escape(plan.path)} ({len(plan.steps)} moves, blended, {radius}, "
                  f"at most {blended.duration:.1f} s at {plan.speed:g} rad/s, {plan.acc:g} rad/s²)")
     rows = shown_rows(len(plan.steps))
     caption = None
@@ -128,12 +129,16 @@ def _plan_table(plan, blended=None):
     table.add_column("est. [s]", justify="right", drop=3, wrap=True)
     table.add_column("shoulder/elbow/wrist", drop=4, wrap=True)
     table.add_column("singular", drop=1)
+    kinds = any(step.move != "j" or step.speed is not None for step in plan.steps)
+    if kinds:
+        table.add_column("move", wrap=True)
     if blended is not None:
         table.add_column("blend [mm]", justify="right", wrap=True)
     for k in rows:
         step = plan.steps[k]
         if caption and k == len(plan.steps) - SUMMARY_ROWS:
-            table.add_row("…", f"{len(plan.steps) - 2 * SUMMARY_ROWS} more", *[""] * (6 if blended is None else 7))
+            table.add_row("…", f"{len(plan.steps) - 2 * SUMMARY_ROWS} more",
+                          *[""] * (6 + (blended is not None) + kinds))
         conf = step.configuration
         conf_text = "/".join(conf[k].replace("not flipped", "normal") for k in ("shoulder", "elbow", "wrist") if k in conf)
         table.add_row(
@@ -141,9 +146,23 @@ def _plan_table(plan, blended=None):
             escape(step.name), str(step.line), " ".join(f"{math.degrees(float(v)):.1f}" for v in step.target),
             f"{math.degrees(step.largest_move):.1f}° {JOINT_NAMES[step.leading_joint]}",
             f"{step.duration:.2f}", conf_text, "[yellow]wrist[/]" if step.singular else "",
+            *((move_text(step, plan.speed, plan.acc),) if kinds else ()),
             *(() if blended is None else (_blend_cell(blended, k),)),
         )
     return table
+
+
+def move_text(step, speed, acc):
+    """How a step moves, for people: "movej 0.5 rad/s", "line 50.0 mm at 0.05 m/s", "screw 120.0 mm 90° …"."""
+    if step.move == "j":
+        v = speed if step.speed is None else step.speed
+        return f"movej {v:g} rad/s"
+    seg = step.segment
+    kind = "line" if step.move == "l" else "screw"
+    if seg is None:
+        return f"{kind} from where the arm is"
+    turn = f" {math.degrees(seg.angle):.0f}°" if seg.angle > 1e-9 else ""
+    return f"{kind} {1000 * seg.length:.1f} mm{turn} at {step.speed:g} m/s"
 
 
 def _blend_cell(blended, k):
@@ -151,7 +170,8 @@ def _blend_cell(blended, k):
     if k == len(blended.radii) - 1:
         return "0 (end)"
     text = f"{1000 * r:.1f}"
-    return f"[yellow]{text}[/]" if r < blended.radius else text
+    wanted = blended.radius if blended.requested is None else float(blended.requested[k])
+    return f"[yellow]{text}[/]" if r < wanted else text
 
 
 def _result_table(results):
@@ -226,6 +246,11 @@ def _blend_progress_reporter(console, plan):
 @click.option("--max-joint-move", type=float, default=None, metavar="RAD",
               help="Refuse a move that turns any joint by more than this (rad) [default: π = 180°].")
 @click.option("--tcp", metavar='"X Y Z RX RY RZ"', help=TCP_HELP + " Default: the file's tcp header.")
+@click.option("--tcp-speed", type=float, default=None, metavar="M/S",
+              help="TCP speed of straight (move=l) and screw (move=s) moves without their own v=, m/s "
+                   "[default: 0.25, PolyScope's; at most 1].")
+@click.option("--tcp-acc", type=float, default=None, metavar="M/S²",
+              help="TCP acceleration of those moves without their own a=, m/s² [default: 1.2; at most 12].")
 @click.option("--blend", type=float, default=None, metavar="M",
               help="Send the whole path as one URScript program with blend radius M metres (0 to 2): the arm "
                    "passes near the poses without stopping; each radius is reduced to half the distance to the "
@@ -236,8 +261,8 @@ def _blend_progress_reporter(console, plan):
 @click.option("--json", "as_json", is_flag=True, help="Print the plan and results as JSON on stdout.")
 @click.option("--wide", is_flag=True, help=WIDE_HELP)
 @click.pass_context
-def run(ctx, file, speed, acc, yes, dry_run, start_at, loop, max_joint_move, tcp, blend, allow_simulation, as_json,
-        wide):
+def run(ctx, file, speed, acc, yes, dry_run, start_at, loop, max_joint_move, tcp, tcp_speed, tcp_acc, blend,
+        allow_simulation, as_json, wide):
     """Play a pose file back on the robot.
 
     Reads and validates the whole FILE, solves inverse kinematics for every
@@ -249,6 +274,13 @@ def run(ctx, file, speed, acc, yes, dry_run, start_at, loop, max_joint_move, tcp
     With --blend M the poses are instead sent as one program of blended
     movej (the arm does not stop at them; only the last pose's arrival is
     verified); --dry-run then also prints that program.
+
+    A version 2 file may ask for a straight TCP line (move=l) or a screw
+    motion (move=s) into a pose, and give a pose its own speed (v=),
+    acceleration (a=) and blend radius (r=).  Each such path is sampled
+    densely and checked whole (one IK branch, joint speeds within the
+    model's limits) before anything moves; a path that cannot be followed
+    is exit 3 with the largest feasible speed where speed is the reason.
 
     With --sim the simulated arm starts at the first pose's recorded joints
     (or at the home position when the pose has none).
@@ -270,7 +302,7 @@ def run(ctx, file, speed, acc, yes, dry_run, start_at, loop, max_joint_move, tcp
     pf = posefile.read(file)                      # exit 2 with every problem, before any connection
     robot = _explicit_robot(ctx)
     options = dict(robot=robot, speed=speed, acc=acc, tcp=tcp_values, max_joint_move=max_joint_move,
-                   start_at=start_at, loop=loop)
+                   start_at=start_at, loop=loop, tcp_speed=tcp_speed, tcp_acc=tcp_acc)
     # Option and IK problems surface before connecting (offline plan from home; the
     # first move is re-planned from the robot's real joints below).
     offline = runner.plan(pf, reference=None, **{**options, "max_joint_move": math.inf})
@@ -320,7 +352,8 @@ def run(ctx, file, speed, acc, yes, dry_run, start_at, loop, max_joint_move, tcp
             arm = f"{summary.arm} ({summary.brief()})"
             question = (f"Move {arm} through {len(the_plan.steps)} poses at {speed:g} rad/s?" if blended is None
                         else f"Move {arm} along {len(the_plan.steps)} poses as one blended path "
-                             f"(R = {blended.radius:g} m) at {speed:g} rad/s?")
+                             f"({'R = %g m' % blended.radius if blended.radius > 0 else 'radii from the file'}) "
+                             f"at {speed:g} rad/s?")
             if not click.confirm(question, default=False, err=True):
                 raise NotConfirmed("Not confirmed; nothing moved.")
         _before_motion.started = True   # from here on the runner names the last pose reached
@@ -437,9 +470,10 @@ def _blended(the_plan, radius, link):
     Built for the robot's active TCP offset too when connected, exactly as
     ``execute_blended`` builds it from the same joints.
     """
-    if radius is None or len(the_plan.steps) <= 1:
-        return None
     from ur3dq import blend as blending
+
+    if len(the_plan.steps) <= 1 or not any(blending.requested_radii(the_plan, radius or 0.0)[:-1] > 0):
+        return None
 
     tcps = []
     start = None
@@ -448,7 +482,7 @@ def _blended(the_plan, radius, link):
         start = status.joints
         if status.tcp_offset is not None:
             tcps.append(status.tcp_offset)
-    return blending.prepare(the_plan, radius, start=start, tcps=tcps)
+    return blending.prepare(the_plan, radius or 0.0, start=start, tcps=tcps)
 
 
 def _show_plan(console, the_plan, as_json, note=None, blended=None, show_program=False, wide=False):
