@@ -42,6 +42,7 @@ import numpy as np
 
 from ur3dq import kinematics, runner
 from ur3dq.errors import EXIT_OK, EXIT_UNREACHABLE, EXIT_USAGE, UnreachableError, UsageError
+from ur3dq.plan_model import _floats
 
 __all__ = ["SINGULAR_TOLERANCE", "PoseCheck", "CheckReport", "singularities", "check_poses"]
 
@@ -174,7 +175,7 @@ class PoseCheck:
             ("reachable", self.reachable),
             ("solutions", self.solutions),
             ("reason", self.reason),
-            ("joints_rad", None if self.joints is None else runner._floats(self.joints)),
+            ("joints_rad", None if self.joints is None else _floats(self.joints)),
             ("configuration", None if self.configuration is None else dict(self.configuration)),
             ("singularities", list(self.singularities)),
             ("reference", self.reference),

@@ -52,28 +52,37 @@ Safety rules implemented here
 from __future__ import annotations
 
 import math
-import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from ur3dq import kinematics
-from ur3dq.errors import (
-    ConnectionFailure,
-    Interrupted,
-    RobotNotReady,
-    UnreachableError,
-    UsageError,
-    in_context,
+from ur3dq.errors import UnreachableError, UsageError
+# The one executor, and the plan model it runs, re-exported here (the names scripts use).
+from ur3dq.executor import execute, stop_own_motion
+from ur3dq.plan_model import (
+    JOINT_NAMES,
+    JOINT_TOLERANCE,
+    PATH_TOLERANCE,
+    POSITION_TOLERANCE,
+    ROTATION_TOLERANCE,
+    SETTLE_TIMEOUT,
+    LeftPath,
+    MoveTooLarge,
+    NotArrived,
+    Plan,
+    PlanStep,
+    Progress,
+    StepResult,
+    _degrees,
+    check_first_move,
+    check_segment_start,
+    joint_tolerance,
+    pose_error,
+    verify_arrival,
 )
 from ur3dq.timing import move_duration
-from ur3dq.tolerances import JOINT_TOLERANCE, POSITION_TOLERANCE, ROTATION_TOLERANCE, joint_tolerance
-
-#: Position [m] and rotation [rad] difference of two poses (sign-insensitive);
-#: ``ur3dq.kinematics.pose_error``.
-pose_error = kinematics.pose_error
 
 #: Default leading-axis joint speed of ``run`` [rad/s]: about half the
 #: pendant's 60 °/s, a conservative first-run value.
@@ -86,230 +95,12 @@ PENDANT_ACC = math.radians(80)
 #: Largest joint change allowed in one move by default [rad].
 DEFAULT_MAX_JOINT_MOVE = math.pi
 #: Arrival tolerances JOINT_TOLERANCE, POSITION_TOLERANCE, ROTATION_TOLERANCE and
-#: joint_tolerance() live in ``ur3dq.tolerances`` (shared with the link) and are
-#: re-exported here.
-_joint_tolerance_for = joint_tolerance     # verify_arrival's parameter of the same name shadows it
-#: After a move, how long the arm may take to be seen at rest before it counts as a failure [s].
-SETTLE_TIMEOUT = 2.0
+#: joint_tolerance() live in ``ur3dq.tolerances`` (shared with the link); they,
+#: SETTLE_TIMEOUT and JOINT_NAMES are re-exported here from ``ur3dq.plan_model``.
 #: How closely a chosen IK solution must reproduce its pose before it is sent.
 IK_CHECK_TOLERANCE = 1e-9
 #: The UR "home" position, the choice reference when planning without a robot.
 HOME = (0.0, -math.pi / 2, 0.0, -math.pi / 2, 0.0, 0.0)
-
-JOINT_NAMES = ("base", "shoulder", "elbow", "wrist 1", "wrist 2", "wrist 3")
-
-
-class MoveTooLarge(UsageError):
-    """A planned move turns a joint by more than ``max_joint_move`` (exit code 2)."""
-
-
-class NotArrived(ConnectionFailure):
-    """The controller reported the move done but the arm is not at the target (exit code 1)."""
-
-
-def _floats(values):
-    """``[float(x) for x in values]``; one ``tolist`` for a float64 array (the same floats)."""
-    if type(values) is np.ndarray and values.dtype == np.float64 and values.ndim == 1:
-        return values.tolist()
-    return [float(x) for x in values]
-
-
-@dataclass(frozen=True)
-class PlanStep:
-    """One ``movej`` of a plan.
-
-    Attributes
-    ----------
-    index : int
-        Position in the executed sequence (0-based, counts every loop pass).
-    name, line : str, int
-        The pose's name and its line in the pose file.
-    pose : DualQuaternion
-        The stored pose (TCP pose for the plan's TCP offset).
-    start, target : ndarray, shape (6,)
-        Joints before the move (previous target, or the reference the plan
-        assumed for the first move) and the chosen IK solution [rad].
-    largest_move : float
-        ``max |target - start|`` [rad]; ``leading_joint`` is its index.
-    duration : float
-        Trapezoid estimate of the move's duration [s].
-    singular : bool
-        The chosen solution is at a wrist singularity (θ6 taken from the
-        reference).
-    configuration : dict
-        Shoulder/elbow/wrist branch names (``ur3dq.kinematics.configuration``).
-    reference : str
-        Where the choice reference came from: ``"recorded"``, ``"previous"``,
-        ``"current"`` (robot joints) or ``"home"``.
-    pass_number : int
-        1 … ``loop``.
-    move : str
-        The kind of move into the pose: ``"j"`` (``movej``), ``"l"``
-        (straight TCP line) or ``"s"`` (screw motion); see ``ur3dq.moves``.
-    speed, acc : float or None
-        This move's own speed and acceleration (rad/s, rad/s² of the
-        leading joint for ``j``; m/s, m/s² of the TCP for ``l``/``s``);
-        None: the plan's.
-    blend : float or None
-        The pose's own blend radius [m] (``r=``); None: the run's ``--blend``.
-    segment : ur3dq.segments.SegmentCheck or None
-        The checked Cartesian path of an ``l``/``s`` move (None for ``j``,
-        and for a first Cartesian move planned offline).
-    """
-
-    index: int
-    name: str
-    line: int
-    pose: object
-    start: np.ndarray
-    target: np.ndarray
-    largest_move: float
-    leading_joint: int
-    duration: float
-    singular: bool
-    configuration: dict
-    reference: str
-    pass_number: int = 1
-    move: str = "j"
-    speed: float | None = None
-    acc: float | None = None
-    blend: float | None = None
-    segment: object = None
-
-    def to_dict(self):
-        return dict(self._json_pairs())
-
-    def _json_pairs(self):
-        """The (key, value) pairs of :meth:`to_dict`, in order (also written directly by ``run --json``)."""
-        return (
-            ("index", self.index),
-            ("name", self.name),
-            ("line", self.line),
-            ("pass", self.pass_number),
-            ("target_rad", _floats(self.target)),
-            ("largest_move_rad", float(self.largest_move)),
-            ("leading_joint", JOINT_NAMES[self.leading_joint]),
-            ("estimated_time_s", float(self.duration)),
-            ("singular", bool(self.singular)),
-            ("configuration", dict(self.configuration)),
-            ("reference", self.reference),
-            ("move", self.move),
-            ("speed", None if self.speed is None else float(self.speed)),
-            ("acc", None if self.acc is None else float(self.acc)),
-            ("blend_m", None if self.blend is None else float(self.blend)),
-            ("segment", None if self.segment is None else self.segment.to_dict()),
-        )
-
-
-@dataclass
-class Plan:
-    """Everything :func:`execute` needs, solved and checked before anything moves."""
-
-    path: str
-    robot: object
-    tcp: np.ndarray
-    speed: float
-    acc: float
-    max_joint_move: float
-    start_joints: np.ndarray | None
-    steps: list = field(default_factory=list)
-    loop: int = 1
-    start_at: str | None = None
-
-    @property
-    def total_duration(self) -> float:
-        """Sum of the estimated move durations [s]."""
-        return float(sum(step.duration for step in self.steps))
-
-    @property
-    def first_pass(self) -> list:
-        """The steps of the first pass (one per executed pose)."""
-        return [step for step in self.steps if step.pass_number == 1]
-
-    def to_dict(self):
-        data = self._summary_dict()
-        data["steps"] = [step.to_dict() for step in self.steps]
-        return data
-
-    def _summary_dict(self):
-        """:meth:`to_dict` without ``steps`` (the key that comes last)."""
-        return {
-            "file": self.path,
-            "robot": self.robot.name,
-            "tcp": [float(x) for x in self.tcp],
-            "speed_rad_s": self.speed,
-            "acc_rad_s2": self.acc,
-            "max_joint_move_rad": self.max_joint_move,
-            "loop": self.loop,
-            "start_at": self.start_at,
-            "start_joints_rad": None if self.start_joints is None else [float(x) for x in self.start_joints],
-            "estimated_time_s": self.total_duration,
-        }
-
-
-@dataclass(frozen=True)
-class StepResult:
-    """How one step ended.
-
-    ``actual`` (6,) are the joints read after the move [rad]; errors are the
-    largest joint error [rad], the TCP position error [m] and rotation error
-    [rad] of FK(actual) against the stored pose.  ``path_deviation`` [m]: for
-    a Cartesian move, the largest distance of the measured TCP (forward
-    kinematics of the joints in each state message) from the planned path.
-    """
-
-    step: PlanStep
-    actual: np.ndarray
-    joint_error: float
-    position_error: float
-    rotation_error: float
-    reached: bool
-    elapsed: float
-    path_deviation: float | None = None
-
-    @property
-    def position_error_mm(self) -> float:
-        return self.position_error * 1000.0
-
-    @property
-    def path_deviation_mm(self) -> float | None:
-        """Largest distance of the measured TCP from the planned path of a Cartesian move [mm] (None for j)."""
-        return None if self.path_deviation is None else self.path_deviation * 1000.0
-
-    def to_dict(self):
-        return {
-            "index": self.step.index,
-            "name": self.step.name,
-            "line": self.step.line,
-            "pass": self.step.pass_number,
-            "reached": bool(self.reached),
-            "actual_rad": [float(x) for x in self.actual],
-            "joint_error_rad": float(self.joint_error),
-            "position_error_mm": float(self.position_error_mm),
-            "rotation_error_rad": float(self.rotation_error),
-            "elapsed_s": float(self.elapsed),
-            "path_deviation_mm": self.path_deviation_mm,
-        }
-
-
-@dataclass(frozen=True)
-class Progress:
-    """What :func:`execute` reports to ``on_progress``.
-
-    ``kind`` is ``"start"`` (about to send the move), ``"moving"`` (joints
-    while moving; ``fraction`` 0…1 of the largest joint change done) or
-    ``"arrived"`` (``result`` set).  ``total`` is the number of steps.
-    A blended path (``ur3dq.blend.execute_blended``) also reports
-    ``"passed"`` (a via pose passed near, not reached); its ``"moving"``
-    fraction is of the whole path.
-    """
-
-    kind: str
-    step: PlanStep
-    total: int
-    fraction: float = 0.0
-    joints: np.ndarray | None = None
-    result: StepResult | None = None
 
 
 # --------------------------------------------------------------------------
@@ -332,10 +123,6 @@ def _check_speed(speed, acc, robot):
                 f"The joint {label} {value:g} {unit} is above the {robot.name}'s limit of {limit:g} {unit}; "
                 f"choose a value up to {limit:g}."
             )
-
-
-def _degrees(rad):
-    return f"{math.degrees(rad):.1f}°"
 
 
 def _where(path, pose):
@@ -1241,296 +1028,17 @@ def _gc_paused():
 # execute
 
 
-def _last(results):
-    return results[-1].step.name if results else None
-
-
-def _context(step, results, moving=True):
-    """Where a failure came: during a move that was sent, or before a move (nothing sent for it)."""
-    last = _last(results)
-    if not moving and not results:
-        return f"before the first move (to pose '{step.name}', line {step.line}); no pose was reached yet"
-    if not moving:
-        return (f"before the move to pose '{step.name}' (line {step.line}) was sent; "
-                f"the last pose reached was '{last}'")
-    reached = f"the last pose reached was '{last}'" if last else "no pose was reached yet"
-    return f"during the move to pose '{step.name}' (line {step.line}); {reached}"
-
-
-def _with_advice(new, old):
-    """``new`` keeps ``old``'s advice (so a later context still puts it last)."""
-    new.advice = getattr(old, "advice", None)
-    return new
-
-
-def verify_arrival(step, actual, robot, tcp, joint_tolerance=None,
-                   position_tolerance=POSITION_TOLERANCE, rotation_tolerance=ROTATION_TOLERANCE):
-    """Compare the joints read after a move with the step's target and stored pose.
-
-    ``joint_tolerance`` None: :func:`joint_tolerance` of the robot and TCP.
-    Returns (joint_error rad, position_error m, rotation_error rad, reached).
-    """
-    if joint_tolerance is None:
-        joint_tolerance = _joint_tolerance_for(robot, tcp, position_tolerance)
-    actual = np.asarray(actual, dtype=float).reshape(6)
-    joint_error = float(np.max(np.abs(actual - step.target)))
-    position_error, rotation_error = pose_error(kinematics.forward_kinematics(actual, robot=robot, tcp=tcp), step.pose)
-    reached = (joint_error <= joint_tolerance and position_error <= position_tolerance
-               and rotation_error <= rotation_tolerance)
-    return joint_error, position_error, rotation_error, reached
-
-
-#: A Cartesian move is stopped when the measured TCP is farther than this from its planned path [m].
-#: Generous on purpose: the controller follows the line in its own calibrated model, which differs
-#: from the nominal one by millimetres, mostly alike at nearby joints.
-PATH_TOLERANCE = 0.01
-#: A Cartesian first move needs the robot where the plan checked the path from [rad].
-SEGMENT_START_TOLERANCE = 1e-3
-
-
-class LeftPath(ConnectionFailure):
-    """The TCP left the planned path of a Cartesian move by more than :data:`PATH_TOLERANCE` (exit code 1)."""
-
-
-class _Deviation:
-    """The largest distance of measured TCP positions from a planned polyline (a Cartesian segment)."""
-
-    def __init__(self, plan, step):
-        from ur3dq.dualquat import dq_translation
-
-        self.robot = plan.robot
-        self.tcp = None if not np.any(plan.tcp) else plan.tcp
-        self.points = dq_translation(np.asarray(step.segment.poses, dtype=float))
-        self.largest = 0.0
-        self.step = step
-
-    def update(self, joints, fraction):
-        from ur3dq.dualquat import dq_translation
-        from ur3dq.motion_program import _segment_distance
-
-        p = dq_translation(kinematics.fk_batch(np.asarray(joints, dtype=float).reshape(1, 6), self.robot,
-                                                tcp=self.tcp))[0]
-        a, b = self.points[:-1], self.points[1:]
-        ab = b - a
-        nn = np.einsum("ij,ij->i", ab, ab)
-        t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.where(nn > 0, nn, 1.0), 0.0, 1.0)
-        d = float(np.min(np.linalg.norm(p - (a + t[:, None] * ab), axis=1)))
-        self.largest = max(self.largest, d)
-        if d > PATH_TOLERANCE:
-            kind = "straight line" if self.step.move == "l" else "screw path"
-            raise LeftPath(f"the TCP left the planned {kind} to pose '{self.step.name}' (line {self.step.line}) by "
-                           f"{d * 1000:.1f} mm at {100 * fraction:.0f} % (more than {PATH_TOLERANCE * 1000:g} mm)")
-
-
-def check_segment_start(plan: Plan, step: PlanStep, current) -> None:
-    """Refuse a Cartesian move whose checked path does not start where the arm is (UsageError, nothing sent).
-
-    Its path was checked sample by sample from ``step.start``; the arm's
-    actual joints ``current`` (6,) [rad] must be within
-    :data:`SEGMENT_START_TOLERANCE` of them.  Joint moves pass.
-    """
-    if step.move == "j":
-        return
-    what = "straight line" if step.move == "l" else "screw path"
-    if step.segment is None:
-        raise UsageError(f"{plan.path}:{step.line}: pose '{step.name}': the {what} into it was planned without "
-                         "knowing where it starts; plan with the robot's current joints.")
-    moved = float(np.max(np.abs(np.asarray(current, dtype=float).reshape(6) - step.start)))
-    if moved > SEGMENT_START_TOLERANCE:
-        raise UsageError(
-            f"{plan.path}:{step.line}: pose '{step.name}': the {what} into it was checked from the joints the arm "
-            f"had when the plan was made, and it has moved {_degrees(moved)} since; run again.")
-
-
-def _run_segment(plan, step, link, current, timeout, moving):
-    """Execute one Cartesian move as its own program; returns its :class:`_Deviation`."""
-    from ur3dq import motion_program
-
-    check_segment_start(plan, step, current)
-    deviation = _Deviation(plan, step)
-
-    def progress(fraction, joints):
-        deviation.update(joints, fraction)
-        moving(fraction, joints)
-
-    text = motion_program.program("ur3dq_move", [step], [0.0], plan.speed, plan.acc, plan.tcp)
-    link.run_program(text, step.duration, on_progress=progress, timeout=timeout, target=step.target)
-    return deviation
-
-
-def check_first_move(plan: Plan, step: PlanStep, current) -> None:
-    """Refuse the first move when the robot is no longer where the plan assumed.
-
-    The robot may have been moved while the plan was shown; the move from
-    its actual joints ``current`` (6,) [rad] to ``step.target`` must not turn
-    any joint by more than ``plan.max_joint_move``.
-
-    Raises
-    ------
-    MoveTooLarge
-        Naming the file, line, pose and joint (nothing has moved).
-    """
-    if step.move != "j":
-        return          # a Cartesian move checks its start against the checked path (_run_segment)
-    delta = np.abs(step.target - np.asarray(current, dtype=float).reshape(6))
-    if float(np.max(delta)) > plan.max_joint_move:
-        leading = int(np.argmax(delta))
-        raise MoveTooLarge(
-            f"{plan.path}:{step.line}: pose '{step.name}': the move from the robot's current joints turns "
-            f"the {JOINT_NAMES[leading]} joint by {_degrees(float(delta[leading]))}, more than the "
-            f"{_degrees(plan.max_joint_move)} allowed; move the robot nearer the first pose or raise "
-            f"--max-joint-move."
-        )
-
-
-def execute(plan: Plan, link, on_progress: Callable[[Progress], None] | None = None,
-            joint_tolerance=None, position_tolerance=POSITION_TOLERANCE,
-            rotation_tolerance=ROTATION_TOLERANCE, timeout=None) -> list:
-    """Move through a plan pose by pose, verifying each arrival.
-
-    Parameters
-    ----------
-    plan : Plan
-        From :func:`plan`.
-    link : ur3dq.link.Link
-        A connected link (``check_ready``, ``joints``, ``movej``,
-        ``wait_still``, ``stopj``).
-    on_progress : callable, optional
-        Called with a :class:`Progress` at each step's start, while moving
-        and on arrival.  An exception raised by it aborts the run (with
-        ``stopj``).
-    joint_tolerance, position_tolerance, rotation_tolerance : float
-        Arrival tolerances [rad, m, rad]; ``joint_tolerance`` None: the one
-        that agrees with ``position_tolerance`` (:func:`joint_tolerance`).
-    timeout : float, optional
-        Per-move timeout [s] handed to ``link.movej`` (default: the link
-        derives one from the trapezoid duration).
-
-    Returns
-    -------
-    list of StepResult
-        One per step, all ``reached``.
-
-    Raises
-    ------
-    MoveTooLarge
-        The robot is no longer where the plan assumed and the first move
-        would exceed ``plan.max_joint_move`` (nothing moved).
-    RobotNotReady, ConnectionFailure, NotArrived, Interrupted
-        After ``stopj``; ``last_pose`` names the last pose reached.
-    """
-    total = len(plan.steps)
-    results: list = []
-    notify = on_progress or (lambda event: None)
-    step = plan.steps[0] if plan.steps else None
-    moving = False
-    try:
-        link.check_ready()
-        current = np.asarray(link.joints(), dtype=float).reshape(6)
-        if step is not None:
-            check_first_move(plan, step, current)
-        for step in plan.steps:
-            notify(Progress("start", step, total, 0.0, current))
-            link.check_ready()
-            began = time.monotonic()
-
-            def _moving(fraction, joints, _step=step):
-                notify(Progress("moving", _step, total, float(fraction), np.asarray(joints, dtype=float)))
-
-            sent_before = getattr(link, "programs_sent", None)
-            moving = True
-            deviation = None
-            try:
-                if step.move == "j":
-                    link.movej(step.target, acc=plan.acc if step.acc is None else step.acc,
-                               vel=plan.speed if step.speed is None else step.speed, timeout=timeout,
-                               on_progress=_moving)
-                else:
-                    deviation = _run_segment(plan, step, link, current, timeout, _moving)
-            except BaseException:
-                moving = sent_before is None or link.programs_sent != sent_before   # nothing sent: nothing moved
-                raise
-            # Verify at rest: the program has ended and the joints no longer change
-            # (also keeps a short or zero move's program from overlapping the next check).
-            actual = np.asarray(link.wait_still(timeout=SETTLE_TIMEOUT), dtype=float).reshape(6)
-            joint_error, position_error, rotation_error, reached = verify_arrival(
-                step, actual, plan.robot, plan.tcp, joint_tolerance, position_tolerance, rotation_tolerance)
-            if not reached:
-                raise NotArrived(
-                    f"Pose '{step.name}' (line {step.line}) was not reached: the arm stopped "
-                    f"{math.degrees(joint_error):.3f}° (joints) and {position_error * 1000:.3f} mm from it; "
-                    + (f"the last pose reached was '{_last(results)}'." if results else "no pose was reached yet."),
-                    last_pose=_last(results),
-                )
-            result = StepResult(step, actual, joint_error, position_error, rotation_error, True,
-                                time.monotonic() - began, None if deviation is None else deviation.largest)
-            results.append(result)
-            current = actual
-            moving = False
-            notify(Progress("arrived", step, total, 1.0, actual, result))
-    except KeyboardInterrupt:
-        sent = stop_own_motion(link)
-        where = _context(step, results, moving) if step is not None else "before the first move"
-        error = Interrupted(f"Interrupted {where}{_stop_note(sent)}.")
-        error.last_pose = _last(results)
-        raise _carry(error, results) from None
-    except (NotArrived, MoveTooLarge) as exc:
-        stop_own_motion(link)
-        _carry(exc, results)
-        raise
-    except RobotNotReady as exc:
-        sent = stop_own_motion(link)
-        raise _carry(_with_advice(RobotNotReady(in_context(exc, _context(step, results, moving) + _stop_note(sent)),
-                                                state=exc.state, last_pose=_last(results)), exc), results) from exc
-    except ConnectionFailure as exc:
-        stop_own_motion(link)
-        raise _carry(_with_advice(ConnectionFailure(in_context(exc, _context(step, results, moving)),
-                                                    last_pose=_last(results)), exc), results) from exc
-    except BaseException as exc:
-        stop_own_motion(link)
-        _carry(exc, results)
-        raise
-    return results
-
-
-def _carry(error, results):
-    """``error`` with ``.results``: the :class:`StepResult` s reached before it (``run --json`` prints them)."""
-    try:
-        error.results = list(results)
-    except AttributeError:          # an exception type without a __dict__
-        pass
-    return error
-
-
-def stop_own_motion(link) -> bool:
-    """``link.stopj()`` on a failure path: True when a stop was sent.
-
-    :meth:`ur3dq.link.Link.stopj` sends ``stopj`` only while a program that
-    this ur3dq sent may be running, so a refusal before any motion (the
-    operator's program is playing, the robot is not ready) sends nothing to
-    the controller and aborts nobody's work.  Never raises.
-    """
-    try:
-        return link.stopj() is not False
-    except Exception:
-        return False
-
-
-def _stop_note(sent) -> str:
-    return "; stopj was sent" if sent else "; nothing was sent to the controller"
-
-
 __all__ = [
     "DEFAULT_SPEED", "DEFAULT_ACC", "PENDANT_SPEED", "PENDANT_ACC", "DEFAULT_MAX_JOINT_MOVE",
-    "JOINT_TOLERANCE", "POSITION_TOLERANCE", "ROTATION_TOLERANCE", "HOME", "JOINT_NAMES",
+    "JOINT_TOLERANCE", "POSITION_TOLERANCE", "ROTATION_TOLERANCE", "SETTLE_TIMEOUT", "HOME", "JOINT_NAMES",
     "MoveTooLarge", "NotArrived", "LeftPath", "PATH_TOLERANCE", "check_segment_start", "PlanStep", "Plan", "StepResult", "Progress",
     "move_duration", "pose_error", "joint_tolerance", "verify_arrival", "stop_own_motion", "plan",
     "check_first_move", "execute",
 ]
 
 
-#: Blended paths (``run --blend R``) live in ``ur3dq.blend``, which builds on this module
-#: (this module does not reach up to it).
+#: Execution (pose by pose or blended) lives in ``ur3dq.executor``, blend radii and the
+#: blended program in ``ur3dq.blend``; this module plans and does not reach up to them.
 
 
 # --------------------------------------------------------------------------
