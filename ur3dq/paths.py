@@ -249,6 +249,7 @@ def path_lengths(start, end, kind):
         ``"l"``: ``|p1 − p0|`` and the slerp angle.  ``"s"``: the TCP's arc
         length along the helix, ``√(|t∥|² + (|t⊥|·(θ/2)/sin(θ/2))²)`` (every
         point of the body moves at constant speed), and the screw angle θ.
+        Exactly ``(0.0, 0.0)`` for the same pose.
 
     Examples
     --------
@@ -262,6 +263,8 @@ def path_lengths(start, end, kind):
     """
     start = _pose(start, "start")
     end = _aligned_end(start, _pose(end, "end"))
+    if np.array_equal(start, end) and _kind(kind):
+        return 0.0, 0.0                         # the same pose: exactly 0 (the relative rotation would round)
     if _kind(kind) == "l":
         rel = quat_multiply(quat_conjugate(start[:4]), end[:4])
         theta = _rotation_parts(rel)[0]
