@@ -225,3 +225,32 @@ def test_zero_length_segment():
     c = segments.check_segment(p0, p0, NORMAL, "s", 0.25, 1.2)
     assert c.ok and c.duration == 0.0 and c.max_speed == math.inf and c.s.size == 2
     assert np.abs(c.final_joints - NORMAL).max() <= 1e-12
+
+
+def naive_follow(solutions, valid, start):
+    """The rule written as a plain loop: at each sample the nearest valid solution, shifted by 2π towards the previous."""
+    out = np.full((solutions.shape[0], 6), np.nan)
+    prev = np.asarray(start, dtype=float)
+    for i in range(solutions.shape[0]):
+        cands = solutions[i][valid[i]]
+        if not len(cands):
+            return out, i
+        shifted = cands + 2 * np.pi * np.round((prev - cands) / (2 * np.pi))
+        prev = shifted[int(np.argmin(np.linalg.norm(shifted - prev, axis=1)))]
+        out[i] = prev
+    return out, solutions.shape[0]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(-3.0, 3.0), min_size=6, max_size=6), st.lists(st.floats(-0.6, 0.6), min_size=6, max_size=6),
+       st.integers(2, 1500))
+def test_vectorised_branch_following_equals_the_plain_loop(q_start, q_move, n):
+    """Joint-space lines (crossing singularities, 2π wraps, branch changes) through FK and ik_batch."""
+    q0 = np.asarray(q_start)
+    path = q0 + np.linspace(0, 1, n)[:, None] * np.asarray(q_move) * 4
+    sols, valid = ik_batch(fk_batch(path))
+    got, stop = segments.follow_branch(sols, valid, q0)
+    want, want_stop = naive_follow(sols, valid, q0)
+    assert stop == want_stop
+    assert np.array_equal(np.isnan(got), np.isnan(want))
+    assert np.nanmax(np.abs(got - want)) <= 1e-12

@@ -33,11 +33,11 @@ import numpy as np
 
 from ur3dq.dualquat import (
     dq_conjugate,
-    dq_from_rotation_translation,
     dq_multiply,
     dq_translation,
     quat_conjugate,
     quat_multiply,
+    quat_rotate,
 )
 from ur3dq.errors import UsageError
 
@@ -50,6 +50,7 @@ __all__ = [
     "poses",
     "sample_parameters",
     "screw_poses",
+    "uniform_parameters",
 ]
 
 #: The Cartesian kinds of move: ``"l"`` straight line + slerp, ``"s"`` screw (ScLERP).
@@ -105,6 +106,33 @@ def _half_ratio(s, theta, sin_half):
     return np.sin(0.5 * theta * s) / sin_half
 
 
+def _assemble(r, p):
+    """Unit dual quaternions (N, 8) from rotations r (N, 4) and positions p (N, 3): ``d = ½ (0, p) ⊗ r``."""
+    out = np.empty((r.shape[0], 8))
+    out[:, :4] = r
+    rw, rx, ry, rz = r[:, 0], r[:, 1], r[:, 2], r[:, 3]
+    tx, ty, tz = 0.5 * p[:, 0], 0.5 * p[:, 1], 0.5 * p[:, 2]
+    out[:, 4] = -(tx * rx + ty * ry + tz * rz)
+    out[:, 5] = tx * rw + ty * rz - tz * ry
+    out[:, 6] = -tx * rz + ty * rw + tz * rx
+    out[:, 7] = tx * ry - ty * rx + tz * rw
+    return out
+
+
+def _rotated_from(r0, axis, theta, sin_half, s):
+    """``r0 ⊗ (cos(sθ/2), sin(sθ/2) n)`` (N, 4) without forming the (N, 4) factor."""
+    c = np.cos(0.5 * theta * s)
+    k = _half_ratio(s, theta, sin_half) * sin_half          # sin(sθ/2), exact 0 at s = 0
+    w0, x0, y0, z0 = (float(v) for v in r0)
+    nx, ny, nz = (float(v) for v in axis)
+    out = np.empty((s.size, 4))
+    out[:, 0] = w0 * c - k * (x0 * nx + y0 * ny + z0 * nz)
+    out[:, 1] = x0 * c + k * (w0 * nx + y0 * nz - z0 * ny)
+    out[:, 2] = y0 * c + k * (w0 * ny - x0 * nz + z0 * nx)
+    out[:, 3] = z0 * c + k * (w0 * nz + x0 * ny - y0 * nx)
+    return out
+
+
 def _copy_ends(out, s, start, end):
     out[s == 0.0] = start
     out[s == 1.0] = end
@@ -149,12 +177,9 @@ def line_poses(start, end, s):
     p0, p1 = dq_translation(start), dq_translation(end)
     rel = quat_multiply(quat_conjugate(r0), r1)
     theta, sin_half, axis = _rotation_parts(rel)
-    rel_s = np.empty((s.size, 4))
-    rel_s[:, 0] = np.cos(0.5 * theta * s)
-    rel_s[:, 1:] = (_half_ratio(s, theta, sin_half) * sin_half)[:, None] * axis
-    r = quat_multiply(r0, rel_s)
+    r = _rotated_from(r0, axis, theta, sin_half, s)
     p = p0 + s[:, None] * (p1 - p0)
-    return _copy_ends(dq_from_rotation_translation(r, p), s, start, end)
+    return _copy_ends(_assemble(r, p), s, start, end)
 
 
 def _screw_relative(start, end):
@@ -215,11 +240,10 @@ def screw_poses(start, end, s):
     end = _aligned_end(start, _pose(end, "end"))
     s = _parameters(s)
     theta, sin_half, axis, t_par, t_perp = _screw_relative(start, end)
-    rel_r = np.empty((s.size, 4))
-    rel_r[:, 0] = np.cos(0.5 * theta * s)
-    rel_r[:, 1:] = (_half_ratio(s, theta, sin_half) * sin_half)[:, None] * axis
-    rel = dq_from_rotation_translation(rel_r, _screw_translations(s, theta, sin_half, axis, t_par, t_perp))
-    return _copy_ends(dq_multiply(start, rel), s, start, end)
+    # σ0 ⊗ (r_s, ½ t_s r_s) = (r0 r_s, ½ (p0 + R0 t_s) ⊗ r0 r_s): the rotation and the base-frame position
+    r = _rotated_from(start[:4], axis, theta, sin_half, s)
+    p = dq_translation(start) + quat_rotate(start[:4], _screw_translations(s, theta, sin_half, axis, t_par, t_perp))
+    return _copy_ends(_assemble(r, p), s, start, end)
 
 
 def poses(start, end, s, kind):
@@ -290,9 +314,18 @@ def sample_parameters(start, end, kind, max_step=MAX_STEP, max_angle=MAX_ANGLE):
     >>> s.tolist()
     [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]
     """
+    length, angle = path_lengths(start, end, kind)
+    return uniform_parameters(length, angle, max_step, max_angle)
+
+
+def uniform_parameters(length, angle, max_step=MAX_STEP, max_angle=MAX_ANGLE):
+    """:func:`sample_parameters` from the lengths of :func:`path_lengths` (m, rad): ndarray (N,).
+
+    >>> uniform_parameters(0.0025, 0.0, max_step=0.001).tolist()
+    [0.0, 0.3333333333333333, 0.6666666666666666, 1.0]
+    """
     if not (max_step > 0 and max_angle > 0):
         raise UsageError(f"sample spacing must be positive, got max_step={max_step!r}, max_angle={max_angle!r}")
-    length, angle = path_lengths(start, end, kind)
     # (1 − 1e-12): a length that is a multiple of the step up to rounding (0.005/0.001 = 5.000000000000001)
     # gets that many intervals, not one more
     intervals = max(1, math.ceil(length / max_step * (1 - 1e-12)), math.ceil(angle / max_angle * (1 - 1e-12)))

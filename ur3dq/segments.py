@@ -316,18 +316,54 @@ def follow_branch(solutions, valid, start):
                 guess[1:] = first + np.cumsum(_wrap(np.diff(seg, axis=0)), axis=0)
             q = seg + TWO_PI * np.round((guess - seg) * (1.0 / TWO_PI))   # exact solutions, shifted by whole turns
             taken = seg.shape[0]
-            if taken > 1:
-                d_all = _wrap(solutions[i + 1:stop] - q[:-1, None, :])
-                d_all = np.sqrt(np.einsum("mkj,mkj->mk", d_all, d_all))
-                d_all = np.where(valid[i + 1:stop], d_all, np.inf)
-                mine = d_all[:, k]
-                bad = ~(mine <= d_all.min(axis=1) + _SAME) | ~np.isfinite(mine)
+            if taken > 1 and _clearly_nearest(solutions[i + 1:stop], seg[1:], q, k):
+                pass                            # branch k is the nearest at every sample of the window
+            elif taken > 1:
+                # squared distances of all 8 branches to the previous joints (NaN for invalid branches)
+                d = solutions[i + 1:stop] - q[:-1, None, :]
+                turns = np.rint(d * (1.0 / TWO_PI))
+                turns *= TWO_PI
+                d -= turns
+                np.square(d, out=d)
+                dist2 = d.sum(axis=2)
+                best = np.fmin.reduce(dist2, axis=1)
+                mine = dist2[:, k]
+                bad = ~(mine <= best * (1.0 + 1e-9) + _SAME * _SAME)   # NaN (branch k invalid): bad
                 if bad.any():
                     taken = 1 + int(np.argmax(bad))
             out[i:i + taken] = q[:taken]
             prev = q[taken - 1]
             i += taken
     return out, n
+
+
+#: Branch layout of ik_batch (index 4·i1 + 2·i5 + i3): the other branches of branch k, grouped by a joint
+#: in which each group differs from k: the other shoulder (θ1), the other wrist (θ5), the other elbow (θ3).
+_GROUPS = tuple(
+    ((tuple(k ^ 4 ^ m for m in range(4)), 0), ((k ^ 2, k ^ 2 ^ 1), 4), ((k ^ 1,), 2)) for k in range(8)
+)
+
+
+def _clearly_nearest(solutions, own, q, k):
+    """True when branch ``k`` is provably the nearest to the previous joints at every sample of a window.
+
+    ``own`` (m, 6) are branch k's solutions at the samples, ``q`` (m + 1, 6)
+    the followed joints (``q[j]`` = ``own[j − 1]`` shifted).  Every other
+    branch b differs from k in one joint of its group by at least
+    ``|Δ|``; if that exceeds twice the step ``δ = |q[j] − q[j − 1]|``, then
+    by the triangle inequality (on the torus) b is farther than k from
+    ``q[j − 1]``.  One joint per branch instead of six: the common case
+    costs a seventh of the full comparison.
+    """
+    if not np.all(np.isfinite(own)):
+        return False
+    step = q[1:] - q[:-1]
+    step = np.sqrt(np.einsum("ij,ij->i", step, step))
+    bound = np.full(own.shape[0], np.inf)
+    for idx, joint in _GROUPS[k]:
+        diff = np.abs(_wrap(solutions[:, idx, joint] - own[:, joint, None]))
+        bound = np.fmin(bound, np.fmin.reduce(diff, axis=1))
+    return bool(np.all(bound > 2.0 * step + _SAME))
 
 
 def _closest(joints, s, robot):
@@ -347,8 +383,8 @@ def _closest(joints, s, robot):
     per = {"shoulder": shoulder, "elbow": elbow, "wrist": wrist}
     closest = {}
     for name, values in per.items():
-        if values.size and np.isfinite(values).any():
-            i = int(np.nanargmin(values))
+        if values.size:
+            i = int(np.argmin(values))                      # the followed joints are finite
             closest[name] = (float(values[i]), float(s[i]))
         else:
             closest[name] = (math.nan, math.nan)
@@ -462,9 +498,9 @@ def check_segment(start_pose, end_pose, start_joints, kind, v, a, robot="UR3", t
         raise UsageError(f"start joints: expected 6 joint angles (rad), got shape {q_start.shape}")
     label = f"segment {names[0]}→{names[1]}"
 
-    s = paths.sample_parameters(start, end, kind)
-    poses = paths.poses(start, end, s, kind)
     length, angle = paths.path_lengths(start, end, kind)
+    s = paths.uniform_parameters(length, angle)             # = paths.sample_parameters(start, end, kind)
+    poses = paths.poses(start, end, s, kind)
     distance = max(length, angle)
     duration = move_duration(distance, v, a)
     sols, valid = ik_batch(poses, rob, tcp=tcp, reference=q_start)
