@@ -62,6 +62,7 @@ __all__ = [
     "SPEED_MARGIN",
     "SegmentCheck",
     "check_segment",
+    "follow_branch",
 ]
 
 PI = math.pi
@@ -581,10 +582,10 @@ def check_segment(start_pose, end_pose, start_joints, kind, v, a, robot="UR3", t
     ratio_v, ratio_a = js / vmax, ja / amax
     if ratio_v.max() >= ratio_a.max():
         i, joint = np.unravel_index(int(np.argmax(ratio_v)), ratio_v.shape)
-        what = f"{JOINT_NAMES[joint]} would turn at {_fmt(js[i, joint])} rad/s (limit {vmax[joint]:.2f})"
+        what = f"{JOINT_NAMES[joint]} would turn at {_fmt(js[i, joint])} rad/s (limit {vmax[joint]:.2f} rad/s)"
     else:
         i, joint = np.unravel_index(int(np.argmax(ratio_a)), ratio_a.shape)
-        what = f"{JOINT_NAMES[joint]} would accelerate at {_fmt(ja[i, joint])} rad/s² (limit {amax[joint]:.0f})"
+        what = f"{JOINT_NAMES[joint]} would accelerate at {_fmt(ja[i, joint])} rad/s² (limit {amax[joint]:.0f} rad/s²)"
     per, closest = _closest(joints, s, rob)
     near = [(per[name][i] / _NEAR[name], name) for name in per if per[name][i] < _NEAR[name]]
     if near:
