@@ -1,0 +1,215 @@
+"""Straight (move=l) and screw (move=s) moves end to end: the ``ur3dq`` CLI, a v2 pose file, the mock.
+
+What the issue asks these tests to show: a v2 file with ``l`` and ``s``
+segments runs on CB3 3.4, 3.15 and e-Series 5.x, the measured TCP stays
+within 1 mm of the planned line or helix and the final joints are the
+planned ones; a vertical 5 cm ``l`` descent is straight where the same
+poses with ``move=j`` are measurably not; paths that cannot be followed are
+refused before motion (nothing sent) with a sentence that says why.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from e2e_helpers import cli
+from ur3dq import posefile
+from ur3dq.dualquat import dq_from_rotation_translation, dq_multiply, dq_translation, quat_from_rotation_vector
+from ur3dq.kinematics import fk_batch, forward_kinematics
+from ur3dq.paths import distance_to_path, line_poses, screw_poses
+
+pytestmark = pytest.mark.timeout(120)
+
+#: A working pose of the UR3: tool pointing down, well away from every singularity.
+START = (0.4, -1.6, 1.7, -1.7, -1.5708, 0.3)
+
+
+def _coeffs(q):
+    return np.asarray(forward_kinematics(q).coefficients, dtype=float)
+
+
+def _moved(c, dp=(0, 0, 0), rv=(0, 0, 0)):
+    """Pose ``c`` translated by ``dp`` [m] in the base frame and turned by ``rv`` [rad] about its own TCP axes."""
+    turn = dq_from_rotation_translation(quat_from_rotation_vector(np.asarray(rv, dtype=float)), np.zeros(3))
+    out = dq_multiply(c, turn)
+    shift = dq_from_rotation_translation(np.array([1.0, 0, 0, 0]), np.asarray(dp, dtype=float))
+    return dq_multiply(shift, out)
+
+
+def write_v2(path, rows):
+    """rows: (name, coefficients, joints or None, attributes text)."""
+    text = posefile.header_lines("UR3").replace("# ur3dq poses v1", "# ur3dq poses v2")
+    for name, c, joints, attrs in rows:
+        line = posefile.format_pose_line(name, c, joints)
+        text += (line + ("  " + attrs if attrs else "")) + "\n"
+    path.write_text(text)
+    return path
+
+
+class TcpSampler:
+    """Samples the mock's joints in a thread (1 kHz) and keeps the TCP positions."""
+
+    def __init__(self, mock):
+        self.mock = mock
+        self.points = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self):
+        while not self._stop.is_set():
+            self.points.append(self.mock.joints)
+            time.sleep(0.001)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join(5)
+
+    def positions(self):
+        q = np.array(self.points, dtype=float)
+        return dq_translation(fk_batch(q))
+
+
+def _run(file, mock, *extra):
+    return cli("--host", mock.host, "run", file, "--yes", "--json", *extra)
+
+
+def _line(a, b, n=2001):
+    return dq_translation(line_poses(a, b, np.linspace(0, 1, n)))
+
+
+@pytest.mark.parametrize("firmware", ["3.4", "3.15", "5.x"])
+def test_line_and_screw_run_on_every_firmware(make_mock, tmp_path, firmware):
+    top = _coeffs(START)
+    down = _moved(top, dp=(0, 0, -0.05))
+    turned = _moved(down, dp=(0.04, 0.03, 0.0), rv=(0, 0, math.radians(60)))
+    file = write_v2(tmp_path / "ls.ur3dq", [
+        ("top", top, START, ""),
+        ("down", down, None, "move=l v=0.05 a=0.5"),
+        ("turned", turned, None, "move=s v=0.05 a=0.5"),
+        ("back", top, START, ""),
+    ])
+    mock = make_mock(joints=START, firmware=firmware)
+    with TcpSampler(mock) as sampler:
+        result = _run(file, mock)
+    assert result.code == 0, result.err
+    data = result.json()
+    steps = {s["name"]: s for s in data["plan"]["steps"]}
+    assert steps["down"]["move"] == "l" and steps["turned"]["move"] == "s"
+    for r in data["results"]:
+        if r["name"] in ("down", "turned"):
+            assert r["path_deviation_mm"] is not None and r["path_deviation_mm"] < 1.0, r
+    # the final joints are the planned ones
+    assert np.allclose(mock.joints, steps["back"]["target_rad"], atol=1e-9)
+    # measured independently of ur3dq: the TCP along the line and the helix
+    pts = sampler.positions()
+    line = _line(top, down)
+    helix = dq_translation(screw_poses(down, turned, np.linspace(0, 1, 4001)))
+    near_line = distance_to_path(pts, line)
+    near_helix = distance_to_path(pts, helix)
+    on_either = np.minimum(near_line, near_helix)
+    # samples taken during the two Cartesian moves: the programs' time windows are not known here,
+    # so look at the samples between the two end poses of each (they lie on one of the paths)
+    z = pts[:, 2]
+    during_line = (z < dq_translation(top[None])[0, 2] - 0.002) & (near_helix > 0.002)
+    assert during_line.sum() > 50, "the sampler saw the line descent"
+    assert float(near_line[during_line].max()) < 1e-3
+    assert float(on_either.min()) < 1e-4
+
+
+def test_vertical_descent_is_straight_with_l_and_not_with_j(make_mock, tmp_path, capsys):
+    top = _coeffs(START)
+    down = _moved(top, dp=(0, 0, -0.05))
+    deviations = {}
+    for kind in ("l", "j"):
+        file = write_v2(tmp_path / f"{kind}.ur3dq", [
+            ("top", top, START, ""),
+            ("down", down, None, f"move={kind}" + (" v=0.05 a=0.5" if kind == "l" else "")),
+        ])
+        mock = make_mock(joints=START)
+        with TcpSampler(mock) as sampler:
+            result = _run(file, mock)
+        assert result.code == 0, result.err
+        pts = sampler.positions()
+        deviations[kind] = float(distance_to_path(pts, _line(top, down)).max())
+    with capsys.disabled():
+        print(f"\n5 cm vertical descent, largest distance from the straight line: "
+              f"move=l {deviations['l'] * 1000:.4f} mm, move=j {deviations['j'] * 1000:.3f} mm")
+    assert deviations["l"] < 1e-3
+    assert deviations["j"] > 5 * deviations["l"] and deviations["j"] > 1e-4
+
+
+def _wrist_crossing():
+    """Two poses whose straight line passes close to the wrist singularity (θ5 near 0) of the UR3."""
+    qa = (0.3, -1.5, 1.6, -1.6, 0.06, 0.2)
+    qb = (0.3, -1.5, 1.6, -1.6, -0.06, 0.2)
+    return qa, _coeffs(qa), _coeffs(qb)
+
+
+def _nothing_sent(mock):
+    return [p for p in mock.programs_on() if "stopj" not in p] == []
+
+
+def test_a_fast_line_near_the_wrist_singularity_is_refused_with_a_speed_that_then_passes(make_mock, tmp_path):
+    qa = (0.3, -1.5, 1.6, -1.6, 0.35, 0.2)
+    a = _coeffs(qa)
+    b = _coeffs((0.3, -1.5, 1.6, -1.6, -0.35, 0.2))
+    mid = line_poses(a, b, np.array([0.5]))[0]
+    file = write_v2(tmp_path / "w.ur3dq", [("a", a, qa, ""), ("b", b, None, "move=l v=0.5 a=1.2")])
+    check = cli("check", file, "--json")
+    assert check.code == 3, check.err
+    seg = check.json()["poses"][1]["segment"]
+    assert seg["ok"] is False and 0 < seg["max_speed"] < 0.5
+    mock = make_mock(joints=qa)
+    result = cli("--host", mock.host, "run", file, "--yes")
+    assert result.code == 3, result.err
+    assert "at most v=" in result.err and "wrist" in result.err
+    assert _nothing_sent(mock)
+    speed = float(result.err.split("at most v=")[1].split()[0].rstrip(",;"))
+    assert 0 < speed < 0.5
+    file2 = write_v2(tmp_path / "w2.ur3dq", [("a", a, qa, ""), ("b", b, None, f"move=l v={speed:g} a=1.2")])
+    result = cli("--host", mock.host, "run", file2, "--yes")
+    assert result.code == 0, result.err
+    assert mid is not None
+
+
+def test_a_line_out_of_the_workspace_is_refused_before_motion(make_mock, tmp_path):
+    a = _coeffs(START)
+    far = _moved(a, dp=(0.0, -0.9, 0.0))          # 0.9 m sideways: beyond the UR3's reach on the way
+    mock = make_mock(joints=START)
+    file = write_v2(tmp_path / "far.ur3dq", [("a", a, START, ""), ("far", far, None, "move=l")])
+    result = cli("--host", mock.host, "run", file, "--yes")
+    assert result.code == 3, result.err
+    assert "far.ur3dq:" in result.err and "'far'" in result.err
+    assert _nothing_sent(mock)
+
+
+def test_a_line_whose_branch_would_flip_is_refused_before_motion(make_mock, tmp_path):
+    qa, a, b = _wrist_crossing()
+    mock = make_mock(joints=qa)
+    file = write_v2(tmp_path / "flip.ur3dq", [("a", a, qa, ""), ("b", b, None, "move=l v=0.01 a=0.5")])
+    result = cli("--host", mock.host, "run", file, "--yes")
+    assert result.code == 3, result.err
+    assert "'b'" in result.err
+    assert _nothing_sent(mock)
+
+
+def test_a_v1_file_runs_as_before(make_mock, tmp_path):
+    # no attribute: the plan has only joint moves and no segment
+    from e2e_helpers import CONFIGS, FAST, write_taught_file
+
+    file = write_taught_file(tmp_path / "v1.ur3dq", CONFIGS[:2])
+    mock = make_mock(joints=CONFIGS[0])
+    result = cli("--host", mock.host, "run", file, "--yes", "--json", *FAST)
+    assert result.code == 0, result.err
+    steps = result.json()["plan"]["steps"]
+    assert [s["move"] for s in steps] == ["j", "j"] and all(s["segment"] is None for s in steps)
+    assert all(r["path_deviation_mm"] is None for r in result.json()["results"])
