@@ -101,8 +101,8 @@ def test_missing_magic_says_what_was_expected_and_found():
 
 
 def test_unknown_version():
-    p = one_problem("# ur3dq poses v2\n# robot: UR3\nwhatever 1 2\n")
-    assert p == "f.ur3dq:1: unknown pose file version 'v2'; this build of ur3dq reads v1 only"
+    p = one_problem("# ur3dq poses v3\n# robot: UR3\nwhatever 1 2\n")
+    assert p == "f.ur3dq:1: unknown pose file version 'v3'; this build of ur3dq reads v1 and v2 only"
 
 
 def test_unknown_robot_lists_known_models():

@@ -1,4 +1,4 @@
-"""The ur3dq pose file, format version 1: read, validate, append, write.
+"""The ur3dq pose file, format versions 1 and 2: read, validate, append, write.
 
 A pose file is plain UTF-8 text, one pose a line, so a person can read,
 diff and edit it::
@@ -23,19 +23,35 @@ to wrist 3), the IK reference on replay.
 
 Rules
 -----
-* Line 1 is the magic ``# ur3dq poses v1``; other versions are refused.
+* Line 1 is the magic ``# ur3dq poses v1`` or ``# ur3dq poses v2``; other
+  versions are refused.
 * ``#`` starts a comment.  ``# key: value`` lines before the first pose are
   headers (``robot``, ``units``, ``frame``, ``tcp``); other keys are plain
   comments.  ``robot`` is required; ``units``, ``frame`` and ``tcp`` default
   to ``m rad``, ``base -> flange`` and zero.
 * A pose line is a name (``[A-Za-z_][A-Za-z0-9_.-]*``, unique in the file)
   and 8 or 14 numbers.
+* Version 2 adds motion attributes after the numbers, ``key=value`` tokens,
+  each key at most once: ``move`` = ``j`` (joint move, the default), ``l``
+  (straight TCP line) or ``s`` (screw motion), the move *into* the pose;
+  ``v`` and ``a`` (> 0), the speed and acceleration of that move (rad/s and
+  rad/s² of the leading joint for ``j``, m/s and m/s² of the TCP for ``l``
+  and ``s``); ``r`` (≥ 0), the blend radius at the pose (m).  A pose
+  without them keeps ``move=j`` and leaves ``v``, ``a``, ``r`` to the run's
+  options (``None``).  This module checks their syntax, finiteness and
+  sign; whether a value suits the model is the runner's question.  v2 also
+  has action lines (``! ...``) and UR pose vectors (``p[x,y,z,rx,ry,rz]``):
+  this version refuses both with a ``FILE:LINE`` sentence, as it does any
+  v2 feature in a v1 file.
 * Reading checks everything and reports *every* problem as
   ``FILE:LINE: what is wrong`` in one :class:`ur3dq.errors.PoseFileError`;
   a file with any problem is rejected whole.  Either sign of a dual
   quaternion is accepted (``σ`` and ``−σ`` are the same pose).
 * Writing uses the sign with ``rw ≥ 0`` and ``repr`` floats (lossless), and
   appending flushes and fsyncs every line and never rewrites earlier ones.
+  :func:`write` writes the version of the :class:`PoseFile` (attributes
+  included, only those given); :func:`append` writes plain pose lines,
+  valid in both versions, and new files as v1.
 
 Example
 -------
@@ -52,6 +68,13 @@ Example
 ... except PoseFileError as e:
 ...     print(e.problems)
 ['bad.ur3dq:3: value 4 of the pose is nan; every number must be finite']
+>>> pf = parse('''# ur3dq poses v2
+... # robot: UR3
+... a  1 0 0 0  0 0.05 0 0
+... b  1 0 0 0  0 0.05 0 -0.025  move=l v=0.1 r=0.005
+... ''', path="demo.ur3dq")
+>>> pf.version, pf.poses[0].move, pf.poses[0].v, pf.poses[1].move, pf.poses[1].v, pf.poses[1].r
+(2, 'j', None, 'l', 0.1, 0.005)
 """
 
 from __future__ import annotations
@@ -75,7 +98,10 @@ from ur3dq.robots import ROBOTS, Robot, get_robot
 
 __all__ = [
     "MAGIC",
+    "MAGIC_V2",
     "VERSION",
+    "VERSIONS",
+    "MOVES",
     "UNITS",
     "FRAMES",
     "Pose",
@@ -92,14 +118,21 @@ __all__ = [
     "NAME_PATTERN",
 ]
 
+#: The version written by default (``append``, ``header_lines``); every v1 file is a valid v2 file too.
 VERSION = 1
+#: The versions this build reads and writes.
+VERSIONS = (1, 2)
 MAGIC = f"# ur3dq poses v{VERSION}"
+MAGIC_V2 = "# ur3dq poses v2"
+#: The kinds of move into a pose (v2 ``move=``): joint move, straight TCP line, screw motion.
+MOVES = ("j", "l", "s")
 UNITS = "m rad"
 FRAME_FLANGE = "base -> flange"
 FRAME_TCP = "base -> tcp"
 FRAMES = (FRAME_FLANGE, FRAME_TCP)
 NAME_PATTERN = r"[A-Za-z_][A-Za-z0-9_.-]*"
 COLUMNS = "# name  rw rx ry rz  dw dx dy dz  [j1 j2 j3 j4 j5 j6 as recorded, rad]"
+COLUMNS_V2 = COLUMNS + "  [move=j|l|s v=SPEED a=ACCELERATION r=BLEND_M]"
 
 #: tolerance of the unit (|r| = 1) and rigidity (r·d = 0) checks.
 TOLERANCE = 1e-6
@@ -114,6 +147,8 @@ _NONFINITE_RE = re.compile(r"^[+-]?(nan|inf|infinity)$", re.IGNORECASE)
 _HEADER_KEYS = ("robot", "units", "frame", "tcp")
 _CONTROL_RE = re.compile(r"[\x00-\x08\x0b-\x1f\x7f]")
 _DEFAULT_NAME_RE = re.compile(r"^p(\d+)$")
+_ATTRIBUTE_RE = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)=(.*)$")
+_ATTRIBUTE_KEYS = ("move", "v", "a", "r")
 
 
 class PoseFileWriteError(UR3DQError):
@@ -138,12 +173,27 @@ class Pose:
         Joint angles recorded with the pose (rad), the IK reference.
     line : int
         1-based line number in the file (0 when not from a file).
+    move : str
+        The move *into* this pose (v2 ``move=``): ``"j"`` joint move (the
+        default, and the only move of v1), ``"l"`` straight TCP line, ``"s"``
+        screw motion.
+    v, a : float or None
+        Speed and acceleration of that move (v2 ``v=``, ``a=``; > 0): rad/s
+        and rad/s² of the leading joint for ``j``, m/s and m/s² of the TCP
+        for ``l`` and ``s``.  None: not given, the run's options apply.
+    r : float or None
+        Blend radius at this pose (v2 ``r=``, m, ≥ 0; 0 stops there).  None:
+        not given, the run's ``--blend`` applies.
     """
 
     name: str
     pose: DualQuaternion
     joints: np.ndarray | None = None
     line: int = 0
+    move: str = "j"
+    v: float | None = None
+    a: float | None = None
+    r: float | None = None
 
     @property
     def coefficients(self) -> np.ndarray:
@@ -164,11 +214,14 @@ class PoseFile:
     tcp : ndarray, shape (6,)
         TCP offset ``x y z rx ry rz`` (m, rad); zero for flange poses.
     units : str
-        Always ``"m rad"`` in version 1.
+        Always ``"m rad"`` (versions 1 and 2).
     frame : str
         ``"base -> flange"`` or ``"base -> tcp"``.
     poses : list of Pose
         In file order.
+    version : int
+        The format version named on line 1, 1 or 2 (:data:`VERSIONS`);
+        :func:`write` writes this version.
     """
 
     path: str
@@ -177,6 +230,7 @@ class PoseFile:
     units: str = UNITS
     frame: str = FRAME_FLANGE
     poses: list = field(default_factory=list)
+    version: int = VERSION
 
     def names(self) -> list:
         """Pose names in file order."""
@@ -332,6 +386,7 @@ class _Scan:
         self.header_line = {}
         self.seen_pose = False
         self.magic_ok = False
+        self.version = VERSION
 
     def line(self, lineno, raw):
         """Scan one raw line (bytes without its newline): None, or the pose entry ``(name, tokens, truncated)``."""
@@ -359,14 +414,16 @@ class _Scan:
             m = _MAGIC_RE.match(text.strip())
             if m is None:
                 problems.add(1, f"not a ur3dq pose file: expected the first line {MAGIC!r}, found {_shorten(text.strip())}")
-            elif m.group(1) != str(VERSION):
+            elif m.group(1) not in [str(v) for v in VERSIONS]:
                 # the rest of an unknown version's format is unknown too: stop here
+                known = " and ".join(f"v{v}" for v in VERSIONS)
                 problems.add(
-                    1, f"unknown pose file version {'v' + m.group(1)!r}; this build of ur3dq reads v{VERSION} only"
+                    1, f"unknown pose file version {'v' + m.group(1)!r}; this build of ur3dq reads {known} only"
                 )
                 problems.raise_if_any()
             else:
                 self.magic_ok = True
+                self.version = int(m.group(1))
                 return None
 
         stripped = text.strip()
@@ -385,9 +442,16 @@ class _Scan:
         body = text.split("#", 1)[0].strip()
         if not body:
             return None
+        if body.startswith("!"):
+            problems.add(lineno, f"action line {_shorten(body)}: actions ('! ...') are pose file v2 grammar "
+                                 "that this version of ur3dq does not read yet")
+            return None
         self.seen_pose = True
         tokens = body.split()
-        truncated = lineno == self.last and not self.ends_with_newline and len(tokens) - 1 not in (8, 14)
+        numbers = len(tokens) - 1
+        if "=" in body:                     # v2 attributes after the numbers: count the numbers only
+            numbers = next((k for k, tok in enumerate(tokens[1:]) if "=" in tok), numbers)
+        truncated = lineno == self.last and not self.ends_with_newline and numbers not in (8, 14)
         return tokens[0], tokens[1:], truncated
 
 
@@ -406,8 +470,90 @@ def _check_name(lineno, name, first_line, problems) -> bool:
     return True
 
 
-def _check_entry(lineno, name, toks, truncated, ok, robot, problems):
-    """The rules of one pose line after its name (numbers, unit, rigid, joint range): the Pose, or None."""
+def _plain(token, limit=40):
+    """A token of the file as it is written (no quotes), cut at ``limit`` characters."""
+    return token if len(token) <= limit else token[:limit] + "..."
+
+
+def _check_attribute_value(lineno, key, value, problems):
+    """The value of one ``key=value`` attribute: the str (move) or float (v, a, r), or None after a problem."""
+    shown = f"{key}={_plain(value)}"
+    if key == "move":
+        if value in MOVES:
+            return value
+        problems.add(lineno, f"{shown} is not a move: move is j (joint move), l (straight line) or s (screw motion)")
+        return None
+    if _NONFINITE_RE.match(value):
+        problems.add(lineno, f"{shown} is not finite; every number must be finite")
+        return None
+    if not _NUMBER_RE.match(value):
+        problems.add(lineno, f"{shown} is not a number")
+        return None
+    x = float(value)
+    if not math.isfinite(x):
+        problems.add(lineno, f"{shown} is too large to be a finite number")
+        return None
+    if key == "r":
+        if x >= 0.0:
+            return x
+        problems.add(lineno, f"{shown}: the blend radius must be 0 or more (m)")
+        return None
+    if x > 0.0:
+        return x
+    what = "speed" if key == "v" else "acceleration"
+    problems.add(lineno, f"{shown}: the {what} of the move must be greater than 0")
+    return None
+
+
+def _check_attributes(lineno, tokens, version, problems):
+    """The ``key=value`` tokens of one pose line: a dict of the Pose fields they give, or None after a problem."""
+    if version < 2:
+        problems.add(lineno, f"{_plain(tokens[0])} needs a v2 file: make line 1 {MAGIC_V2!r}")
+        return None
+    found, seen, ok = {}, set(), True
+    for tok in tokens:
+        m = _ATTRIBUTE_RE.match(tok)
+        if m is None or not m.group(2):
+            problems.add(lineno, f"bad attribute {_shorten(tok)}: an attribute is key=value without spaces, "
+                                 "e.g. move=l or v=0.1")
+            ok = False
+            continue
+        key, value = m.groups()
+        if key not in _ATTRIBUTE_KEYS:
+            problems.add(lineno, f"unknown attribute {_shorten(key)} (known: {', '.join(_ATTRIBUTE_KEYS)})")
+            ok = False
+        elif key in seen:
+            problems.add(lineno, f"attribute {key!r} given twice; each key at most once per pose")
+            ok = False
+        else:
+            seen.add(key)
+            x = _check_attribute_value(lineno, key, value, problems)
+            if x is None:
+                ok = False
+            else:
+                found[key] = x
+    return found if ok else None
+
+
+def _check_entry(lineno, name, toks, truncated, ok, robot, problems, version=VERSION):
+    """The rules of one pose line after its name (numbers, unit, rigid, joint range, v2 attributes): the Pose, or None."""
+    attributes = {}
+    for k, tok in enumerate(toks):
+        if "=" in tok:
+            toks, attribute_tokens = toks[:k], toks[k:]
+            stray = [t for t in attribute_tokens if "=" not in t]
+            if stray:
+                problems.add(lineno, f"{_shorten(stray[0])} after the attribute {_shorten(attribute_tokens[0])}: "
+                                     "a pose line is the name, the 8 (or 14) numbers, then key=value attributes")
+                return None
+            attributes = _check_attributes(lineno, attribute_tokens, version, problems)
+            if attributes is None:
+                ok = False
+            break
+    if any(tok[:2] in ("p[", "P[") for tok in toks):
+        problems.add(lineno, "a UR pose vector (p[x,y,z,rx,ry,rz]) is pose file v2 grammar that this version of "
+                             "ur3dq does not read yet; write the pose as 8 coefficients rw rx ry rz dw dx dy dz")
+        return None
     if truncated:
         problems.add(
             lineno,
@@ -449,7 +595,7 @@ def _check_entry(lineno, name, toks, truncated, ok, robot, problems):
                     )
                     ok = False
     if ok:
-        return Pose(name=name, pose=DualQuaternion.from_coefficients(c), joints=q, line=lineno)
+        return Pose(name=name, pose=DualQuaternion.from_coefficients(c), joints=q, line=lineno, **attributes)
     return None
 
 
@@ -536,6 +682,7 @@ def _parse_bytes(data: bytes, path: str, fast: bool = True) -> PoseFile:
         problems.add(1, f"not a ur3dq pose file: expected the first line {MAGIC!r}")
 
     header, header_line = scan.header, scan.header_line
+    version = scan.version
     # ---- headers
     robot = None
     if "robot" not in header:
@@ -617,12 +764,12 @@ def _parse_bytes(data: bytes, path: str, fast: bool = True) -> PoseFile:
                         poses.append(Pose(name, dq, joint_rows[row] if mask[row] else None, lineno))
                     continue
                 toks = recheck[lineno].decode("ascii").split()[1:]   # judged by the rules below
-            pose = _check_entry(lineno, name, toks, truncated, ok, robot, problems)
+            pose = _check_entry(lineno, name, toks, truncated, ok, robot, problems, version)
             if pose is not None:
                 poses.append(pose)
 
     problems.raise_if_any()
-    return PoseFile(path=path, robot=robot, tcp=tcp, units=units, frame=frame, poses=poses)
+    return PoseFile(path=path, robot=robot, tcp=tcp, units=units, frame=frame, poses=poses, version=version)
 
 
 # --------------------------------------------------------------------------
@@ -668,27 +815,94 @@ def _num(x) -> str:
     return repr(float(x))
 
 
-def format_pose_line(name: str, pose, joints=None) -> str:
+def _attribute_number(key, value, what, minimum_ok) -> str:
+    """``key=value`` of one numeric attribute, lossless; UsageError for a value the reader would refuse."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        x = math.nan
+    if not (math.isfinite(x) and minimum_ok(x)):
+        raise UsageError(f"{key} must be {what}, not {value!r}.")
+    return f"{key}={_num(x)}"
+
+
+def _attribute_text(move="j", v=None, a=None, r=None) -> str:
+    """The v2 attributes of a pose line (``""`` when there are none): only those given, ``move`` only when not j."""
+    if move not in MOVES:
+        raise UsageError(f"move must be j (joint move), l (straight line) or s (screw motion), not {move!r}.")
+    parts = [] if move == "j" else [f"move={move}"]
+    if v is not None:
+        parts.append(_attribute_number("v", v, "a finite speed greater than 0", lambda x: x > 0.0))
+    if a is not None:
+        parts.append(_attribute_number("a", a, "a finite acceleration greater than 0", lambda x: x > 0.0))
+    if r is not None:
+        parts.append(_attribute_number("r", r, "a finite blend radius of 0 m or more", lambda x: x >= 0.0))
+    return " ".join(parts)
+
+
+def format_pose_line(name: str, pose, joints=None, move="j", v=None, a=None, r=None) -> str:
     """One pose line (with its newline), in the written sign, lossless floats.
 
+    Parameters
+    ----------
+    name : str
+    pose : DualQuaternion or array_like, shape (8,)
+        Unit dual quaternion ``rw rx ry rz dw dx dy dz``.
+    joints : array_like, shape (6,), optional
+        Recorded joints (rad).
+    move : {"j", "l", "s"}
+        The move into the pose; written (``move=l``) only when not ``"j"``.
+    v, a, r : float, optional
+        Speed (> 0), acceleration (> 0) and blend radius (≥ 0, m) of the
+        move, each written (``v=0.1``) only when given.  A line with any
+        attribute belongs in a version 2 file (:func:`header_lines` with
+        ``version=2``).
+
+    Raises
+    ------
+    UsageError
+        A pose that is not a unit rigid dual quaternion, or an attribute the
+        reader would refuse (unknown move, non-finite or out-of-range value).
+
+    Examples
+    --------
     >>> format_pose_line("a", [-1, 0, 0, 0, 0, -0.05, 0, 0])
     'a  1.0 -0.0 -0.0 -0.0  -0.0 0.05 -0.0 -0.0\\n'
+    >>> format_pose_line("b", [1, 0, 0, 0, 0, 0.05, 0, 0], move="l", v=0.1, r=0)
+    'b  1.0 0.0 0.0 0.0  0.0 0.05 0.0 0.0  move=l v=0.1 r=0.0\\n'
     """
     c = canonical_sign(_coefficients_of(pose))
     parts = [name, " ".join(map(_num, c[:4])), " ".join(map(_num, c[4:]))]
     if joints is not None:
         parts.append(" ".join(map(_num, np.asarray(joints, dtype=float).reshape(6))))
+    if move != "j" or v is not None or a is not None or r is not None:
+        parts.append(_attribute_text(move, v, a, r))
     return "  ".join(parts) + "\n"
 
 
-def header_lines(robot="UR3", tcp=None) -> str:
-    """The header of a new pose file (magic, robot, units, frame, tcp, column legend)."""
+def _check_version(version) -> int:
+    if version not in VERSIONS:
+        raise UsageError(f"pose file version {version!r} is not one this build writes (1 or 2).")
+    return int(version)
+
+
+def header_lines(robot="UR3", tcp=None, version=VERSION) -> str:
+    """The header of a new pose file (magic, robot, units, frame, tcp, column legend).
+
+    ``version=2`` writes the v2 magic ``# ur3dq poses v2`` (needed by pose
+    lines with attributes) and a legend that names the attributes.
+
+    >>> header_lines("UR3", version=2).splitlines()[0]
+    '# ur3dq poses v2'
+    """
+    version = _check_version(version)
     rob = get_robot(robot)
     t = np.zeros(6) if tcp is None else np.asarray(tcp, dtype=float).reshape(6)
     frame = FRAME_TCP if np.any(t != 0.0) else FRAME_FLANGE
+    magic, columns = (MAGIC, COLUMNS) if version == 1 else (MAGIC_V2, COLUMNS_V2)
     return (
-        f"{MAGIC}\n# robot: {rob.name}\n# units: {UNITS}\n# frame: {frame}\n"
-        f"# tcp: {' '.join(map(_num, t))}\n{COLUMNS}\n"
+        f"{magic}\n# robot: {rob.name}\n# units: {UNITS}\n# frame: {frame}\n"
+        f"# tcp: {' '.join(map(_num, t))}\n{columns}\n"
     )
 
 
@@ -1116,28 +1330,38 @@ def _remember_new(path, data, slot):
 def write(path, posefile: PoseFile) -> None:
     """Write a whole new pose file; refuses to overwrite an existing one.
 
+    The file has the version of ``posefile`` (``posefile.version``); a v2
+    file keeps every pose's attributes (``move`` when not ``"j"``, ``v``,
+    ``a``, ``r`` when given), so reading it back gives the same poses.
+
     The text goes to a temporary file in the same folder, is fsynced and
     then linked to ``path`` in one step, so ``path`` never holds half a file.
 
     Raises
     ------
     UsageError
-        ``path`` exists, or a pose is invalid / duplicate.
+        ``path`` exists, a pose is invalid / duplicate, or a pose of a
+        version 1 PoseFile has motion attributes (they need version 2).
     PoseFileWriteError
         The folder is not writable or the disk is full (exit code 1).
     """
     path = os.fspath(path)
     if os.path.lexists(path):
         raise UsageError(f"{path} already exists; write() only creates new pose files.")
+    version = _check_version(posefile.version)
     rob = get_robot(posefile.robot)
     t = _check_tcp(posefile.tcp)
     seen = set()
-    lines = [header_lines(rob, t)]
+    lines = [header_lines(rob, t, version=version)]
     for p in posefile.poses:
         if not _NAME_RE.match(p.name) or p.name in seen:
             raise UsageError(f"bad or duplicate pose name {p.name!r}.")
         seen.add(p.name)
-        lines.append(format_pose_line(p.name, p.pose, _check_joints(p.joints, rob)))
+        attributes = _attribute_text(p.move, p.v, p.a, p.r)
+        if attributes and version < 2:
+            raise UsageError(f"pose {p.name!r} has {attributes}, which needs a version 2 pose file; "
+                             "set the PoseFile's version to 2.")
+        lines.append(format_pose_line(p.name, p.pose, _check_joints(p.joints, rob), p.move, p.v, p.a, p.r))
     data = "".join(lines).encode("utf-8")
     folder = os.path.dirname(os.path.abspath(path))
     tmp = None
