@@ -132,7 +132,8 @@ def test_truncated_last_line_counts_the_numbers_before_the_attributes():
         ("move=", "bad attribute 'move=': an attribute is key=value without spaces, e.g. move=l or v=0.1"),
         ("v==1", "v==1 is not a number"),
         ("move=l 0.5",
-         "'0.5' after the attribute 'move=l': a pose line is the name, the 8 (or 14) numbers, then key=value attributes"),
+         "'0.5' after the attribute 'move=l': a pose line is the name, the 8 (or 14) numbers, "
+         "then key=value attributes"),
     ],
 )
 def test_bad_attributes_are_named_by_line(attrs, expect):
@@ -271,7 +272,8 @@ def test_write_keeps_the_version_and_every_attribute(tmp_path):
     back = read(out)
     assert back.version == 2 and back.names() == src.names()
     for p, q in zip(src.poses, back.poses):
-        assert attributes(p) == attributes(q) and [bits(x) for x in (p.v, p.a, p.r)] == [bits(x) for x in (q.v, q.a, q.r)]
+        assert attributes(p) == attributes(q)
+        assert [bits(x) for x in (p.v, p.a, p.r)] == [bits(x) for x in (q.v, q.a, q.r)]
         assert p.coefficients.tobytes() == q.coefficients.tobytes()
     again = tmp_path / "again.ur3dq"
     write(again, back)
@@ -456,8 +458,8 @@ V1_LINES = [
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.sampled_from(["# ur3dq poses v1\n# robot: UR3\n", "# ur3dq poses v1\n", "\ufeff# ur3dq poses v1\n# robot: ur3\n",
-                        "# ur3dq poses version 1\n", "# robot: UR3\n"]),
+@given(st.sampled_from(["# ur3dq poses v1\n# robot: UR3\n", "# ur3dq poses v1\n",
+                        "\ufeff# ur3dq poses v1\n# robot: ur3\n", "# ur3dq poses version 1\n", "# robot: UR3\n"]),
        st.lists(st.sampled_from(V1_LINES), max_size=12), st.booleans(), st.booleans())
 def test_any_v1_text_reads_as_before(v1_reader, head, lines, crlf, last_newline):
     text = head + "\n".join(lines) + ("\n" if last_newline else "")

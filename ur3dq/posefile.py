@@ -536,7 +536,7 @@ def _check_attributes(lineno, tokens, version, problems):
 
 
 def _check_entry(lineno, name, toks, truncated, ok, robot, problems, version=VERSION):
-    """The rules of one pose line after its name (numbers, unit, rigid, joint range, v2 attributes): the Pose, or None."""
+    """The rules of one pose line after its name (numbers, unit, rigid, joints, v2 attributes): the Pose, or None."""
     attributes = {}
     for k, tok in enumerate(toks):
         if "=" in tok:
