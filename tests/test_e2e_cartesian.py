@@ -43,9 +43,9 @@ def _moved(c, dp=(0, 0, 0), rv=(0, 0, 0)):
 
 def write_v2(path, rows):
     """rows: (name, coefficients, joints or None, attributes text)."""
-    text = posefile.header_lines("UR3").replace("# ur3dq poses v1", "# ur3dq poses v2")
+    text = posefile.header_lines("UR3", version=2)
     for name, c, joints, attrs in rows:
-        line = posefile.format_pose_line(name, c, joints)
+        line = posefile.format_pose_line(name, c, joints).rstrip("\n")
         text += (line + ("  " + attrs if attrs else "")) + "\n"
     path.write_text(text)
     return path
@@ -62,7 +62,7 @@ class TcpSampler:
 
     def _run(self):
         while not self._stop.is_set():
-            self.points.append(self.mock.joints)
+            self.points.append((time.time(), self.mock.joints))
             time.sleep(0.001)
 
     def __enter__(self):
@@ -73,9 +73,18 @@ class TcpSampler:
         self._stop.set()
         self._thread.join(5)
 
-    def positions(self):
-        q = np.array(self.points, dtype=float)
-        return dq_translation(fk_batch(q))
+    def positions(self, window=None):
+        """TCP positions (M, 3) [m], of the samples taken within ``window`` = (t0, t1) if given."""
+        rows = [q for t, q in self.points if window is None or window[0] <= t <= window[1]]
+        return dq_translation(fk_batch(np.array(rows, dtype=float).reshape(-1, 6)))
+
+    def window(self, needle):
+        """(t0, t1): from the program holding ``needle`` reaching the mock to the next program."""
+        times = [(e[0], e[2].get("text", "")) for e in list(self.mock.events) if e[1] == "program"]
+        for k, (t, text) in enumerate(times):
+            if needle in text:
+                return t, times[k + 1][0] if k + 1 < len(times) else time.time()
+        raise AssertionError(f"no program with {needle!r}")
 
 
 def _run(file, mock, *extra):
@@ -109,20 +118,15 @@ def test_line_and_screw_run_on_every_firmware(make_mock, tmp_path, firmware):
             assert r["path_deviation_mm"] is not None and r["path_deviation_mm"] < 1.0, r
     # the final joints are the planned ones
     assert np.allclose(mock.joints, steps["back"]["target_rad"], atol=1e-9)
-    # measured independently of ur3dq: the TCP along the line and the helix
-    pts = sampler.positions()
-    line = _line(top, down)
+    # measured independently of ur3dq (1 kHz samples of the simulated arm): the TCP on the line and the helix
+    on_line = sampler.positions(sampler.window("movel("))
+    on_helix = sampler.positions(sampler.window("movep("))
+    assert len(on_line) > 50 and len(on_helix) > 50
+    assert float(distance_to_path(on_line, _line(top, down)).max()) < 1e-3
     helix = dq_translation(screw_poses(down, turned, np.linspace(0, 1, 4001)))
-    near_line = distance_to_path(pts, line)
-    near_helix = distance_to_path(pts, helix)
-    on_either = np.minimum(near_line, near_helix)
-    # samples taken during the two Cartesian moves: the programs' time windows are not known here,
-    # so look at the samples between the two end poses of each (they lie on one of the paths)
-    z = pts[:, 2]
-    during_line = (z < dq_translation(top[None])[0, 2] - 0.002) & (near_helix > 0.002)
-    assert during_line.sum() > 50, "the sampler saw the line descent"
-    assert float(near_line[during_line].max()) < 1e-3
-    assert float(on_either.min()) < 1e-4
+    assert float(distance_to_path(on_helix, helix).max()) < 1e-3
+    chord = _line(down, turned)
+    assert float(distance_to_path(on_helix, chord).max()) > 2e-3        # a helix, not the controller's line
 
 
 def test_vertical_descent_is_straight_with_l_and_not_with_j(make_mock, tmp_path, capsys):
@@ -167,7 +171,7 @@ def test_a_fast_line_near_the_wrist_singularity_is_refused_with_a_speed_that_the
     check = cli("check", file, "--json")
     assert check.code == 3, check.err
     seg = check.json()["poses"][1]["segment"]
-    assert seg["ok"] is False and 0 < seg["max_speed"] < 0.5
+    assert seg["ok"] is False and 0 < seg["max_speed_m_s"] < 0.5
     mock = make_mock(joints=qa)
     result = cli("--host", mock.host, "run", file, "--yes")
     assert result.code == 3, result.err

@@ -254,3 +254,24 @@ def test_vectorised_branch_following_equals_the_plain_loop(q_start, q_move, n):
     assert stop == want_stop
     assert np.array_equal(np.isnan(got), np.isnan(want))
     assert np.nanmax(np.abs(got - want)) <= 1e-12
+
+
+def test_peaks_between_coarse_samples_near_the_wrist_singularity_are_not_missed():
+    # θ5 from +0.35 to −0.35 rad: the line passes 0.9° from the wrist singularity, where the wrist
+    # swings by up to 0.5 rad between the 0.5° samples.  The peak elbow speed must agree with a
+    # path sampled 40 times finer (and with what the mock controller measures on its own table).
+    from ur3dq.kinematics import ik_batch
+
+    qa = np.array([0.3, -1.5, 1.6, -1.6, 0.35, 0.2])
+    a = fk_batch(qa)
+    b = fk_batch(np.array([0.3, -1.5, 1.6, -1.6, -0.35, 0.2]))
+    c = segments.check_segment(a, b, qa, "l", 0.08, 1.2)
+    assert c.ok, c.problem
+    s = np.linspace(0, 1, 40 * (c.s.size - 1) + 1)
+    sols, valid = ik_batch(paths.line_poses(a, b, s), "UR3", reference=qa)
+    fine, stop = segments.follow_branch(sols, valid, qa)
+    assert stop == s.size
+    d = c.distance
+    dq = np.abs(np.gradient(fine, d * s, axis=0))
+    peak_fine = dq.max(axis=0) * c.v                # the cruise speed holds at the middle of the line
+    assert np.allclose(c.peak_joint_speed[1:4], peak_fine[1:4], rtol=0.03), (c.peak_joint_speed, peak_fine)

@@ -427,6 +427,57 @@ def _max_speed(d1, d2, x, distance, a, vmax, amax):
     return float(bound.min()) if bound.size else math.inf
 
 
+#: The speed estimate needs the joints sampled at least this finely [rad]: where neighbouring
+#: samples differ by more (near a singularity the wrist swings fast), the interval is sampled
+#: finer, so that peaks between the 1 mm / 0.5° samples are not missed.
+DERIVATIVE_STEP = 0.005
+#: At most this many extra samples for the speed estimate.
+MAX_DERIVATIVE_SAMPLES = 20000
+
+
+def _refined(start, end, kind, s, joints, robot, tcp):
+    """``(s, joints)`` with extra samples where neighbouring joints differ by more than DERIVATIVE_STEP.
+
+    Each extra sample's solution is the one nearest the straight joint-space
+    interpolation between its two neighbours (the branch between them was
+    checked continuous), shifted by 2π towards it.
+    """
+    steps = np.abs(np.diff(joints, axis=0)).max(axis=1)
+    counts = np.maximum(np.ceil(steps / DERIVATIVE_STEP).astype(int), 1)
+    if counts.max() <= 1:
+        return s, joints
+    extra = int((counts - 1).sum())
+    if extra > MAX_DERIVATIVE_SAMPLES:
+        counts = np.maximum(np.ceil(counts * (MAX_DERIVATIVE_SAMPLES / extra)).astype(int), 1)
+    where = np.flatnonzero(counts > 1)
+    frac = [np.arange(1, c) / c for c in counts[where]]
+    owner = np.repeat(where, counts[where] - 1)
+    f = np.concatenate(frac)
+    sub_s = s[owner] + f * (s[owner + 1] - s[owner])
+    guess = joints[owner] + f[:, None] * (joints[owner + 1] - joints[owner])
+    sols, valid = ik_batch(paths.poses(start, end, sub_s, kind), robot, tcp=tcp, reference=joints[owner])
+    shifted = sols + TWO_PI * np.round((guess[:, None, :] - sols) / TWO_PI)
+    err = np.where(valid, np.max(np.abs(shifted - guess[:, None, :]), axis=2), np.inf)
+    best = np.argmin(err, axis=1)
+    sub_q = shifted[np.arange(len(best)), best]
+    bad = ~np.isfinite(err[np.arange(len(best)), best])
+    if bad.any():                       # no solution between two followed samples: keep the interpolation
+        sub_q[bad] = guess[bad]
+    all_s = np.concatenate([s, sub_s])
+    order = np.argsort(all_s, kind="stable")
+    return all_s[order], np.concatenate([joints, sub_q])[order]
+
+
+def _gradients(q, x):
+    """``|dq/dx|`` and ``|d²q/dx²|`` (N, 6) on a non-uniform grid ``x`` (N,) (second-order differences)."""
+    if q.shape[0] == 2:
+        d1 = np.abs((q[1] - q[0]) / (x[1] - x[0]))
+        return np.repeat(d1[None], 2, axis=0), np.zeros_like(q)
+    d1 = np.gradient(q, x, axis=0)
+    d2 = np.gradient(d1, x, axis=0)
+    return np.abs(d1), np.abs(d2)
+
+
 def _derivatives(q, h):
     """``|dq/dx|`` and ``|d²q/dx²|`` (N, 6) of samples ``q`` spaced ``h`` apart (central differences, N ≥ 2)."""
     d1 = np.empty_like(q)
@@ -571,8 +622,12 @@ def check_segment(start_pose, end_pose, start_joints, kind, v, a, robot="UR3", t
     if distance == 0.0:
         zero = np.zeros(6)
         return result(None, peak_v=zero, peak_a=zero.copy(), max_speed=math.inf)
-    x = distance * s
-    d1, d2 = _derivatives(joints, distance / (n - 1))
+    s_fine, q_fine = _refined(start, end, kind, s, joints, rob, tcp)
+    x = distance * s_fine
+    if s_fine.size == n:
+        d1, d2 = _derivatives(joints, distance / (n - 1))
+    else:
+        d1, d2 = _gradients(q_fine, x)
     js, ja = _joint_rates(d1, d2, x, distance, v, a)
     vmax, amax = rob.max_joint_speed, rob.max_joint_acc
     peak_v, peak_a = js.max(axis=0), ja.max(axis=0)
@@ -586,6 +641,7 @@ def check_segment(start_pose, end_pose, start_joints, kind, v, a, robot="UR3", t
     else:
         i, joint = np.unravel_index(int(np.argmax(ratio_a)), ratio_a.shape)
         what = f"{JOINT_NAMES[joint]} would accelerate at {_fmt(ja[i, joint])} rad/s² (limit {amax[joint]:.0f} rad/s²)"
+    i = int(min(n - 1, np.searchsorted(s, s_fine[i])))      # the fine sample's place among the path samples
     per, closest = _closest(joints, s, rob)
     near = [(per[name][i] / _NEAR[name], name) for name in per if per[name][i] < _NEAR[name]]
     if near:
