@@ -217,3 +217,17 @@ def test_a_v1_file_runs_as_before(make_mock, tmp_path):
     steps = result.json()["plan"]["steps"]
     assert [s["move"] for s in steps] == ["j", "j"] and all(s["segment"] is None for s in steps)
     assert all(r["path_deviation_mm"] is None for r in result.json()["results"])
+
+
+def test_segment_json_matches_the_doc(tmp_path):
+    from test_cli_reference import documented_fields
+
+    top = _coeffs(START)
+    file = write_v2(tmp_path / "doc.ur3dq", [("top", top, START, ""),
+                                            ("down", _moved(top, dp=(0, 0, -0.05)), None, "move=l")])
+    data = cli("check", file, "--json").json()
+    seg = data["poses"][1]["segment"]
+    assert set(seg) == set(documented_fields()["segment"])
+    assert set(seg["closest"]) == {"shoulder", "elbow", "wrist"}
+    assert set(seg["closest"]["wrist"]) == {"distance_deg", "at"}
+    assert set(seg["closest"]["elbow"]) == {"distance_mm", "at"}

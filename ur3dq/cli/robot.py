@@ -186,9 +186,13 @@ def _result_table(results):
     table.add_column("position error [mm]", justify="right", wrap=True)
     table.add_column("joint error [deg]", justify="right", drop=2, wrap=True)
     table.add_column("time [s]", justify="right", drop=1, wrap=True)
+    paths = any(r.path_deviation is not None for r in results)
+    if paths:
+        table.add_column("off path [mm]", justify="right", wrap=True)
     for r in results:
         table.add_row(str(r.step.index + 1), escape(r.step.name), "[green]yes[/]" if r.reached else "[red]no[/]",
-                      f"{r.position_error_mm:.4f}", f"{math.degrees(r.joint_error):.4f}", f"{r.elapsed:.2f}")
+                      f"{r.position_error_mm:.4f}", f"{math.degrees(r.joint_error):.4f}", f"{r.elapsed:.2f}",
+                      *(("" if r.path_deviation is None else f"{r.path_deviation_mm:.4f}",) if paths else ()))
     return table
 
 
