@@ -275,3 +275,43 @@ def test_peaks_between_coarse_samples_near_the_wrist_singularity_are_not_missed(
     dq = np.abs(np.gradient(fine, d * s, axis=0))
     peak_fine = dq.max(axis=0) * c.v                # the cruise speed holds at the middle of the line
     assert np.allclose(c.peak_joint_speed[1:4], peak_fine[1:4], rtol=0.03), (c.peak_joint_speed, peak_fine)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-3.1, 3.1), min_size=6, max_size=6), st.sampled_from(["UR3", "UR5e", "UR10"]))
+def test_one_branch_ik_is_the_batch_column_where_clear(q, robot):
+    # ik_branch (the fast path of following a branch) equals ik_batch's column of the same branch
+    from ur3dq.kinematics import ik_branch
+
+    q = np.asarray(q)
+    poses = fk_batch(np.stack([q, q + 0.01, q - 0.02]), robot)
+    sols, valid = ik_batch(poses, robot)
+    k = segments._branch_of(q, get_robot(robot))
+    from ur3dq.check import singularities
+
+    if not singularities(q, robot, tolerance=math.radians(2)):     # away from them the branch is well defined
+        assert valid[0, k] and np.abs(segments._wrap(sols[0, k] - q)).max() < 1e-9
+    for b in range(8):
+        joints, clear = ik_branch(poses, b, robot)
+        assert not np.any(clear & ~valid[:, b])
+        if clear.any():
+            diff = segments._wrap(joints[clear] - sols[clear, b])
+            assert np.abs(diff).max() < 1e-9
+
+
+def test_fast_and_full_branch_following_agree_on_a_clear_line(monkeypatch):
+    p0 = fk_batch(NORMAL)
+    p1 = moved(p0, [0.15, 0.1, -0.05])
+    fast = segments.check_segment(p0, p1, NORMAL, "l", 0.2, 0.8)
+    calls = []
+    real = segments.ik_branch
+
+    def no_fast_path(poses, branch, robot, tcp=None, margin=0.0):
+        calls.append(branch)
+        j, clear = real(poses, branch, robot, tcp=tcp)
+        return j, np.zeros_like(clear)              # never clear: the full path is taken
+    monkeypatch.setattr(segments, "ik_branch", no_fast_path)
+    full = segments.check_segment(p0, p1, NORMAL, "l", 0.2, 0.8)
+    assert calls, "the fast path was asked"
+    assert np.abs(fast.joints - full.joints).max() < 1e-12
+    assert np.allclose(fast.peak_joint_speed, full.peak_joint_speed, rtol=1e-9)

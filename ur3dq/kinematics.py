@@ -21,7 +21,8 @@ Forward kinematics
 Inverse kinematics
     :func:`solve` (all solutions with singularity flags, or the reason why
     there is none), :func:`inverse_kinematics` (just the solutions),
-    :func:`ik_batch` (vectorised over poses), :func:`choose` (one joint
+    :func:`ik_batch` (vectorised over poses), :func:`ik_branch` (one branch
+    of many poses, the fast path of following a path), :func:`choose` (one joint
     vector near a reference, 2π-shift aware) and :func:`configuration`
     (the shoulder/elbow/wrist branch of a joint vector).
 
@@ -75,6 +76,7 @@ __all__ = [
     "fk_batch",
     "forward_kinematics",
     "ik_batch",
+    "ik_branch",
     "ik_regular",
     "inverse_kinematics",
     "joint_positions",
@@ -1289,6 +1291,137 @@ def _ik_chunk(g, c, ref, out_sols, out_valid):
                 out_valid[i, k] = False
     if not out_valid.all():
         out_sols[~out_valid] = np.nan
+
+
+def ik_branch(poses, branch, robot="UR3", tcp=None, margin=math.radians(2.0)):
+    """One IK branch of many poses (vectorised): the fast path for following a branch along a path.
+
+    Computes only the branch ``branch`` (0…7, the column of :func:`ik_batch`:
+    ``4·i1 + 2·i5 + i3``) with the arithmetic of :func:`ik_batch`'s regular
+    path, about a quarter of its work.  A pose is ``clear`` when that branch
+    exists and the pose is at least ``margin`` away from every singularity
+    the branch could meet there: the wrist (``|sin θ5| ≥ sin margin``), the
+    elbow (``|sin θ3| ≥ sin margin``) and the shoulder (the two θ1 branches
+    at least ``2·margin`` apart).  There, no other branch is nearer than
+    about ``2·margin`` [rad] to this one, so a follower that moves in
+    smaller steps stays on it; elsewhere use :func:`ik_batch`.
+
+    Parameters
+    ----------
+    poses : array_like (N, 8)
+        Dual-quaternion coefficients (flange poses, or TCP poses with ``tcp``).
+    branch : int
+        0…7.
+    robot : str or Robot, default "UR3"
+    tcp : optional TCP offset.
+    margin : float
+        Distance from the singularities [rad] below which a pose is not clear.
+
+    Returns
+    -------
+    joints : ndarray (N, 6)
+        The branch's solution, angles in ``[−π, π]`` (NaN where it does not exist).
+    clear : ndarray (N,) of bool
+
+    Examples
+    --------
+    >>> q = np.array([[0.5, -1.2, 1.1, -0.7, 0.9, 0.3], [0.5, -1.2, 1.1, -0.7, 0.01, 0.3]])
+    >>> sols, valid = ik_batch(fk_batch(q))
+    >>> k = int(np.argmin(np.abs(sols[0] - q[0]).max(axis=1)))      # the branch of q[0]
+    >>> joints, clear = ik_branch(fk_batch(q), k)
+    >>> bool(np.abs(joints[0] - q[0]).max() < 1e-12), clear.tolist()   # the second: 0.6° from the wrist singularity
+    (True, [True, False])
+    """
+    if not (isinstance(branch, (int, np.integer)) and 0 <= int(branch) < 8):
+        raise UsageError(f"branch: expected an integer 0…7, got {branch!r}")
+    g = _geometry(robot)
+    c = np.asarray(poses, dtype=float)
+    if c.ndim != 2 or c.shape[1] != 8:
+        raise UsageError(f"poses: expected an array of shape (N, 8), got shape {c.shape}")
+    off = _tcp_dq(tcp)
+    if off is not None:
+        c = dq_multiply(c, dq_conjugate(dq_normalize(off)))
+    i1, i5, i3 = int(branch) >> 2, (int(branch) >> 1) & 1, int(branch) & 1
+    n = c.shape[0]
+    out = np.empty((n, 6))
+    clear = np.empty(n, dtype=bool)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for start in range(0, n, _CHUNK):
+            stop = min(n, start + _CHUNK)
+            out[start:stop], clear[start:stop] = _ik_branch_chunk(g, c[start:stop], i1, i5, i3, margin)
+    return out, clear
+
+
+def _ik_branch_chunk(g, c, i1, i5, i3, margin):
+    """:func:`ik_branch` for one chunk (the regular path of :func:`_ik_chunk` for one branch)."""
+    d1, a2, a3, d4, d5, d6 = g.d1, g.a2, g.a3, g.d4, g.d5, g.d6
+    nr = np.sqrt(np.einsum("ij,ij->i", c[:, :4], c[:, :4]))
+    cn = c / nr[:, None]
+    rw, rx, ry, rz, dw, dx, dy, dz = cn.T
+    tx = 2.0 * (dx * rw - dw * rx - dy * rz + dz * ry)
+    ty = 2.0 * (dy * rw - dw * ry + dx * rz - dz * rx)
+    tz = 2.0 * (dz * rw - dw * rz - dx * ry + dy * rx)
+    qw = _H * (rw + rx)
+    qx = _H * (rx - rw)
+    qy = _H * (ry - rz)
+    qz = _H * (ry + rz)
+    p5x = tx + (2.0 * d6) * (qx * qy - qw * qz)
+    p5y = ty + d6 * (1.0 - 2.0 * (qx * qx + qz * qz))
+    p5z = tz + (2.0 * d6) * (qy * qz + qw * qx)
+    rho2 = p5x * p5x + p5y * p5y
+    w = np.sqrt((rho2 - d4 * d4))                     # NaN inside the shoulder cylinder
+    vz = p5z - d1
+    sw = w if i1 == 0 else -w
+    inv = 1.0 / rho2
+    c1 = p5x * inv * sw - p5y * (d4 * inv)
+    s1 = p5y * inv * sw + p5x * (d4 * inv)
+    t1 = np.arctan2(s1, c1)
+    h = 0.5 * t1
+    ch, sh = np.cos(h), np.sin(h)
+    uw = ch * qw + sh * qz
+    ux = ch * qx + sh * qy
+    uy = ch * qy - sh * qx
+    uz = ch * qz - sh * qw
+    sB2 = ux * ux + uz * uz
+    cB2 = uw * uw + uy * uy
+    B = np.arctan2(np.sqrt(sB2), np.sqrt(cB2))
+    P = np.arctan2(-uy, uw)
+    Mm = np.arctan2(ux, -uz)
+    t234 = _wrap_array(P + Mm)
+    t6 = _wrap_array(P - Mm)
+    s234, c234 = np.sin(t234), np.cos(t234)
+    sign5 = 1.0 if i5 == 0 else -1.0
+    x4 = sw - sign5 * d5 * s234
+    z4 = vz + sign5 * d5 * c234
+    L2 = x4 * x4 + z4 * z4
+    one_minus = (g.S2 - L2) * (1.0 / g.a2a3_2)
+    one_plus = (L2 - g.D2) * (1.0 / g.a2a3_2)
+    c3 = 0.5 * (one_plus - one_minus)
+    s3 = np.sqrt(one_minus * one_plus)                # NaN beyond the stretched or folded elbow
+    t3 = np.arctan2(s3, c3)
+    phi4 = np.arctan2(z4, x4)
+    beta = np.arctan2(a3 * s3, a2 + a3 * c3)
+    t234b = t234 + (0.0 if i5 == 0 else PI)
+    out = np.empty((c.shape[0], 6))
+    out[:, 0] = t1
+    if i3 == 0:
+        t2 = _wrap_array(phi4 - beta)
+        out[:, 2] = t3
+        out[:, 3] = _wrap_array(t234b - t2 - t3)
+    else:
+        t2 = _wrap_array(phi4 + beta)
+        out[:, 2] = -t3
+        out[:, 3] = _wrap_array(t234b - t2 + t3)
+    out[:, 1] = t2
+    out[:, 4] = sign5 * 2.0 * B
+    out[:, 5] = _wrap_array(t6 - (0.0 if i5 == 0 else PI))
+    sm = math.sin(margin)
+    clear = (np.isfinite(out).all(axis=1)
+             & (np.abs(np.sin(2.0 * B)) >= sm)               # wrist
+             & (s3 * s3 >= sm * sm * (c3 * c3 + s3 * s3))     # elbow: |sin θ3| ≥ sin margin
+             & (w >= d4 * math.tan(margin)))                  # shoulder: asin(d4/ρ) branches ≥ 2·margin apart
+    out[~np.isfinite(out).all(axis=1)] = np.nan
+    return out, clear
 
 
 #: :func:`ik_regular` leaves a pose to the scalar solver when it lies within this × reach (m) of a domain

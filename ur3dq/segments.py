@@ -51,7 +51,7 @@ import numpy as np
 from ur3dq import paths
 from ur3dq.dualquat import DualQuaternion, check_vector, dq_translation
 from ur3dq.errors import UsageError
-from ur3dq.kinematics import CHOOSE_SNAP, LIMIT_SLACK, ik_batch
+from ur3dq.kinematics import CHOOSE_SNAP, LIMIT_SLACK, ik_batch, ik_branch
 from ur3dq.robots import get_robot
 from ur3dq.timing import move_duration
 
@@ -555,8 +555,7 @@ def check_segment(start_pose, end_pose, start_joints, kind, v, a, robot="UR3", t
     poses = paths.poses(start, end, s, kind)
     distance = max(length, angle)
     duration = move_duration(distance, v, a)
-    sols, valid = ik_batch(poses, rob, tcp=tcp, reference=q_start)
-    joints, stop = follow_branch(sols, valid, q_start)
+    joints, stop = _follow(poses, q_start, rob, tcp)
     n = s.size
 
     def result(problem=None, path_problem=False, peak_v=None, peak_a=None, max_speed=0.0, upto=n):
@@ -655,6 +654,50 @@ def check_segment(start_pose, end_pose, start_joints, kind, v, a, robot="UR3", t
     else:
         tail = f"no speed is slow enough with a={a:g} m/s²; lower a, or use move=j."
     return result(f"{head}: {what}; {tail}", False, peak_v=peak_v, peak_a=peak_a, max_speed=max_speed)
+
+
+def _branch_of(q, robot):
+    """The ``ik_batch`` column ``4·i1 + 2·i5 + i3`` a joint vector belongs to (kinematics module docstring).
+
+    ``i5``: θ5 in [−π, 0]; ``i3``: θ3 < 0; ``i1``: the wrist point lies on the
+    ``−x`` side of the arm plane (``p·(cos θ1, sin θ1) < 0``).
+    """
+    from ur3dq.kinematics import joint_positions
+
+    t1 = float(q[0])
+    p5 = joint_positions(q, robot)[5]
+    i1 = int(p5[0] * math.cos(t1) + p5[1] * math.sin(t1) < 0.0)
+    i5 = int(math.sin(float(q[4])) < 0.0)
+    i3 = int(math.sin(float(q[2])) < 0.0)
+    return 4 * i1 + 2 * i5 + i3
+
+
+def _follow(poses, q_start, robot, tcp):
+    """The followed branch ``(joints (N, 6), stop)`` of :func:`follow_branch`, fast where that is provably the same.
+
+    Fast path: every sample clear of the singularities on the start joints'
+    branch (:func:`ur3dq.kinematics.ik_branch`, 2° margin: no other branch
+    within about 4°) and no joint step above :data:`JUMP_FLOOR`; then the
+    nearest solution at every sample is that branch's, made continuous by
+    2π shifts.  Otherwise all eight branches (``ik_batch``) and
+    :func:`follow_branch`.
+    """
+    joints, clear = ik_branch(poses, _branch_of(q_start, robot), robot, tcp=tcp)
+    if clear.all() and np.max(np.abs(_wrap(joints[0] - q_start))) <= START_TOLERANCE:
+        if joints.shape[0] < 2:
+            joints[0] += TWO_PI * np.round((q_start - joints[0]) / TWO_PI)
+            return joints, 1
+        step = np.diff(joints, axis=0)
+        if (np.abs(step) > PI).any():                 # an angle wrapped past ±π: continue it instead
+            step -= TWO_PI * np.round(step / TWO_PI)
+        first = joints[0] + TWO_PI * np.round((q_start - joints[0]) / TWO_PI)
+        joints[0] = first
+        np.cumsum(step, axis=0, out=joints[1:])
+        joints[1:] += first
+        if np.abs(step).max() <= JUMP_FLOOR:
+            return joints, joints.shape[0]
+    sols, valid = ik_batch(poses, robot, tcp=tcp, reference=q_start)
+    return follow_branch(sols, valid, q_start)
 
 
 def _examine_step(start, end, kind, s0, s1, q0, q1, coarse, robot, tcp):
