@@ -664,8 +664,12 @@ class MockController:
 
     # ------------------------------------------------------------------
     # faults
-    def protective_stop(self, after_motion_start=None):
-        """Trigger a protective stop now, or ``after_motion_start`` s after the next motion starts."""
+    def protective_stop(self, after_motion_start=None, reason=None):
+        """Trigger a protective stop now, or ``after_motion_start`` s after the next motion starts.
+
+        ``reason``: the text of an ERROR_CODE robot message (C153) sent after
+        the SAFETY_MODE message (the machine's path protective stops).
+        """
         if after_motion_start is not None:
             self._arm("protective stop", after_motion_start, self.protective_stop)
             return
@@ -678,7 +682,10 @@ class MockController:
             self._urp_state = "STOPPED" if self._urp_state == "PLAYING" else self._urp_state
         self._send_robot_message("safety_mode", "PROTECTIVE_STOP",
                                  P.safety_mode_message(P.SAFETY_PROTECTIVE_STOP, 209, 0, self._now()))
-        self._emit("fault", fault="protective stop")
+        if reason is not None:
+            self._send_robot_message("error_code", reason,
+                                     P.error_code_message(reason, P.C153_PROTECTIVE_STOP, 0, 3, self._now()))
+        self._emit("fault", fault="protective stop", reason=reason)
 
     def _arm(self, name, delay, action, *args):
         """Run ``action(*args)`` ``delay`` s after the next motion starts (checked every 50 ms)."""
@@ -1443,6 +1450,8 @@ class MockController:
     def _on_machine_message(self, kind, text):
         if kind == "runtime_exception":
             self._runtime_exception(text)
+        elif kind == "protective_stop":
+            self.protective_stop(reason=text)
         elif kind == "popup":
             self._send_robot_message("popup", text, P.popup_message("Popup", text, time_s=self._now()))
         else:

@@ -154,6 +154,7 @@ import numpy as np
 from ur3dq.robots import get_robot
 
 from .motion import JointChain, JointRamp, Still, TableTrajectory, Trapezoid, ramp_duration
+from .protocol import C153_PROTECTIVE_STOP
 from .script import MAX_STEPS, Interpreter, OversizedProgram, Pose, ScriptError, format_value, parse
 
 __all__ = ["Machine", "MachineSample", "KNOWN_FUNCTIONS"]
@@ -279,6 +280,299 @@ def _bool(value, what, line):
 
 def _fmt(values):
     return "[" + ", ".join(f"{v:.6g}" for v in values) + "]"
+
+
+# ---------------------------------------------------------------------------
+# protective stops and the Cartesian path model
+
+JOINT_NAMES = ("base", "shoulder", "elbow", "wrist 1", "wrist 2", "wrist 3")
+PROTECTIVE_STOP_CODE = C153_PROTECTIVE_STOP   # the C-code a path protective stop's message starts with
+
+
+class _ProtectiveStop(Exception):
+    """Raised inside a program when the arm enters a protective stop (the program ends)."""
+
+
+@dataclass(frozen=True)
+class _Violation:
+    """Where a planned motion would break a limit: the arm stops there (protective stop)."""
+
+    time: float          # motion time of the last feasible point
+    q: tuple             # joints there (rad)
+    qd: tuple            # joint speeds there, on motion time (rad/s)
+    text: str            # the message
+
+
+class _Superposition:
+    """Blocks of motion blended in joint space: ``q(t) = q0 + Σ_k (q_k(t) − q_k(start))``.
+
+    Used for blends between different kinds of move (``movej`` ↔
+    ``movel``/``movep``): each block is its own trajectory on one time line,
+    the next starting ``overlap`` seconds before the previous one ends, and
+    the joint displacements add up over the overlap (the joint-space corner
+    cut of a mixed blend).
+
+    >>> from ur3dq.mock.motion import JointChain, Trapezoid
+    >>> p = Trapezoid.plan(0.5, 1.0, 0.5)                     # 1.5 s, ramps of 0.5 s
+    >>> a = JointChain((0,) * 6, 0.0, [((0.5, 0, 0, 0, 0, 0), p, 0.0)])
+    >>> b = JointChain((0.5, 0, 0, 0, 0, 0), 1.0, [((0.5, 0.5, 0, 0, 0, 0), p, 0.0)])
+    >>> s = _Superposition([(a, (0,) * 6), (b, (0.5, 0, 0, 0, 0, 0))])
+    >>> s.t1, s.state(1.25)[1][:2], s.state(2.5)[0] is s.q_end
+    (2.5, (0.25, 0.25), True)
+    """
+
+    def __init__(self, parts):
+        self._parts = [(traj, np.asarray(start, dtype=float)) for traj, start in parts]
+        self.q0 = self._parts[0][1]
+        self.t0 = float(self._parts[0][0].t0)
+        self.t1 = float(max(traj.t1 for traj, _ in self._parts))
+        self.q_end = tuple(self._parts[-1][0].q_end)
+
+    def state(self, t):
+        if t >= self.t1:
+            return self.q_end, _ZERO6
+        q = self.q0.copy()
+        qd = np.zeros(6)
+        for traj, start in self._parts:
+            qk, qdk = traj.state(t)
+            q += np.asarray(qk) - start
+            qd += np.asarray(qdk)
+        return tuple(q.tolist()), tuple(qd.tolist())
+
+    def peak_speeds(self):
+        peak = np.zeros(6)
+        for traj, _ in self._parts:
+            peak = np.maximum(peak, traj.peak_speeds())
+        return tuple(peak.tolist())
+
+
+class _CartesianPath:
+    """The TCP path of consecutive ``movel``/``movep``: lines joined by circular blends, one speed law.
+
+    Path model (the mock's, see the module docstring "Cartesian moves"):
+    each move is a straight line of the TCP, orientation slerped along it
+    in proportion to the distance covered.  A corner whose move has
+    ``r > 0`` is cut by a circular arc tangent to both lines, entering
+    ``r' = min(r, half of each line)`` before the corner and leaving ``r'``
+    after it (orientation slerped across the arc from its entry to its exit
+    orientation).  The pieces (lines, arcs) are *intervals* of a path
+    parameter ``u`` whose length is ``max(TCP distance [m], rotation
+    [rad])`` per interval, and ``u`` runs with one time-optimal speed law
+    over the whole run: speed at most the move's ``v`` (``min`` of both
+    neighbours on an arc), accelerating and decelerating at ``a``, at rest
+    only at the ends and at corners with ``r = 0`` (or a reversal).  So a
+    blended run keeps its speed through the blends: after the initial ramp
+    the TCP moves at exactly ``v`` when consecutive moves share ``v``.
+
+    Parameters
+    ----------
+    p0 : array (3,)
+        Start position (m).
+    r0 : array (4,)
+        Start orientation (unit quaternion w, x, y, z).
+    moves : list of dict
+        Per move: ``p`` (3,), ``rot`` (4,), ``a``, ``v``, ``r``.
+
+    Examples
+    --------
+    Two 0.1 m moves at right angles, ``r = 0.02``: the corner arc has radius
+    0.02 m (a quarter circle), the speed stays 0.1 m/s through it:
+
+    >>> q = np.array([1.0, 0, 0, 0])
+    >>> path = _CartesianPath(np.zeros(3), q, [
+    ...     dict(p=np.array([0.1, 0, 0]), rot=q, a=1.0, v=0.1, r=0.02),
+    ...     dict(p=np.array([0.1, 0.1, 0]), rot=q, a=1.0, v=0.1, r=0.0)])
+    >>> [iv["kind"] for iv in path.intervals]
+    ['line', 'arc', 'line']
+    >>> round(path.intervals[1]["L"], 6) == round(0.02 * math.pi / 2, 6)
+    True
+    >>> t_mid = path.starts[1] + path.intervals[1]["duration"] / 2
+    >>> pos, _ = path.poses_at(np.array([t_mid]))
+    >>> round(float(np.linalg.norm(pos[0] - [0.08, 0.02, 0])), 9)     # on the arc of radius 0.02
+    0.02
+    >>> round(path.speed_at(t_mid), 12)
+    0.1
+
+    and the whole run is one trapezoid, ``T = L/v + v/a`` with ``L = 2·0.08 + 0.01π``:
+
+    >>> round(path.duration, 9) == round((0.16 + 0.01 * math.pi) / 0.1 + 0.1, 9)
+    True
+    """
+
+    def __init__(self, p0, r0, moves):
+        dq = _dq()
+        pts = [np.asarray(p0, dtype=float)] + [np.asarray(m["p"], dtype=float) for m in moves]
+        rots = [np.asarray(r0, dtype=float)] + [np.asarray(m["rot"], dtype=float) for m in moves]
+        n = len(moves)
+        dirs, lens, ws = [], [], []
+        for k in range(n):
+            d = pts[k + 1] - pts[k]
+            length = float(np.linalg.norm(d))
+            lens.append(length)
+            dirs.append(d / length if length > 0 else np.zeros(3))
+            ws.append(dq.rotation_vector_from_quat(dq.quat_multiply(dq.quat_conjugate(rots[k]), rots[k + 1])))
+        # corners: tangent length of the blend at the end of move k (0: stop, None: straight on)
+        cut = [0.0] * (n + 1)         # cut[k]: trimmed length at the start of move k (= end of move k-1)
+        corner = ["stop"] * (n + 1)   # corner[k] between move k-1 and move k (k = 1..n-1)
+        for k in range(1, n):
+            r = moves[k - 1]["r"]
+            if r <= 0 or lens[k - 1] <= 0 or lens[k] <= 0:
+                continue
+            cos_turn = float(np.clip(np.dot(dirs[k - 1], dirs[k]), -1.0, 1.0))
+            turn = math.acos(cos_turn)
+            if turn > math.pi - 1e-3:
+                continue                          # a reversal: the arm must stop there
+            if turn < 1e-9:
+                corner[k] = "straight"
+                continue
+            corner[k] = "arc"
+            cut[k] = min(r, 0.5 * lens[k - 1], 0.5 * lens[k])
+        self.intervals = []
+        self._junction = [0.0]        # speed limit at the start of each interval (then at the end)
+
+        def add(iv, limit):
+            iv["L"] = max(iv["lin"], iv["ang"])
+            if iv["L"] <= 0:
+                return
+            if self.intervals:
+                self._junction.append(min(limit, iv["vmax"], self.intervals[-1]["vmax"]))
+            self.intervals.append(iv)
+
+        for k in range(n):
+            m = moves[k]
+            length = lens[k]
+            f_a = cut[k] / length if length > 0 else 0.0
+            f_b = 1.0 - cut[k + 1] / length if length > 0 else 1.0
+            rot_a = dq.quat_multiply(rots[k], dq.quat_from_rotation_vector(f_a * ws[k]))
+            limit_in = 0.0 if corner[k] == "stop" else math.inf
+            add({"kind": "line", "pa": pts[k] + f_a * (pts[k + 1] - pts[k]),
+                 "dp": (f_b - f_a) * (pts[k + 1] - pts[k]), "ra": rot_a, "w": (f_b - f_a) * ws[k],
+                 "lin": (f_b - f_a) * length, "ang": (f_b - f_a) * float(np.linalg.norm(ws[k])),
+                 "vmax": m["v"], "acc": m["a"]}, limit_in)
+            if k + 1 < n and corner[k + 1] == "arc":
+                t = cut[k + 1]
+                d1, d2 = dirs[k], dirs[k + 1]
+                turn = math.acos(float(np.clip(np.dot(d1, d2), -1.0, 1.0)))
+                rho = t / math.tan(turn / 2)
+                perp = d2 - np.dot(d2, d1) * d1
+                perp = perp / np.linalg.norm(perp)
+                entry = pts[k + 1] - t * d1
+                rot_e = dq.quat_multiply(rots[k], dq.quat_from_rotation_vector((1.0 - t / length) * ws[k]))
+                rot_x = dq.quat_multiply(rots[k + 1], dq.quat_from_rotation_vector((t / lens[k + 1]) * ws[k + 1]))
+                w = dq.rotation_vector_from_quat(dq.quat_multiply(dq.quat_conjugate(rot_e), rot_x))
+                nxt = moves[k + 1]
+                add({"kind": "arc", "centre": entry + rho * perp, "perp": perp, "d1": d1, "rho": rho,
+                     "turn": turn, "ra": rot_e, "w": w, "lin": rho * turn, "ang": float(np.linalg.norm(w)),
+                     "vmax": min(m["v"], nxt["v"]), "acc": min(m["a"], nxt["a"])}, math.inf)
+        self._junction.append(0.0)
+        self.end_position = pts[-1]
+        self.end_rotation = rots[-1]
+        self._plan_speed()
+
+    def _plan_speed(self):
+        """Time-optimal speed over the intervals (forward and backward passes), then each interval's law."""
+        ivs = self.intervals
+        m = len(ivs)
+        if m == 0:
+            self.starts, self.duration = [], 0.0
+            return
+        limit = self._junction
+        fwd = [0.0] * (m + 1)
+        for j in range(m):
+            fwd[j + 1] = min(limit[j + 1], math.sqrt(fwd[j] ** 2 + 2 * ivs[j]["acc"] * ivs[j]["L"]))
+        speed = list(fwd)
+        speed[m] = 0.0
+        for j in range(m - 1, -1, -1):
+            speed[j] = min(fwd[j], math.sqrt(speed[j + 1] ** 2 + 2 * ivs[j]["acc"] * ivs[j]["L"]))
+        self.starts = []
+        t = 0.0
+        for j, iv in enumerate(ivs):
+            a, L = iv["acc"], iv["L"]
+            b_in, b_out = speed[j], speed[j + 1]
+            peak = min(iv["vmax"], math.sqrt(a * L + 0.5 * (b_in ** 2 + b_out ** 2)))
+            peak = max(peak, b_in, b_out)
+            d_up = (peak ** 2 - b_in ** 2) / (2 * a)
+            d_down = (peak ** 2 - b_out ** 2) / (2 * a)
+            d_cruise = max(0.0, L - d_up - d_down)
+            iv.update(b_in=b_in, b_out=b_out, peak=peak, t_up=(peak - b_in) / a, t_down=(peak - b_out) / a,
+                      d_up=d_up, t_cruise=d_cruise / peak if peak > 0 else 0.0)
+            iv["duration"] = iv["t_up"] + iv["t_cruise"] + iv["t_down"]
+            self.starts.append(t)
+            t += iv["duration"]
+        self.duration = t
+
+    @staticmethod
+    def _u(iv, tau):
+        """Path parameter covered ``tau`` (array) seconds into an interval."""
+        a, b_in, peak = iv["acc"], iv["b_in"], iv["peak"]
+        t_up, t_c = iv["t_up"], iv["t_cruise"]
+        tau = np.clip(tau, 0.0, iv["duration"])
+        up = b_in * tau + 0.5 * a * tau * tau
+        cruise = iv["d_up"] + peak * (tau - t_up)
+        s = tau - t_up - t_c
+        down = iv["d_up"] + peak * t_c + peak * s - 0.5 * a * s * s
+        u = np.where(tau < t_up, up, np.where(s < 0, cruise, down))
+        return np.clip(u, 0.0, iv["L"])
+
+    def speed_at(self, t):
+        """Path speed ``t`` seconds after the start (m/s of ``u``)."""
+        j = max(0, int(np.searchsorted(self.starts, t, side="right")) - 1)
+        iv = self.intervals[j]
+        tau = t - self.starts[j]
+        if tau < iv["t_up"]:
+            return iv["b_in"] + iv["acc"] * tau
+        s = tau - iv["t_up"] - iv["t_cruise"]
+        return iv["peak"] if s < 0 else max(0.0, iv["peak"] - iv["acc"] * s)
+
+    def poses_at(self, times):
+        """TCP positions (N, 3) and orientations (N, 4) at ``times`` (N,) seconds after the start (sorted)."""
+        dq = _dq()
+        times = np.asarray(times, dtype=float)
+        n = len(times)
+        pos = np.empty((n, 3))
+        rot = np.empty((n, 4))
+        if not self.intervals:
+            return pos, rot
+        bounds = np.searchsorted(times, self.starts[1:], side="left")
+        lo = 0
+        for j, iv in enumerate(self.intervals):
+            hi = int(bounds[j]) if j < len(bounds) else n
+            if hi <= lo:
+                continue
+            frac = self._u(iv, times[lo:hi] - self.starts[j]) / iv["L"]
+            if iv["kind"] == "line":
+                pos[lo:hi] = iv["pa"][None, :] + frac[:, None] * iv["dp"][None, :]
+            else:
+                ang = frac * iv["turn"]
+                pos[lo:hi] = (iv["centre"][None, :] - iv["rho"] * np.cos(ang)[:, None] * iv["perp"][None, :]
+                              + iv["rho"] * np.sin(ang)[:, None] * iv["d1"][None, :])
+            rot[lo:hi] = dq.quat_multiply(np.repeat(iv["ra"][None, :], hi - lo, axis=0),
+                                          dq.quat_from_rotation_vector(frac[:, None] * iv["w"][None, :]))
+            lo = hi
+        return pos, rot
+
+    def peak_tool_speeds(self):
+        """Largest linear (m/s) and angular (rad/s) TCP speed on the path."""
+        lin = max((iv["peak"] * iv["lin"] / iv["L"] for iv in self.intervals), default=0.0)
+        ang = max((iv["peak"] * iv["ang"] / iv["L"] for iv in self.intervals), default=0.0)
+        return lin, ang
+
+    def time_for_last(self, r):
+        """How long the path takes for its last ``r`` metres of TCP travel (within its last interval)."""
+        if not self.intervals:
+            return 0.0
+        iv = self.intervals[-1]
+        if iv["lin"] <= 0 or r >= iv["lin"]:
+            return iv["duration"]
+        remaining = r * iv["L"] / iv["lin"]
+        # the last interval ends at rest: decelerating at acc for t_down
+        d_down = iv["peak"] ** 2 / (2 * iv["acc"])
+        if remaining <= d_down:
+            return math.sqrt(2 * remaining / iv["acc"])
+        rest = remaining - d_down
+        if rest <= iv["peak"] * iv["t_cruise"]:
+            return iv["t_down"] + rest / iv["peak"]
+        return iv["duration"]
 
 
 # ---------------------------------------------------------------------------
@@ -600,6 +894,8 @@ class Machine:
                     continue
             except StopIteration:
                 self._run = None
+            except _ProtectiveStop:
+                self._run = None            # the message is queued; the arm ramps down
             except ScriptError as exc:
                 self._run = None
                 self._report(exc)
@@ -828,7 +1124,7 @@ class Machine:
         f = {
             "movej": self._fn_movej,
             "movel": self._fn_movel,
-            "movep": self._fn_movel,
+            "movep": self._fn_movep,
             "movec": self._fn_movec,
             "speedj": self._fn_speedj,
             "speedl": self._fn_speedl,
@@ -878,35 +1174,153 @@ class Machine:
         return _number(b["r"], f"{name}(): r", line)
 
     def _chain(self, calls, line):
-        """Run consecutive moves, blended where r > 0 (generator)."""
-        # split into families: movej with movej, movel/movep together
-        groups = []
+        """Run consecutive moves blended with r > 0 (generator); see the module docstring, "Blends"."""
+        blocks = []
         for call in calls:
-            family = "j" if call[0] == "movej" else "l"
-            if groups and groups[-1][0] == family:
-                groups[-1][1].append(call)
+            kind = "j" if call[0] == "movej" else "l"
+            if blocks and blocks[-1][0] == kind:
+                blocks[-1][1].append(call)
             else:
-                groups.append((family, [call]))
-        for family, group in groups:
-            if family == "j":
-                yield from self._run_movej(group)
-            else:
-                yield from self._run_movel(group)
+                blocks.append((kind, [call]))
+        return self._run_blocks(blocks)
 
     def _fn_movej(self, args, kwargs, line):
-        return self._run_movej([("movej", args, kwargs, line)])
+        return self._run_blocks([("j", [("movej", args, kwargs, line)])])
 
     def _fn_movel(self, args, kwargs, line):
-        return self._run_movel([("movel", args, kwargs, line)])
+        return self._run_blocks([("l", [("movel", args, kwargs, line)])])
 
-    def _run_movej(self, calls):
-        line0 = calls[0][3]
-        self._check_can_move("movej", line0)
+    def _fn_movep(self, args, kwargs, line):
+        return self._run_blocks([("l", [("movep", args, kwargs, line)])])
+
+    def _run_blocks(self, blocks):
+        """Plan blocks of moves (movej runs, movel/movep runs) joined by blends, then run them.
+
+        Everything is planned before the arm moves (argument errors, joint
+        targets outside the limits: runtime exception, no motion).  A path
+        the joints cannot follow (joint speed above the limit, leaving the
+        workspace or the joint limits on the way) is run up to the last point
+        that can be followed and ends there in a protective stop.
+        """
+        name0, line0 = blocks[0][1][0][0], blocks[0][1][0][3]
+        self._check_can_move(name0, line0)
         yield from self._wait_still()
-        q0 = self._state()[0]
-        prev = np.array(q0)
+        q_start = tuple(self._state()[0])
+        t_end = self._vt
+        parts, stops, windows = [], [], []
+        previous = None          # (kind, plan) of the block before
+        violation = None
+        hint = None
+        for kind, calls in blocks:
+            plan = self._plan_joint(calls, q_start) if kind == "j" else self._plan_linear(calls, q_start)
+            if plan["empty"]:
+                hint = plan["hint"] if plan["hint"] is not None else hint
+                continue
+            overlap = 0.0
+            if previous is not None and previous[1]["r_last"] > 0:
+                overlap = min(self._decel_time(*previous), self._accel_time(kind, plan),
+                              self._time_for_last(*previous))
+            start = t_end - overlap
+            if kind == "j":
+                traj = JointChain(q_start, start, [(m[0], m[1], m[2]) for m in plan["moves"]])
+                stops += [(s, "j", m[1].acc) for s, m in zip(traj.starts, plan["moves"])]
+                found = None
+            else:
+                traj, found = self._follow_path(plan, q_start, start)
+                stops += [(start + s, "l", iv["acc"]) for s, iv in zip(plan["path"].starts, plan["path"].intervals)]
+            if overlap > 0:
+                windows.append((start, t_end, plan["calls"][0][3]))
+            parts.append((traj, q_start))
+            hint = plan["hint"]
+            if found is not None:
+                violation = found
+                break
+            q_start, t_end = traj.q_end, traj.t1
+            previous = (kind, plan)
+        if not parts:
+            return None
+        motion = parts[0][0] if len(parts) == 1 else _Superposition(parts)
+        for w_start, w_end, line in windows:
+            found = self._check_blend(motion, w_start, min(w_end, violation.time if violation else w_end), line)
+            if found is not None:
+                violation = found
+                break
+        yield from self._execute(motion, sorted(stops), violation, hint)
+        return None
+
+    def _execute(self, motion, stops, violation, hint):
+        """Make ``motion`` the arm's and wait for its end, or for its protective stop (generator)."""
+        self._set_motion(motion, stops or [(motion.t0, "j", 1.4)])
+        if violation is not None:
+            yield violation.time
+            if self._motion is motion:
+                self._protective_halt(violation)
+            return
+        yield motion.t1
+        if hint is not None and self._motion is motion:
+            self._pose_hint = (motion.q_end, hint)
+
+    def _protective_halt(self, violation):
+        """Protective stop at ``violation``: every joint decelerates at its maximum acceleration; the program ends."""
+        q, qd = violation.q, violation.qd
+        s = self._rate
+        duration = s * s * max(abs(v) / a for v, a in zip(qd, self.robot.max_joint_acc)) if s > 0 else 0.0
+        if duration <= 0:
+            self._set_motion(Still(q, violation.time), [(violation.time, "j", 1.4)])
+        else:
+            self._set_motion(JointRamp(q, qd, violation.time, duration),
+                             [(violation.time, "j", float(max(self.robot.max_joint_acc)))], keep_peak=True)
+        self._halt_motion = self._motion
+        self._queue("protective_stop", violation.text)
+        raise _ProtectiveStop(violation.text)
+
+    def _check_blend(self, motion, t_a, t_b, line):
+        """The first point of a mixed blend (motion time ``t_a..t_b``) where a joint is too fast, or None."""
+        if t_b <= t_a:
+            return None
+        vmax = np.asarray(self.robot.max_joint_speed) * (1 + 1e-6)
+        times = np.linspace(t_a, t_b, max(2, int(math.ceil((t_b - t_a) / 0.002)) + 1))
+        last = None
+        for t in times:
+            q, qd = motion.state(float(t))
+            over = np.nonzero(np.abs(qd) > vmax)[0]
+            if len(over):
+                i = int(over[0])
+                q_at, qd_at, t_at = last if last is not None else (q, qd, float(t))
+                return _Violation(t_at, tuple(q_at), tuple(qd_at),
+                                  f"C{PROTECTIVE_STOP_CODE}: Protective stop: joint speed limit: {JOINT_NAMES[i]} "
+                                  f"(joint {i}) would move at {abs(qd[i]):.3g} rad/s, above its limit of "
+                                  f"{self.robot.max_joint_speed[i]:.3g} rad/s, in the blend into line {line}")
+            last = (q, qd, float(t))
+        return None
+
+    @staticmethod
+    def _decel_time(kind, plan):
+        if kind == "j":
+            return plan["moves"][-1][1].ramp_time
+        return plan["path"].intervals[-1]["t_down"]
+
+    @staticmethod
+    def _accel_time(kind, plan):
+        if kind == "j":
+            return plan["moves"][0][1].ramp_time
+        return plan["path"].intervals[0]["t_up"]
+
+    def _time_for_last(self, kind, plan):
+        """How long the block takes for the last ``r`` metres of its TCP travel (r of its last move)."""
+        r = plan["r_last"]
+        if kind == "l":
+            return plan["path"].time_for_last(r)
+        last = plan["moves"][-1]
+        if last[1].distance == 0:
+            return 0.0
+        remaining = self._remaining_within(last[3], np.array(last[0]), r)
+        return last[1].time_before_end(remaining * last[1].distance)
+
+    def _plan_joint(self, calls, q_start):
+        """Arguments, targets and blended profiles of consecutive movej (no motion yet)."""
+        prev = np.array(q_start)
         moves = []
-        stops = []
         radii = []
         hint = None
         for name, args, kwargs, line in calls:
@@ -921,7 +1335,7 @@ class Machine:
             if isinstance(target, Pose):
                 pose = tuple(target)
                 target = self._solve(pose, prev, self._tcp, line, "movej")
-                hint = (target, pose)
+                hint = pose
             else:
                 target = _joints_arg(target, "movej(): q", line)
                 hint = None
@@ -930,7 +1344,6 @@ class Machine:
             moves.append([target, profile, 0.0, prev])
             radii.append(r)
             prev = np.array(target)
-        # blend overlaps
         for k in range(1, len(moves)):
             before, after = moves[k - 1], moves[k]
             r = radii[k - 1]
@@ -939,17 +1352,9 @@ class Machine:
             remaining = self._remaining_within(before[3], np.array(before[0]), r)
             t_r = before[1].time_before_end(remaining * before[1].distance)
             after[2] = min(before[1].ramp_time, after[1].ramp_time, t_r)
-        moves = [m for m in moves]
-        if all(m[1].distance == 0 for m in moves):
-            return None
-        chain = JointChain(q0, self._vt, [(m[0], m[1], m[2]) for m in moves])
-        for start, m in zip(chain.starts, moves):
-            stops.append((start, "j", m[1].acc))
-        self._set_motion(chain, stops)
-        yield chain.t1
-        if hint is not None and self._motion is chain:
-            self._pose_hint = (chain.q_end, hint[1])
-        return None
+        moving = [m for m in moves if m[1].distance > 0]
+        return {"kind": "j", "calls": calls, "moves": moving, "empty": not moving, "hint": hint,
+                "r_last": radii[-1] if moving and moving[-1] is moves[-1] else 0.0}
 
     def _joint_profile(self, q_from, q_to, a, v, t, line, name):
         delta = q_to - q_from
@@ -1044,16 +1449,12 @@ class Machine:
         p, r = self._tcp_pose_arrays(joints)
         return p, r, joints, None
 
-    def _run_movel(self, calls):
+    def _plan_linear(self, calls, q_start):
+        """Arguments and the TCP path (:class:`_CartesianPath`) of consecutive movel/movep (no motion yet)."""
         dq = _dq()
-        line0 = calls[0][3]
-        name0 = calls[0][0]
-        self._check_can_move(name0, line0)
-        yield from self._wait_still()
-        q0 = self._state()[0]
-        p_prev, r_prev = self._tcp_pose_arrays(q0)
-        p0, r0 = p_prev, r_prev
-        segs = []   # dicts: dp, w, Lp, Lr, profile, r, overlap
+        p0, r0 = self._tcp_pose_arrays(q_start)
+        p_prev, r_prev = p0, r0
+        moves = []
         joint_target = None
         hint = None
         for name, args, kwargs, line in calls:
@@ -1064,84 +1465,62 @@ class Machine:
             r = _number(b["r"], f"{name}(): r", line)
             if a <= 0 or v <= 0 or t < 0 or r < 0:
                 raise ScriptError(line, f"{name}(): need a > 0, v > 0, t >= 0, r >= 0 (got a={a:g}, v={v:g}, t={t:g}, r={r:g})")
-            p, rq, joint_target, hint = self._target_pose_arrays(b["pose"], f"{name}(): pose", line, q0)
-            dp = p - p_prev
-            rel = dq.quat_multiply(dq.quat_conjugate(r_prev), rq)
-            w = dq.rotation_vector_from_quat(rel)
-            Lp, Lr = float(np.linalg.norm(dp)), float(np.linalg.norm(w))
-            D = max(Lp, Lr)
-            profile = Trapezoid.plan(D, a, v)
-            if D > 0 and t > 0:
-                profile = profile.stretched(t)
-            segs.append({"dp": dp, "w": w, "Lp": Lp, "Lr": Lr, "profile": profile, "r": r, "overlap": 0.0,
-                         "a": a, "line": line, "name": name})
+            p, rq, joint_target, hint = self._target_pose_arrays(b["pose"], f"{name}(): pose", line, q_start)
+            if t > 0:     # movel(..., t): the move's own trapezoid stretched to t sets its speed and acceleration
+                w = dq.rotation_vector_from_quat(dq.quat_multiply(dq.quat_conjugate(r_prev), rq))
+                D = max(float(np.linalg.norm(p - p_prev)), float(np.linalg.norm(w)))
+                if D > 0:
+                    stretched = Trapezoid.plan(D, a, v).stretched(t)
+                    a, v = stretched.acc, stretched.peak
+            moves.append({"p": p, "rot": rq, "a": a, "v": v, "r": r})
             p_prev, r_prev = p, rq
-        for k in range(1, len(segs)):
-            before, after = segs[k - 1], segs[k]
-            if before["r"] <= 0 or before["profile"].distance == 0 or after["profile"].distance == 0:
-                continue
-            if before["Lp"] <= 0:
-                continue
-            remaining = min(1.0, before["r"] / before["Lp"]) * before["profile"].distance
-            t_r = before["profile"].time_before_end(remaining)
-            after["overlap"] = min(before["profile"].ramp_time, after["profile"].ramp_time, t_r)
-        if all(s["profile"].distance == 0 for s in segs):
-            if joint_target is not None and joint_target != q0:
-                raise ScriptError(calls[-1][3], f"{calls[-1][0]}(): the joint target is the current pose in another configuration")
-            return None
-        # time line of the segments
-        start = self._vt
-        end = start
-        for k, s in enumerate(segs):
-            s["start"] = start if k == 0 else end - s["overlap"]
-            end = s["start"] + s["profile"].duration
-        t0, t1 = start, end
+        path = _CartesianPath(p0, r0, moves)
+        empty = not path.intervals
+        if empty and joint_target is not None and tuple(joint_target) != tuple(q_start):
+            raise ScriptError(calls[-1][3], f"{calls[-1][0]}(): the joint target is the current pose in another configuration")
+        return {"kind": "l", "calls": calls, "path": path, "empty": empty, "hint": hint,
+                "joint_target": joint_target, "r_last": moves[-1]["r"] if moves else 0.0}
 
-        def poses_at(times):
-            n = len(times)
-            pos = np.repeat(p0[None, :], n, axis=0)
-            rot = np.repeat(r0[None, :], n, axis=0)
-            for s in segs:
-                prof = s["profile"]
-                if prof.distance == 0:
-                    continue
-                frac = np.array([prof.position(float(u)) for u in (times - s["start"])]) / prof.distance
-                pos = pos + frac[:, None] * s["dp"][None, :]
-                if s["Lr"] > 0:
-                    rot = dq.quat_multiply(rot, dq.quat_from_rotation_vector(frac[:, None] * s["w"][None, :]))
-            return pos, rot
+    def _follow_path(self, plan, q_start, t_start):
+        """Joints along a planned TCP path from ``q_start`` at ``t_start``: (trajectory, violation or None)."""
+        path = plan["path"]
+        name, line = plan["calls"][-1][0], plan["calls"][-1][3]
+        lin, ang = path.peak_tool_speeds()
+        rel = self._table_times(path.duration, lin, ang)
+        pos, rot = path.poses_at(rel)
+        pos[-1], rot[-1] = path.end_position, path.end_rotation
+        return self._joint_table(q_start, t_start + rel, pos, rot, plan["joint_target"], name, line)
 
-        max_lin = max((s["profile"].peak * s["Lp"] / s["profile"].distance) for s in segs if s["profile"].distance)
-        max_ang = max((s["profile"].peak * s["Lr"] / s["profile"].distance) for s in segs if s["profile"].distance)
-        table = self._cartesian_table(q0, t0, t1, poses_at, max_lin, max_ang, joint_target, calls[-1])
-        stops = [(s["start"], "l", s["a"]) for s in segs]
-        self._set_motion(table, stops)
-        yield table.t1
-        if hint is not None and self._motion is table:
-            self._pose_hint = (table.q_end, hint)
-        return None
-
-    def _cartesian_table(self, q0, t0, t1, poses_at, max_lin, max_ang, joint_target, last_call):
-        """Follow a TCP path with IK near the previous point; return a TableTrajectory."""
-        dq = _dq()
-        kin = _kin()
-        name, line = last_call[0], last_call[3]
-        duration = t1 - t0
+    @staticmethod
+    def _table_times(duration, max_lin, max_ang):
+        """Node times (from 0) of a Cartesian table: <= 1 mm, 0.01 rad and 20 ms apart (at most 5000 nodes)."""
         dt = _STEP_T
         if max_lin > 0:
             dt = min(dt, _STEP_POS / max_lin)
         if max_ang > 0:
             dt = min(dt, _STEP_ROT / max_ang)
         n = int(min(_MAX_TABLE, max(2, math.ceil(duration / dt) + 1)))
-        times = np.linspace(t0, t1, n)
-        pos, rot = poses_at(times)
+        return np.linspace(0.0, duration, n)
+
+    def _joint_table(self, q0, times, pos, rot, joint_target, name, line):
+        """Follow TCP poses with IK near the previous point: (trajectory, violation or None).
+
+        The joints are checked node by node: a step that needs a joint faster
+        than ``robot.max_joint_speed`` (on motion time, before the speed
+        slider), a pose without IK solution or a joint leaving its limits ends
+        the table at the last good node with a :class:`_Violation` there.
+        """
+        dq = _dq()
+        kin = _kin()
+        n = len(times)
         coeffs = dq.dq_from_rotation_translation(rot, pos)
         sols, valid = kin.ik_batch(coeffs, self.robot, tcp=self._tcp_or_none(), reference=np.asarray(q0, dtype=float))
         joints = np.empty((n, 6))
         joints[0] = q0
         prev = np.asarray(q0, dtype=float)
         lim = self.robot.joint_limits
-        vmax = self.robot.max_joint_speed
+        vmax = np.asarray(self.robot.max_joint_speed, dtype=float)
+        where = f"the {name}() path of line {line}"
         for k in range(1, n):
             cand = sols[k][valid[k]]
             best = self._nearest(cand, prev)
@@ -1152,16 +1531,23 @@ class Machine:
                 cand = kin.inverse_kinematics(coeffs[k], self.robot, near=prev, tcp=self._tcp_or_none())
                 best = self._nearest(cand, prev)
                 if best is None:
-                    raise ScriptError(line, f"{name}(): the path leaves the workspace at {_fmt(pos[k])} m")
+                    return self._stopped_table(times, joints, k, (
+                        f"C{PROTECTIVE_STOP_CODE}: Protective stop: {where} leaves the workspace at "
+                        f"p{_fmt(pos[k])} m (no inverse-kinematics solution)"))
                 speed = np.abs(best - prev) / step_t
             over = np.nonzero(speed > vmax * (1 + 1e-6))[0]
             if len(over):
                 i = int(over[0])
-                raise ScriptError(line, f"{name}(): joint {i} would have to move at {speed[i]:.3g} rad/s near "
-                                  f"{_fmt(pos[k])} m (singularity or configuration change), above its limit of {vmax[i]:.3g} rad/s")
-            if np.any(best < lim[:, 0]) or np.any(best > lim[:, 1]):
-                i = int(np.nonzero((best < lim[:, 0]) | (best > lim[:, 1]))[0][0])
-                raise ScriptError(line, f"{name}(): joint {i} would leave its limits on the way")
+                return self._stopped_table(times, joints, k, (
+                    f"C{PROTECTIVE_STOP_CODE}: Protective stop: joint speed limit: {JOINT_NAMES[i]} (joint {i}) "
+                    f"would move at {speed[i]:.3g} rad/s, above its limit of {vmax[i]:.3g} rad/s, on {where} "
+                    f"near p{_fmt(pos[k])} m (singularity or configuration change)"))
+            outside = np.nonzero((best < lim[:, 0]) | (best > lim[:, 1]))[0]
+            if len(outside):
+                i = int(outside[0])
+                return self._stopped_table(times, joints, k, (
+                    f"C{PROTECTIVE_STOP_CODE}: Protective stop: joint position limit: {JOINT_NAMES[i]} (joint {i}) "
+                    f"would leave [{lim[i, 0]:.6g}, {lim[i, 1]:.6g}] rad on {where} near p{_fmt(pos[k])} m"))
             joints[k] = best
             prev = best
         q_end = tuple(float(v) for v in joints[-1])
@@ -1170,7 +1556,17 @@ class Machine:
                 raise ScriptError(line, f"{name}(): the joint target {_fmt(joint_target)} cannot be reached on a straight line "
                                   "without a configuration change")
             q_end = tuple(joint_target)
-        return TableTrajectory(times, joints, q_end)
+        return TableTrajectory(times, joints, q_end), None
+
+    @staticmethod
+    def _stopped_table(times, joints, k, text):
+        """The table up to node ``k - 1`` (the last that can be followed) and the violation there."""
+        last = k - 1
+        q = tuple(float(v) for v in joints[last])
+        if last == 0:
+            return Still(q, float(times[0])), _Violation(float(times[0]), q, _ZERO6, text)
+        qd = tuple(((joints[last] - joints[last - 1]) / (times[last] - times[last - 1])).tolist())
+        return TableTrajectory(times[:k], joints[:k]), _Violation(float(times[last]), q, qd, text)
 
     @staticmethod
     def _nearest(cand, prev):
@@ -1232,12 +1628,11 @@ class Machine:
 
         if mode == 1 and joint_target is None:
             hint = None  # the end orientation follows the arc, not pose_to's
-        table = self._cartesian_table(q0, t0, t1, poses_at, profile.peak * Lp / D, profile.peak * Lr / D,
-                                      joint_target if mode == 0 else None, ("movec", None, None, line))
-        self._set_motion(table, [(t0, "l", a)])
-        yield table.t1
-        if hint is not None and self._motion is table:
-            self._pose_hint = (table.q_end, hint)
+        rel = self._table_times(t1 - t0, profile.peak * Lp / D, profile.peak * Lr / D)
+        pos, rot = poses_at(t0 + rel)
+        table, violation = self._joint_table(q0, t0 + rel, pos, rot, joint_target if mode == 0 else None,
+                                             "movec", line)
+        yield from self._execute(table, [(t0, "l", a)], violation, hint)
 
     def _fn_speedj(self, args, kwargs, line):
         self._check_can_move("speedj", line)
@@ -1306,8 +1701,12 @@ class Machine:
             rot = dq.quat_multiply(turn, np.repeat(r0[None, :], len(times), axis=0))
             return pos, rot
 
-        table = self._cartesian_table(q0, t0, t0 + profile.duration, poses_at, float(np.linalg.norm(lin)),
-                                      float(np.linalg.norm(ang)), None, ("speedl", None, None, line))
+        rel = self._table_times(profile.duration, float(np.linalg.norm(lin)), float(np.linalg.norm(ang)))
+        pos, rot = poses_at(t0 + rel)
+        table, violation = self._joint_table(q0, t0 + rel, pos, rot, None, "speedl", line)
+        if violation is not None:          # the program waits for the protective stop
+            yield from self._execute(table, [(t0, "l", a)], violation, None)
+            return None
         self._set_motion(table, [(t0, "l", a)])
         yield t0 + ramp + hold
         return None

@@ -135,6 +135,10 @@ VERSION_MESSAGE_BUILD = 0
 GREETING_12_PAYLOAD, TOLERANCES_PAYLOAD = 9, 176
 #: error code of the robot message a controller sends for a script on a read-only primary interface
 C210_READ_ONLY = 210
+#: ERROR_CODE of a protective stop the arm's own path ran into (joint speed or position limit,
+#: workspace); C153 is the code UR names first for protective stops ("in most situations C153 or
+#: C157", UR's protective-stop service note); the sub-code and the text are **[decision]**.
+C153_PROTECTIVE_STOP = 153
 READ_ONLY_TEXT = "primary interface is read-only"
 
 #: robotType of ConfigurationData (ur_client_library datatypes.h)
