@@ -170,6 +170,8 @@ _MAX_TABLE = 5000           # most nodes of a Cartesian move's joint table
 _STEP_POS = 1e-3            # table spacing: at most 1 mm of TCP travel ...
 _STEP_ROT = 0.01            # ... and 0.01 rad of TCP rotation between nodes
 _STEP_T = 0.02              # ... and 20 ms
+_REST_SPAN = 0.02           # where a Cartesian path comes to rest, nodes within 20 ms ...
+_REST_STEP = 0.001          # ... every 1 ms
 _SLICE = 0.01               # longest stretch of computation under the lock, s
 _PAUSE_EVERY = 500          # statements between pauses of a long computation
 _SEC_STEPS = 20_000         # statements a secondary program may execute
@@ -474,7 +476,7 @@ class _CartesianPath:
         ivs = self.intervals
         m = len(ivs)
         if m == 0:
-            self.starts, self.duration = [], 0.0
+            self.starts, self.rest_flags, self.duration = [], [], 0.0
             return
         limit = self._junction
         fwd = [0.0] * (m + 1)
@@ -485,6 +487,7 @@ class _CartesianPath:
         for j in range(m - 1, -1, -1):
             speed[j] = min(fwd[j], math.sqrt(speed[j + 1] ** 2 + 2 * ivs[j]["acc"] * ivs[j]["L"]))
         self.starts = []
+        self.rest_flags = [v == 0.0 for v in speed[:m]]     # the interval starts at rest
         t = 0.0
         for j, iv in enumerate(ivs):
             a, L = iv["acc"], iv["L"]
@@ -1487,6 +1490,13 @@ class Machine:
         name, line = plan["calls"][-1][0], plan["calls"][-1][3]
         lin, ang = path.peak_tool_speeds()
         rel = self._table_times(path.duration, lin, ang)
+        # the arm comes to rest at the ends and at every r = 0 corner: nodes there and every 1 ms
+        # within 20 ms of it, so that the tabulated speed goes down to (almost) zero where it stops
+        rests = [0.0, path.duration] + [t for t, b in zip(path.starts, path.rest_flags) if b]
+        extra = [np.clip(t + np.arange(-_REST_SPAN, _REST_SPAN + 1e-12, _REST_STEP), 0.0, path.duration) for t in rests]
+        rel = np.unique(np.concatenate([rel, np.asarray(path.starts)] + extra))
+        rel = rel[np.concatenate([[True], np.diff(rel) > 1e-9])]
+        rel[-1] = path.duration
         pos, rot = path.poses_at(rel)
         pos[-1], rot[-1] = path.end_position, path.end_rotation
         return self._joint_table(q_start, t_start + rel, pos, rot, plan["joint_target"], name, line)
