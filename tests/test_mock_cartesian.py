@@ -498,3 +498,21 @@ def test_blended_path_is_continuous_reaches_the_end_and_respects_v(points, r, v,
     assert np.allclose(pos[-1], points[-1], atol=1e-9)
     length = sum(iv["L"] for iv in path.intervals)
     assert path.duration >= length / v - 1e-9
+
+
+def test_an_unreachable_target_is_refused_before_motion_but_leaving_the_workspace_on_the_way_stops(rig):
+    m, clock, messages = rig(BENT)
+    m.submit("movel(p[10, 0, 0, 0, 0, 0], a=1.2, v=0.25)")
+    samples = run_to_end(m, clock)
+    assert [k for k, _ in messages] == ["runtime_exception"] and "no inverse-kinematics solution" in messages[0][1]
+    assert all(s.q_actual == BENT for s in samples)
+    # a reachable target whose straight line leaves the reach of the arm (through the base column)
+    start = np.array(forward_kinematics(BENT, "UR3").to_pose_vector())
+    goal = start.copy()
+    goal[:2] = -start[:2]
+    m, clock, messages = rig(BENT)
+    m.submit("movel(%s, a=1.2, v=0.25)" % pose_text(goal))
+    samples = run_to_end(m, clock)
+    kinds = [k for k, _ in messages]
+    assert kinds == ["protective_stop"], messages
+    assert samples[-1].q_actual != BENT                        # it moved before it stopped

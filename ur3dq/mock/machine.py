@@ -71,22 +71,30 @@ program runs)
     joints, with the active TCP); synchronised trapezoid in one path
     parameter (leading joint ``D = max|Δq|``); ``t > 0`` stretches the same
     shape to last exactly ``t`` (``v/k``, ``a/k²``) **[unconfirmed]**.
-    ``movel(pose, a=1.2, v=0.25, t=0, r=0)`` and ``movep`` (treated as
-    ``movel``) - straight TCP line, rotation by slerp; the trapezoid runs on
-    the leading one of the line length (m) and the rotation angle (rad, the
-    same numbers taken as rad/s, rad/s²); joints from IK along the path near
-    the previous point, tabulated at ≤ 1 mm / ≤ 0.01 rad steps; refused if a
-    joint would have to exceed its maximum speed on the way (singularity) or
-    a joint target is reached only with another configuration.
+    ``movel(pose, a=1.2, v=0.25, t=0, r=0)`` and ``movep(pose, a=1.2,
+    v=0.25, r=0)`` - straight TCP line, rotation by slerp along it; the path
+    parameter is the leading one of the line length (m) and the rotation
+    angle (rad, the same numbers taken as rad/s, rad/s²) and runs a
+    trapezoid in ``a``, ``v`` (``movel``'s ``t > 0``: the move's own
+    trapezoid stretched to ``t`` sets its ``v`` and ``a``); joints from IK
+    along the path near the previous point, tabulated at ≤ 1 mm / ≤ 0.01 rad
+    / ≤ 20 ms steps (and every 1 ms within 20 ms of a point where the path
+    comes to rest) and interpolated linearly; a joint target reached only
+    with another configuration is a runtime exception before motion.  See
+    "Cartesian moves" for blends and for paths the joints cannot follow.
     ``movec(via, to, a=1.2, v=0.25, r=0, mode=0)`` - arc through ``via``
-    (mode 0: orientation slerped to ``to``'s; 1: turned with the arc).
+    (mode 0: orientation slerped to ``to``'s; 1: turned with the arc); not
+    blended (``r`` is accepted and ignored).
     Blends: ``r > 0`` blends a move with the *next statement* if that is a
-    move of the same family (``movej``, or ``movel``/``movep``) in the same
-    block; the arguments of the whole blended run are evaluated when it
-    starts.  The moves overlap in time by ``min(deceleration of the first,
-    acceleration of the second, time to cover the last r metres of TCP path
-    of the first)``; the arm never stops at the via point and stays inside
-    the convex hull of the points (hence inside the joint limits).
+    ``movej``, ``movel`` or ``movep`` in the same block; the arguments of the
+    whole blended run are evaluated (and every target checked) when it
+    starts.  Between two ``movej`` the moves overlap in time by
+    ``min(deceleration of the first, acceleration of the second, time to
+    cover the last r metres of TCP path of the first)``; the arm never stops
+    at the via point and stays inside the convex hull of the points (hence
+    inside the joint limits).  ``movel``/``movep`` runs and mixed blends:
+    "Cartesian moves".  ``r = 0`` (or no following move) stops exactly at the
+    target.
     ``speedj(qd, a, t)`` (``t_min`` accepted): accelerate to ``qd`` (leading
     joint at ``a``), hold until ``t`` (at least until at speed), return, then
     the arm decelerates at ``a``; refused if it would leave the joint limits.
@@ -112,6 +120,59 @@ program runs)
     ``set_analog_out``, ``set_standard_analog_out``, ``set_tool_voltage``,
     ``freedrive_mode``, ``end_freedrive_mode``, ``teach_mode``,
     ``end_teach_mode`` and urx's ``set sim``/``set real`` lines.
+
+Cartesian moves (issue 12: "the mock moves as a real controller does")
+    Process path **[decision; a real controller's blend shapes are not
+    public]**: consecutive ``movel``/``movep`` joined by ``r > 0`` are one
+    TCP path (:class:`_CartesianPath`): the lines, each corner cut by a
+    circular arc tangent to both lines that starts ``r' = min(r, half of
+    either line)`` before the corner and ends ``r'`` after it (orientation
+    slerped across the arc between its end orientations; a reversal, > 179.9°,
+    stops instead).  One time-optimal speed law runs over the whole path
+    (forward/backward passes over its pieces with piecewise-constant limits):
+    speed at most each move's ``v`` (the smaller of both on an arc),
+    acceleration ``a``, at rest only at the ends and at ``r = 0`` corners.
+    So ``movep`` keeps the tool speed ``v`` through its blends however short
+    the pieces are (a chain through points 10 mm apart with ``r = 4`` mm
+    cruises at exactly ``v`` after the initial ramp), and is exactly on the
+    polyline outside the blend zones.  ``movel`` blends use the same path,
+    but a ``movel`` never goes faster than it would alone (the peak of its
+    own trapezoid, ``min(v, √(a·D))``): a chain of short ``movel`` pieces
+    moves about as the pieces would one by one, only without stopping
+    between them, where ``movep`` cruises at ``v`` **[decision]**.
+    Mixed blends (``movej`` ↔ ``movel``/``movep``, ``r > 0``) are blended
+    in joint space, as a real controller blends moves of different kinds
+    **[approximation]**: each block (a run of ``movej``, a Cartesian path)
+    is its own trajectory, the next block starts ``min(deceleration time of
+    the first, acceleration time of the second, time the first takes for its
+    last r metres of TCP travel)`` before the first ends, and the joint
+    displacements add up over the overlap (:class:`_Superposition`): the arm
+    cuts the corner within ``r`` and never stops there; outside the overlap
+    it is exactly on each block's own path.
+    Paths the joints cannot follow: planning checks every table step; if a
+    joint would have to move faster than ``robot.max_joint_speed`` (near a
+    singularity, or a configuration flip), the path leaves the workspace (no
+    IK solution) or a joint would leave its position limits, on a line, an
+    arc, a ``movec``, a ``speedl`` or in a mixed blend, the motion is *not
+    refused*: the arm runs the path up to the last point that can be
+    followed and there goes into a protective stop - every joint
+    decelerates at its maximum acceleration (in real time, as
+    :meth:`halt`), the program ends (``program_running`` false once still),
+    and ``on_message("protective_stop", text)`` is sent, on which the
+    :class:`~ur3dq.mock.controller.MockController` enters PROTECTIVE_STOP
+    (safety mode 3, SAFETY_MODE and a C153 ERROR_CODE message on the
+    primary port, cleared by ``unlock protective stop``).  Text, e.g.
+    ``C153: Protective stop: joint speed limit: wrist 1 (joint 3) would
+    move at 6.55 rad/s, above its limit of 6.28 rad/s, on the movel() path of
+    line 1 near p[-0.310551, -0.296904, 0.346423] m (singularity or
+    configuration change)``.  The speeds checked are the commanded ones
+    (motion time, before the slider), as for ``movej`` **[decision]**, so
+    where it stops does not depend on the slider.  A target outside the
+    joint limits, a pose without IK solution as a target and bad arguments
+    stay runtime exceptions before any motion.  A ``Machine`` alone only
+    reports the stop; the controller owns the safety state.  When the stop
+    falls in a mixed-blend overlap the next block's share of it is dropped
+    **[approximation]**.
 
 Limits (decided from protocol reference §13.2 and the issue)
     A joint target outside ``robot.joint_limits`` (inclusive), a commanded
@@ -361,10 +422,12 @@ class _CartesianPath:
     parameter ``u`` whose length is ``max(TCP distance [m], rotation
     [rad])`` per interval, and ``u`` runs with one time-optimal speed law
     over the whole run: speed at most the move's ``v`` (``min`` of both
-    neighbours on an arc), accelerating and decelerating at ``a``, at rest
+    neighbours on an arc; a ``movel`` at most the peak its own trapezoid
+    would reach alone), accelerating and decelerating at ``a``, at rest
     only at the ends and at corners with ``r = 0`` (or a reversal).  So a
-    blended run keeps its speed through the blends: after the initial ramp
-    the TCP moves at exactly ``v`` when consecutive moves share ``v``.
+    blended ``movep`` run keeps its speed through the blends: after the
+    initial ramp the TCP moves at exactly ``v`` when consecutive moves share
+    ``v``.
 
     Parameters
     ----------
@@ -373,7 +436,9 @@ class _CartesianPath:
     r0 : array (4,)
         Start orientation (unit quaternion w, x, y, z).
     moves : list of dict
-        Per move: ``p`` (3,), ``rot`` (4,), ``a``, ``v``, ``r``.
+        Per move: ``p`` (3,), ``rot`` (4,), ``a``, ``v``, ``r``, optional
+        ``movel`` (True: the move's speed is at most the peak of its own
+        trapezoid, ``min(v, √(a·D))``, D its length).
 
     Examples
     --------
@@ -440,6 +505,10 @@ class _CartesianPath:
                 self._junction.append(min(limit, iv["vmax"], self.intervals[-1]["vmax"]))
             self.intervals.append(iv)
 
+        speeds = []                   # each move's speed limit: v, for movel at most its own trapezoid's peak
+        for k, m in enumerate(moves):
+            piece = max(lens[k], float(np.linalg.norm(ws[k])))
+            speeds.append(min(m["v"], math.sqrt(m["a"] * piece)) if m.get("movel") else m["v"])
         for k in range(n):
             m = moves[k]
             length = lens[k]
@@ -450,7 +519,7 @@ class _CartesianPath:
             add({"kind": "line", "pa": pts[k] + f_a * (pts[k + 1] - pts[k]),
                  "dp": (f_b - f_a) * (pts[k + 1] - pts[k]), "ra": rot_a, "w": (f_b - f_a) * ws[k],
                  "lin": (f_b - f_a) * length, "ang": (f_b - f_a) * float(np.linalg.norm(ws[k])),
-                 "vmax": m["v"], "acc": m["a"]}, limit_in)
+                 "vmax": speeds[k], "acc": m["a"]}, limit_in)
             if k + 1 < n and corner[k + 1] == "arc":
                 t = cut[k + 1]
                 d1, d2 = dirs[k], dirs[k + 1]
@@ -465,7 +534,7 @@ class _CartesianPath:
                 nxt = moves[k + 1]
                 add({"kind": "arc", "centre": entry + rho * perp, "perp": perp, "d1": d1, "rho": rho,
                      "turn": turn, "ra": rot_e, "w": w, "lin": rho * turn, "ang": float(np.linalg.norm(w)),
-                     "vmax": min(m["v"], nxt["v"]), "acc": min(m["a"], nxt["a"])}, math.inf)
+                     "vmax": min(speeds[k], speeds[k + 1]), "acc": min(m["a"], nxt["a"])}, math.inf)
         self._junction.append(0.0)
         self.end_position = pts[-1]
         self.end_rotation = rots[-1]
@@ -1458,6 +1527,7 @@ class Machine:
         p0, r0 = self._tcp_pose_arrays(q_start)
         p_prev, r_prev = p0, r0
         moves = []
+        targets = []       # pose targets: (position, quaternion, name, line, pose)
         joint_target = None
         hint = None
         for name, args, kwargs, line in calls:
@@ -1469,14 +1539,22 @@ class Machine:
             if a <= 0 or v <= 0 or t < 0 or r < 0:
                 raise ScriptError(line, f"{name}(): need a > 0, v > 0, t >= 0, r >= 0 (got a={a:g}, v={v:g}, t={t:g}, r={r:g})")
             p, rq, joint_target, hint = self._target_pose_arrays(b["pose"], f"{name}(): pose", line, q_start)
+            if joint_target is None:
+                targets.append((p, rq, name, line, tuple(b["pose"])))
             if t > 0:     # movel(..., t): the move's own trapezoid stretched to t sets its speed and acceleration
                 w = dq.rotation_vector_from_quat(dq.quat_multiply(dq.quat_conjugate(r_prev), rq))
                 D = max(float(np.linalg.norm(p - p_prev)), float(np.linalg.norm(w)))
                 if D > 0:
                     stretched = Trapezoid.plan(D, a, v).stretched(t)
                     a, v = stretched.acc, stretched.peak
-            moves.append({"p": p, "rot": rq, "a": a, "v": v, "r": r})
+            moves.append({"p": p, "rot": rq, "a": a, "v": v, "r": r, "movel": name == "movel"})
             p_prev, r_prev = p, rq
+        if targets:                         # an unreachable target is refused before motion, as for movej
+            coeffs = dq.dq_from_rotation_translation(np.array([t[1] for t in targets]), np.array([t[0] for t in targets]))
+            _, valid = _kin().ik_batch(coeffs, self.robot, tcp=self._tcp_or_none(), reference=np.asarray(q_start))
+            for (_, _, name, line, pose), ok in zip(targets, valid.any(axis=1)):
+                if not ok:
+                    raise ScriptError(line, f"{name}(): no inverse-kinematics solution for p{_fmt(pose)}")
         path = _CartesianPath(p0, r0, moves)
         empty = not path.intervals
         if empty and joint_target is not None and tuple(joint_target) != tuple(q_start):
