@@ -516,3 +516,20 @@ def test_an_unreachable_target_is_refused_before_motion_but_leaving_the_workspac
     kinds = [k for k, _ in messages]
     assert kinds == ["protective_stop"], messages
     assert samples[-1].q_actual != BENT                        # it moved before it stopped
+
+
+def test_a_fast_movec_past_the_wrist_singularity_also_ends_in_a_protective_stop(rig):
+    start, goal = singular_line()
+    via = goal.copy()
+    via[:3] = (start + goal[:3]) / 2 + [0.0, 0.0, 0.005]
+    for v, expected in ((0.25, ["protective_stop"]), (0.03, [])):
+        m, clock, messages = rig(NEAR_WRIST)
+        m.submit("movec(%s, %s, a=1.2, v=%s, r=0, mode=0)" % (pose_text(via), pose_text(goal), v))
+        samples = run_to_end(m, clock)
+        assert [k for k, _ in messages] == expected
+        end = tcp(samples[-1].q_actual)
+        if expected:
+            assert "movec() path" in messages[0][1]
+            assert np.linalg.norm(end - start) > 0.002 and np.linalg.norm(end - goal[:3]) > 0.01
+        else:
+            assert np.linalg.norm(end - goal[:3]) < 1e-9
