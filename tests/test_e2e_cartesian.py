@@ -79,9 +79,10 @@ class TcpSampler:
         return dq_translation(fk_batch(np.array(rows, dtype=float).reshape(-1, 6)))
 
     def window(self, needle):
-        """(t0, t1): from the program holding ``needle`` reaching the mock to the next program."""
+        """(t0, t1): from the last program holding ``needle`` reaching the mock to the next program."""
         times = [(e[0], e[2].get("text", "")) for e in list(self.mock.events) if e[1] == "program"]
-        for k, (t, text) in enumerate(times):
+        for k in range(len(times) - 1, -1, -1):
+            t, text = times[k]
             if needle in text:
                 return t, times[k + 1][0] if k + 1 < len(times) else time.time()
         raise AssertionError(f"no program with {needle!r}")
@@ -231,3 +232,27 @@ def test_segment_json_matches_the_doc(tmp_path):
     assert set(seg["closest"]) == {"shoulder", "elbow", "wrist"}
     assert set(seg["closest"]["wrist"]) == {"distance_deg", "at"}
     assert set(seg["closest"]["elbow"]) == {"distance_mm", "at"}
+
+
+def test_a_protective_stop_mid_line_is_exit_4_and_start_at_resumes_on_the_line(make_mock, tmp_path):
+    top = _coeffs(START)
+    down = _moved(top, dp=(0, 0, -0.05))
+    file = write_v2(tmp_path / "p.ur3dq", [("top", top, START, ""), ("down", down, None, "move=l v=0.02 a=0.5")])
+    mock = make_mock(joints=START)
+    mock.protective_stop(after_motion_start=0.6)      # armed: fires 0.6 s into the next motion (the line)
+    result = cli("--host", mock.host, "run", file, "--yes", "--start-at", "down")
+    assert result.code == 4, result.err
+    assert "'down'" in result.err and "protective" in result.err.lower()
+    stopped = dq_translation(fk_batch(np.array([mock.joints])))[0]
+    line = _line(top, down)
+    assert 1e-3 < dq_translation(top[None])[0, 2] - stopped[2] < 0.049          # partway down
+    assert float(distance_to_path(stopped[None], line)[0]) < 1e-4
+    assert mock.is_protective_stopped                  # ur3dq never clears it
+    mock.clear_protective_stop()                       # the operator does, at the pendant
+    with TcpSampler(mock) as sampler:
+        result = cli("--host", mock.host, "run", file, "--yes", "--start-at", "down", "--json")
+    assert result.code == 0, result.err
+    assert result.json()["plan"]["steps"][0]["move"] == "l"
+    pts = sampler.positions(sampler.window("movel("))
+    assert float(distance_to_path(pts, line).max()) < 1e-3                        # on with the same line
+    assert float(np.max(np.abs(dq_translation(fk_batch(np.array([mock.joints])))[0] - dq_translation(down[None])[0]))) < 1e-6
