@@ -256,3 +256,35 @@ def test_a_protective_stop_mid_line_is_exit_4_and_start_at_resumes_on_the_line(m
     pts = sampler.positions(sampler.window("movel("))
     assert float(distance_to_path(pts, line).max()) < 1e-3                        # on with the same line
     assert float(np.max(np.abs(dq_translation(fk_batch(np.array([mock.joints])))[0] - dq_translation(down[None])[0]))) < 1e-6
+
+
+def test_blends_between_kinds_run_as_one_program(make_mock, tmp_path):
+    # j -> l -> s -> j with r = 10 mm at the via poses: one program, blended across kinds
+    top = _coeffs(START)
+    side = _moved(top, dp=(0.0, 0.06, 0.0))
+    down = _moved(side, dp=(0, 0, -0.05))
+    turned = _moved(down, dp=(0.04, 0.0, 0.0), rv=(0, 0, math.radians(30)))
+    file = write_v2(tmp_path / "b.ur3dq", [
+        ("top", top, START, ""),
+        ("side", side, None, "r=0.01"),
+        ("down", down, None, "move=l v=0.05 a=0.5 r=0.01"),
+        ("turned", turned, None, "move=s v=0.05 a=0.5 r=0.01"),
+        ("back", top, START, ""),
+    ])
+    mock = make_mock(joints=START)
+    with TcpSampler(mock) as sampler:
+        result = cli("--host", mock.host, "run", file, "--yes", "--json")
+    assert result.code == 0, result.err
+    data = result.json()
+    assert data["blend"]["radii_m"][1:4] == pytest.approx([0.01, 0.01, 0.01])
+    motion = [p for p in mock.programs_on() if "stopj" not in p]
+    assert len(motion) == 1                                   # the whole path, one program
+    body = motion[0]
+    assert "movej(" in body and "movel(" in body and "movep(" in body and "set_tcp(" in body
+    assert body.index("movel(") < body.index("movep(")
+    # the arm did not stop at 'down' (a blend, r = 10 mm): it passed near, within r plus a little
+    pts = sampler.positions()
+    at_down = dq_translation(down[None])[0]
+    gap = np.linalg.norm(pts - at_down, axis=1)
+    assert 1e-4 < gap.min() < 0.011
+    assert np.allclose(mock.joints, data["plan"]["steps"][-1]["target_rad"], atol=1e-9)
