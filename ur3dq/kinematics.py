@@ -1387,8 +1387,8 @@ def _ik_branch_chunk(g, c, i1, i5, i3, margin):
     B = np.arctan2(np.sqrt(sB2), np.sqrt(cB2))
     P = np.arctan2(-uy, uw)
     Mm = np.arctan2(ux, -uz)
-    t234 = _wrap_array(P + Mm)
-    t6 = _wrap_array(P - Mm)
+    t234 = P + Mm                   # not wrapped: only its sine, cosine and wrapped sums are used
+    t6 = P - Mm
     s234, c234 = np.sin(t234), np.cos(t234)
     sign5 = 1.0 if i5 == 0 else -1.0
     x4 = sw - sign5 * d5 * s234
