@@ -260,7 +260,7 @@ def path_text(p, first):
         return f"{kind}: not checked (starts where the arm is)" if first or p.move_from is None else f"{kind}"
     if not seg.ok:
         return f"[red]{kind} refused[/]" + (f": at most {seg.max_speed:.3g} m/s" if math.isfinite(seg.max_speed)
-                                            and seg.max_speed < seg.speed else "")
+                                            and seg.max_speed < seg.v else "")
     peak = float(np.max(seg.peak_joint_speed))
     near = min(seg.closest.items(), key=lambda kv: kv[1][0] / (1.0 if kv[0] == "wrist" else 10.0))
     unit = "°" if near[0] == "wrist" else " mm"
