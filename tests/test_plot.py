@@ -256,7 +256,7 @@ def test_legend_names_every_pose_in_its_arm_colour(tmp_path):
     legend = ax.get_legend()
     labels = [t.get_text() for t in legend.get_texts()]
     assert labels[:len(names)] == names
-    assert labels[len(names):] == ["tool path"]            # no elbow of this file is below the base
+    assert labels[len(names):] == ["joint move"]           # a v1 path: joint moves; no elbow below the base
     arm_lines = [ln for ln in ax.get_lines() if ln.get_linestyle() == "-" and ln.get_linewidth() == 2.5]
     assert len(arm_lines) == len(names)
     for handle, line in zip(legend.legend_handles, arm_lines):
@@ -336,7 +336,7 @@ def test_elbow_below_base_is_marked_exactly_when_it_is(tmp_path):
     both = plot.draw_poses([HOME, ELBOW_DOWN], ["home", "down"], tmp_path / "p.png")
     (ax,) = both.axes
     assert len(elbow_marks(ax)) == 1
-    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["home", "down", "tool path", "elbow below base"]
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["home", "down", "joint move", "elbow below base"]
     upright = plot.draw_poses([HOME], ["home"], tmp_path / "h.png")
     assert elbow_marks(upright.axes[0]) == []
     assert [t.get_text() for t in upright.axes[0].get_legend().get_texts()] == ["home"]

@@ -15,17 +15,36 @@ What is drawn (base frame, metres; the view is matplotlib's 3D camera with
 * the base frame's axes (x red, y green, z blue, 0.1 m) and a small tool
   frame (same colours, 0.05 m) at the TCP;
 * the floor: the plane z = 0 of the base frame, shaded grey;
-* a red ✕ on any elbow below that plane (the arm would reach through the
+* a filled red X on any elbow below that plane (the arm would reach through the
   surface the robot stands on), and "elbow below base" in the legend or the
   panel's title;
 * x, y and z tick labels in metres on every panel;
 * :func:`draw_poses`: every pose of a file in one view, in file order from
-  dark to light, with the path of the tool point, the pose names at the
-  tool points and a legend from arm colour to pose name;
+  dark to light, with the planned path of the tool point into each pose
+  (:class:`PathDrawing`, below), the pose names at the tool points (poses
+  at the same place share one label, "ready, done"; labels are moved apart
+  so that none covers another) and a legend from arm colour to pose name
+  and from line style to kind of move;
 * :func:`draw_solutions`: one panel per IK solution of one pose, each
   titled with its label (configuration and joint angles);
 * :func:`draw_configuration`: one joint vector, titled with the model and
   the TCP position.
+
+The path into a pose is drawn as it would be moved (:func:`planned_paths`):
+
+* a straight (``move=l``) or screw (``move=s``) move from the samples its
+  check followed (:attr:`ur3dq.segments.SegmentCheck.poses`): orange solid
+  for a line, magenta dash-dotted for a screw (a helix where it turns);
+* a joint move (``move=j``, every move of a version 1 file) as the TCP path
+  of the joint-space interpolation from the previous pose's joints to this
+  pose's (:data:`JOINT_MOVE_SAMPLES` samples through forward kinematics),
+  grey dotted: a curve, not the chord;
+* a refused Cartesian path red and dashed, with a red ✕ where the check
+  stopped (the first sample it could not follow, or the sample of the
+  highest joint speed or acceleration relative to its limit);
+* a black-edged yellow diamond where a checked path comes within the
+  check's "near" range of a singularity (:data:`NEAR_SINGULARITY`: wrist
+  < 5°, shoulder and elbow < 20 mm), with the distance written beside it.
 
 The format is the output file's extension (:data:`FORMATS`); any other
 extension is a :class:`~ur3dq.errors.UsageError`, checked before drawing
@@ -53,6 +72,8 @@ from ur3dq.errors import UsageError
 __all__ = [
     "DEFAULT_SIZE", "DPI", "MAX_PIXELS", "ArmDrawing", "Picture", "require_matplotlib", "parse_size",
     "FORMATS", "output_format", "configuration_title", "draw_poses", "draw_solutions", "draw_configuration",
+    "JOINT_MOVE_SAMPLES", "NEAR_SINGULARITY", "PATH_STYLES", "PathDrawing", "LabelDrawing", "joint_move_path",
+    "segment_path", "planned_paths", "merged_labels",
 ]
 
 #: Default picture size (width, height) in pixels.
@@ -78,6 +99,21 @@ FORMATS = {".png": "png", ".svg": "svg", ".pdf": "pdf"}
 ELBOW_MARK_GID, FLOOR_GID = "elbow-below-base", "floor"
 ELBOW_WARNING = "elbow below base"
 _FLOOR_COLOUR = (0.5, 0.5, 0.5, 0.18)
+
+#: Samples of the joint-space interpolation drawn for a joint move (start and target included).
+JOINT_MOVE_SAMPLES = 50
+#: The check's "near" range of each singularity (mm, mm, degrees: ``ur3dq.segments``' naming range);
+#: a checked path that comes closer is marked at its closest approach.
+NEAR_SINGULARITY = {"shoulder": 20.0, "elbow": 20.0, "wrist": 5.0}
+_SINGULARITY_UNITS = {"shoulder": " mm", "elbow": " mm", "wrist": "°"}
+#: Colour, line style and legend text of each kind of move, and of a refused Cartesian path.
+PATH_STYLES = {"j": ("0.35", ":", "joint move"), "l": ("tab:orange", "-", "line"),
+               "s": ("magenta", "-.", "screw"), "refused": ("red", "--", "refused path")}
+#: The legend texts (and matplotlib ``gid``) of the mark where a refused path's check stopped and of a
+#: close approach to a singularity.
+PROBLEM_MARK, NEAR_MARK = "refused here", "near singularity"
+#: Tool points closer than this [m] share one label.
+SAME_PLACE = 1e-3
 
 
 def output_format(path):
@@ -197,11 +233,205 @@ class Picture:
     format: str = "png"
     figure: object = None
     axes: list = field(default_factory=list)
+    paths: list = field(default_factory=list)
+    labels: list = field(default_factory=list)
 
     @property
     def arms(self):
         """Every arm drawn, panel by panel."""
         return [arm for panel in self.panels for arm in panel]
+
+
+@dataclass
+class PathDrawing:
+    """The planned path of the tool point into one pose, as drawn by :func:`draw_poses`.
+
+    Attributes
+    ----------
+    kind : str
+        ``"j"`` (joint move), ``"l"`` (line) or ``"s"`` (screw).
+    names : tuple of 2 str
+        The poses it runs between (from, to).
+    points : ndarray, shape (N, 3)
+        TCP positions along the path, base frame [m].
+    refused : bool
+        A Cartesian path its check refused (drawn red, dashed).
+    problem : str or None
+        The check's sentence saying why.
+    problem_point : ndarray, shape (3,), or None
+        Where the check stopped: the first sample it could not follow, or
+        the sample of the highest joint speed or acceleration relative to
+        its limit [m].
+    near : list of (str, float, ndarray (3,))
+        ``(singularity, distance, point)``: each close approach within
+        :data:`NEAR_SINGULARITY` (mm for shoulder and elbow, degrees for
+        the wrist) and where it is [m].
+    screen : ndarray, shape (N, 2), or None
+        ``points`` in the image [px], x right, y down (after drawing).
+    """
+
+    kind: str
+    names: tuple
+    points: np.ndarray
+    refused: bool = False
+    problem: str | None = None
+    problem_point: np.ndarray | None = None
+    near: list = field(default_factory=list)
+    screen: np.ndarray | None = None
+
+
+@dataclass
+class LabelDrawing:
+    """One label as written: ``text``, the ``names`` of the poses it labels (names joined by ", " are
+    the text; empty for a ``kind`` ``"near"`` label, the distance written at a close approach to a
+    singularity), the labelled ``point`` [m] (3,), its ``anchor`` in the image [px] (2,) and the text's
+    ``box`` (x0, y0, x1, y1) [px], x right, y down (both set after drawing)."""
+
+    text: str
+    names: list
+    point: np.ndarray
+    kind: str = "pose"
+    anchor: np.ndarray | None = None
+    box: tuple | None = None
+
+
+def joint_move_path(q_start, q_end, robot="UR3", tcp=None, samples=JOINT_MOVE_SAMPLES):
+    """TCP positions along the joint-space interpolation from ``q_start`` to ``q_end`` (a ``movej``).
+
+    Every joint moves linearly (the controller's ``movej`` scales all joints
+    to one trapezoid, so the path does not depend on the timing).
+
+    Parameters
+    ----------
+    q_start, q_end : array_like, shape (6,)
+        Joints [rad].
+    robot : str or Robot
+    tcp : array_like, shape (6,), optional
+        TCP offset ``x y z rx ry rz`` [m, rad].
+    samples : int
+        Number of points, start and end included (≥ 2).
+
+    Returns
+    -------
+    ndarray, shape (samples, 3)
+        TCP positions in the base frame [m].
+
+    Examples
+    --------
+    Turning only the base by 90° from the home position swings the tool
+    point on a circle about the z axis (0.194 m off it), not along the chord:
+
+    >>> p = joint_move_path([0, -math.pi / 2, 0, -math.pi / 2, 0, 0], [math.pi / 2, -math.pi / 2, 0, -math.pi / 2, 0, 0],
+    ...                     samples=3)
+    >>> (p.round(4) + 0.0).tolist()
+    [[0.0, -0.1943, 0.6942], [0.1374, -0.1374, 0.6942], [0.1943, 0.0, 0.6942]]
+    >>> round(float(np.hypot(*p[1, :2])), 4)     # the middle sample is on the circle too
+    0.1943
+    """
+    from ur3dq.dualquat import dq_translation
+    from ur3dq.kinematics import fk_batch
+
+    a = np.asarray(q_start, dtype=float).reshape(6)
+    b = np.asarray(q_end, dtype=float).reshape(6)
+    f = np.linspace(0.0, 1.0, max(int(samples), 2))[:, None]
+    offset = None if tcp is None or not np.any(tcp) else tcp
+    return dq_translation(fk_batch(a + f * (b - a), robot, tcp=offset))
+
+
+def _problem_index(segment, robot):
+    """The sample where a refused segment's check stopped (first not followed), or its worst joint rate."""
+    from ur3dq import segments
+
+    n = segment.s.size
+    lost = np.flatnonzero(~np.all(np.isfinite(segment.joints), axis=1))
+    if lost.size:
+        return int(lost[0])
+    if n < 2 or not segment.distance > 0:
+        return 0
+    d1, d2 = segments._derivatives(segment.joints, segment.distance / (n - 1))
+    x = segment.distance * segment.s
+    js, ja = segments._joint_rates(d1, d2, x, segment.distance, segment.v, segment.a)
+    ratio = np.maximum(js / robot.max_joint_speed, ja / robot.max_joint_acc).max(axis=1)
+    return int(np.argmax(ratio))
+
+
+def segment_path(segment, robot="UR3"):
+    """The :class:`PathDrawing` of a checked Cartesian segment (:class:`ur3dq.segments.SegmentCheck`).
+
+    The points are the positions of the segment's samples (``poses``), the
+    whole planned path also where it is refused; the problem point and the
+    close approaches come from the check (see :class:`PathDrawing`).
+    """
+    from ur3dq.dualquat import dq_translation
+    from ur3dq.robots import get_robot
+
+    rob = get_robot(robot)
+    points = dq_translation(np.asarray(segment.poses, dtype=float))
+    near = []
+    for name, (distance, at) in segment.closest.items():
+        if math.isfinite(distance) and distance < NEAR_SINGULARITY.get(name, -math.inf):
+            i = int(np.argmin(np.abs(segment.s - at)))
+            near.append((name, float(distance), points[i].copy()))
+    drawing = PathDrawing(segment.kind, tuple(segment.names), points, near=near)
+    if not segment.ok:
+        drawing.refused, drawing.problem = True, segment.problem
+        drawing.problem_point = points[_problem_index(segment, rob)].copy()
+    return drawing
+
+
+def planned_paths(checks, robot="UR3", tcp=None, samples=JOINT_MOVE_SAMPLES):
+    """The path into each pose as it would be moved, from :func:`ur3dq.check.check_poses`' verdicts.
+
+    Parameters
+    ----------
+    checks : sequence of ur3dq.check.PoseCheck
+        The reachable poses in path order (``joints``, ``move`` and
+        ``segment`` set).
+    robot, tcp
+        The report's model and TCP offset.
+    samples : int
+        Samples of a joint move (:func:`joint_move_path`).
+
+    Returns
+    -------
+    list of PathDrawing or None
+        One per pose: None for the first pose (nothing before it) and for a
+        Cartesian move without a checked segment (offline, the first move
+        starts wherever the arm is).
+    """
+    out = []
+    for k, c in enumerate(checks):
+        if k == 0:
+            out.append(None)
+        elif c.move == "j":
+            prev = checks[k - 1]
+            out.append(PathDrawing("j", (prev.name, c.name), joint_move_path(prev.joints, c.joints, robot, tcp, samples)))
+        elif c.segment is not None:
+            out.append(segment_path(c.segment, robot))
+        else:
+            out.append(None)
+    return out
+
+
+def merged_labels(names, points, distance=SAME_PLACE):
+    """Group poses whose tool points are within ``distance`` [m]: one label per place, in first-seen order.
+
+    >>> [(lab.text, lab.names) for lab in merged_labels(["ready", "pick", "done"], [[0, 0, 0.3], [0.1, 0, 0], [0, 0, 0.3]])]
+    [('ready, done', ['ready', 'done']), ('pick', ['pick'])]
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    labels = []
+    for name, p in zip(names, pts):
+        if not name:
+            continue
+        for lab in labels:
+            if np.linalg.norm(lab.point - p) <= distance:
+                lab.names.append(name)
+                lab.text = ", ".join(lab.names)
+                break
+        else:
+            labels.append(LabelDrawing(name, [name], p.copy()))
+    return labels
 
 
 def _arm_points(q, robot, tcp):
@@ -230,7 +460,7 @@ def _limits(points):
     return [(c - half, c + half) for c in centre]
 
 
-def _draw_arm(ax, arm, colour, robot, tcp, name_label=None, linewidth=3.0, name_size=8):
+def _draw_arm(ax, arm, colour, robot, tcp, linewidth=3.0):
     p = arm.points
     chain = p[:7] if np.allclose(p[7], p[6]) else p
     ax.plot(chain[:, 0], chain[:, 1], chain[:, 2], "-", color=colour, linewidth=linewidth, solid_capstyle="round")
@@ -239,8 +469,6 @@ def _draw_arm(ax, arm, colour, robot, tcp, name_label=None, linewidth=3.0, name_
     for k in range(3):
         end = p[7] + TOOL_AXIS_LENGTH * axes[:, k]
         ax.plot([p[7, 0], end[0]], [p[7, 1], end[1]], [p[7, 2], end[2]], "-", color=_AXIS_COLOURS[k], linewidth=1.5)
-    if name_label:
-        ax.text(p[7, 0], p[7, 1], p[7, 2] + 0.02, name_label, fontsize=name_size, color="black")
     if arm.elbow_below_base:
         e = p[ArmDrawing.ELBOW]
         ax.plot([e[0]], [e[1]], [e[2]], "X", color="red", markeredgecolor="darkred", markersize=11,
@@ -335,7 +563,8 @@ def _new_figure(width, height):
     return fig, proj3d
 
 
-def _save(fig, path, proj3d, width, height, panels_axes, picture):
+def _save(fig, path, proj3d, width, height, panels_axes, picture, after_layout=None):
+    """Lay out, project what was drawn into the image, run ``after_layout()`` (labels), write the file."""
     fmt = output_format(path)
     directory = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(directory):
@@ -347,6 +576,8 @@ def _save(fig, path, proj3d, width, height, panels_axes, picture):
     for ax, arms in panels_axes:
         for arm in arms:
             arm.screen = _project(ax, arm.points, proj3d, height)
+    if after_layout is not None:
+        after_layout()
     try:
         fig.savefig(path, format=fmt, dpi=DPI, facecolor="white")
     except OSError as exc:
@@ -361,11 +592,17 @@ def _legend_line(colour, label, linestyle="-", linewidth=3.0):
     return Line2D([], [], color=colour, linestyle=linestyle, linewidth=linewidth, label=label)
 
 
-def _legend_mark():
+def _legend_mark(label=ELBOW_WARNING):
     from matplotlib.lines import Line2D
 
+    if label == PROBLEM_MARK:
+        return Line2D([], [], linestyle="none", marker="x", color="red", markersize=8, markeredgewidth=2.2,
+                      label=label)
+    if label == NEAR_MARK:
+        return Line2D([], [], linestyle="none", marker="D", color="gold", markeredgecolor="black", markersize=5,
+                      markeredgewidth=0.8, label=label)
     return Line2D([], [], linestyle="none", marker="X", color="red", markeredgecolor="darkred", markersize=8,
-                  label=ELBOW_WARNING)
+                  label=label)
 
 
 def _texts(fig):
@@ -405,6 +642,85 @@ def _keep_text_inside(fig, width, height, margin=2, rounds=3):
         fig.canvas.draw()
 
 
+def _label_candidates(w, h):
+    """Offsets [px] of a label's lower-left corner from its anchor (y up), nearest first."""
+    out = []
+    for r in (4, 12, 22, 34, 48):
+        lift = 0.3 * r
+        out += [(r, lift), (r, -h - lift), (-w - r, lift), (-w - r, -h - lift), (-w / 2, r + 2), (-w / 2, -h - r - 2)]
+    return out
+
+
+def _overlap(a, b):
+    """Overlap area of boxes (x0, y0, x1, y1)."""
+    return max(0.0, min(a[2], b[2]) - max(a[0], b[0])) * max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+
+
+def _place_labels(fig, ax, labels, proj3d, width, height, fontsize, obstacles=(), lines=()):
+    """Write ``labels`` (LabelDrawing) near their points so that no two cover each other (after the layout).
+
+    Each label takes the nearest of a ring of places around its point that
+    overlaps no label already placed, no obstacle (the legend) and no other
+    labelled point and stays inside the picture (the least overlap if there
+    is none), and covers as little as it can of ``lines`` (screen points
+    (N, 2), y down, of the paths drawn); one set off from its point gets a
+    thin leader line.
+    """
+    from matplotlib.lines import Line2D
+
+    if not labels:
+        return
+    renderer = fig.canvas.get_renderer()
+    anchors = _project(ax, np.array([lab.point for lab in labels]), proj3d, height)
+    ups = [(a[0], height - a[1]) for a in anchors]                     # display pixels, y up
+    taken = [tuple(b) for b in obstacles]
+    line_points = np.vstack([np.column_stack([p[:, 0], height - p[:, 1]]) for p in lines] or [np.zeros((0, 2))])
+    for k, (lab, (x, y)) in enumerate(zip(labels, ups)):
+        near = lab.kind == "near"
+        text = fig.text(0, 0, lab.text, fontsize=fontsize - (1 if near else 0), color="0.15" if near else "black",
+                        ha="left", va="bottom", zorder=20,
+                        bbox=dict(boxstyle="square,pad=0.1", facecolor="white", edgecolor="none", alpha=0.75))
+        ext = text.get_window_extent(renderer)
+        w, h = ext.width, ext.height
+        dots = [(px - 3, py - 3, px + 3, py + 3) for j, (px, py) in enumerate(ups) if j != k]
+        best = None
+        for dx, dy in _label_candidates(w, h):
+            box = (x + dx, y + dy, x + dx + w, y + dy + h)
+            outside = (max(0.0, 1 - box[0]) + max(0.0, box[2] - width + 1) + max(0.0, 1 - box[1])
+                       + max(0.0, box[3] - height + 1)) * h
+            covered = np.count_nonzero((line_points[:, 0] > box[0]) & (line_points[:, 0] < box[2])
+                                       & (line_points[:, 1] > box[1]) & (line_points[:, 1] < box[3]))
+            score = (outside * 10 + sum(_overlap(box, t) for t in taken) * 10 + sum(_overlap(box, d) for d in dots)
+                     + covered * 4)
+            if best is None or score < best[0] - 1e-9:
+                best = (score, box, (dx, dy))
+            if score == 0:
+                break
+        _, box, (dx, dy) = best
+        text.set_position((box[0] / width, box[1] / height))
+        taken.append(box)
+        if math.hypot(dx + (w / 2 if dx < 0 else 0), dy + (h if dy < 0 else 0)) > 10:   # set off: a leader line
+            ex = min(max(x, box[0]), box[2])
+            ey = min(max(y, box[1]), box[3])
+            fig.add_artist(Line2D([x / width, ex / width], [y / height, ey / height], transform=fig.transFigure,
+                                  color="0.4", linewidth=0.6, zorder=19))
+        lab.anchor = np.array([x, height - y])
+        lab.box = (box[0], height - box[3], box[2], height - box[1])
+
+
+def _draw_path(ax, drawing):
+    colour, style, _ = PATH_STYLES["refused" if drawing.refused else drawing.kind]
+    p = drawing.points
+    ax.plot(p[:, 0], p[:, 1], p[:, 2], style, color=colour, linewidth=2.2 if drawing.refused else 1.8,
+            gid=f"path-{'refused' if drawing.refused else drawing.kind}", zorder=8)
+    if drawing.problem_point is not None:
+        x, y, z = drawing.problem_point
+        ax.plot([x], [y], [z], "x", color="red", markersize=11, markeredgewidth=2.8, gid=PROBLEM_MARK, zorder=12)
+    for _, _, (x, y, z) in drawing.near:
+        ax.plot([x], [y], [z], "D", color="gold", markeredgecolor="black", markersize=6, markeredgewidth=0.8,
+                gid=NEAR_MARK, zorder=11)
+
+
 def _colours(n):
     from matplotlib import colormaps
 
@@ -412,7 +728,8 @@ def _colours(n):
     return [cmap(0.85 * k / max(n - 1, 1)) for k in range(n)]
 
 
-def draw_poses(joints, names, path, robot="UR3", tcp=None, size=DEFAULT_SIZE, title=None, elev=ELEV, azim=AZIM):
+def draw_poses(joints, names, path, robot="UR3", tcp=None, size=DEFAULT_SIZE, title=None, elev=ELEV, azim=AZIM,
+               paths=None):
     """Draw the arm at every pose in one 3D view, with the path of the tool point; write a picture.
 
     Parameters
@@ -420,7 +737,8 @@ def draw_poses(joints, names, path, robot="UR3", tcp=None, size=DEFAULT_SIZE, ti
     joints : array_like, shape (N, 6)
         Joint angles of each pose [rad], in path order.
     names : sequence of str, length N
-        Labels written at each tool point.
+        Labels written at each tool point (poses within :data:`SAME_PLACE`
+        of each other share one label, their names joined by ", ").
     path : str or os.PathLike
         The picture to write; its extension (.png, .svg, .pdf) is the format.
     robot : str or Robot
@@ -431,11 +749,16 @@ def draw_poses(joints, names, path, robot="UR3", tcp=None, size=DEFAULT_SIZE, ti
     title : str, optional
     elev, azim : float
         Camera elevation and azimuth [deg].
+    paths : sequence of PathDrawing or None, length N, optional
+        The path into each pose (:func:`planned_paths`; None: nothing drawn
+        into that pose).  Default: joint moves from each pose to the next
+        (:func:`joint_move_path`), as a version 1 file is run.
 
     Returns
     -------
     Picture
-        One panel with one :class:`ArmDrawing` per pose.
+        One panel with one :class:`ArmDrawing` per pose, the paths drawn
+        (``paths``, with their screen points) and the labels (``labels``).
 
     Examples
     --------
@@ -456,34 +779,67 @@ def draw_poses(joints, names, path, robot="UR3", tcp=None, size=DEFAULT_SIZE, ti
         raise UsageError(f"draw_poses: {len(qs)} joint vectors but {len(names)} names.")
     if len(qs) == 0:
         raise UsageError("There is no pose to draw.")
+    if paths is None:
+        paths = [None] + [PathDrawing("j", (names[k - 1], names[k]), joint_move_path(qs[k - 1], qs[k], rob, tcp))
+                          for k in range(1, len(qs))]
+    paths = list(paths)
+    if len(paths) != len(qs):
+        raise UsageError(f"draw_poses: {len(qs)} joint vectors but {len(paths)} paths.")
+    drawn_paths = [d for d in paths if d is not None and len(d.points)]
     width, height = size
     output_format(path)
     fig, proj3d = _new_figure(width, height)
     ax = fig.add_subplot(1, 1, 1, projection="3d")
     arms = [ArmDrawing(n, q.copy(), _arm_points(q, rob, tcp)) for n, q in zip(names, qs)]
-    allpts = np.vstack([a.points for a in arms])
+    allpts = np.vstack([a.points for a in arms] + [d.points for d in drawn_paths])
     fonts = _font_sizes(width, height)
     limits = _setup_axes(ax, allpts, elev, azim, title, fonts)
+    ax.computed_zorder = False          # drawn in order: floor, arms, then the paths and their marks on top
     _draw_floor(ax, limits)
     _draw_base(ax)
     handles = []
     for arm, colour in zip(arms, _colours(len(arms))):
-        _draw_arm(ax, arm, colour, rob, tcp, name_label=arm.label, linewidth=2.5 if len(arms) > 1 else 3.5,
-                  name_size=fonts[1])
+        _draw_arm(ax, arm, colour, rob, tcp, linewidth=2.5 if len(arms) > 1 else 3.5)
         handles.append(_legend_line(colour, arm.label))
-    if len(arms) > 1:
-        tool = np.array([a.points[ArmDrawing.TOOL] for a in arms])
-        ax.plot(tool[:, 0], tool[:, 1], tool[:, 2], "--", color="tab:orange", linewidth=1.5)
-        handles.append(_legend_line("tab:orange", "tool path", linestyle="--", linewidth=1.5))
+    for drawing in drawn_paths:
+        _draw_path(ax, drawing)
+    for key in ("j", "l", "s", "refused"):
+        if any((d.refused and key == "refused") or (not d.refused and d.kind == key) for d in drawn_paths):
+            colour, style, text = PATH_STYLES[key]
+            handles.append(_legend_line(colour, text, linestyle=style, linewidth=1.8))
+    if any(d.problem_point is not None for d in drawn_paths):
+        handles.append(_legend_mark(PROBLEM_MARK))
+    if any(d.near for d in drawn_paths):
+        handles.append(_legend_mark(NEAR_MARK))
     if any(a.elbow_below_base for a in arms):
         handles.append(_legend_mark())
+    legend = None
     if any(a.label for a in arms) or len(handles) > 1:
-        rows = max(1, int((height - 40) / (fonts[1] * 2.2)))       # entries that fit one column
-        ax.legend(handles=[h for h in handles if h.get_label()], loc="upper left", fontsize=fonts[1] - 1,
-                  ncols=math.ceil(len(handles) / rows), framealpha=0.8, borderaxespad=0.2,
-                  handlelength=1.5, columnspacing=0.8)
-    picture = Picture(os.fspath(path), width, height, [arms], [title or ""])
-    return _save(fig, os.fspath(path), proj3d, width, height, [(ax, arms)], picture)
+        handles = [h for h in handles if h.get_label()]
+        rows = max(1, int((height - 40) / (fonts[1] * 2.2)))          # entries that fit one column
+        if len(handles) > 1 and width >= 1.2 * height:    # landscape: right of the view (past the z label)
+            place = dict(loc="upper left", bbox_to_anchor=(1.1, 1.0), ncols=math.ceil(len(handles) / rows))
+        elif len(handles) > 1 and height >= 1.2 * width:  # portrait: below the view
+            place = dict(loc="upper center", bbox_to_anchor=(0.5, -0.04), ncols=max(1, min(4, int(width / 130))))
+        else:                                             # one entry, or a square picture: in the corner
+            place = dict(loc="upper left", ncols=math.ceil(len(handles) / rows))
+        legend = ax.legend(handles=handles, fontsize=fonts[1] - 1, framealpha=0.8, borderaxespad=0.2,
+                           handlelength=1.8, columnspacing=0.8, **place)
+    labels = merged_labels(names, [a.points[ArmDrawing.TOOL] for a in arms])
+    for drawing in drawn_paths:
+        for name, distance, point in drawing.near:
+            labels.append(LabelDrawing(f"{name} {distance:.1f}{_SINGULARITY_UNITS[name]}", [], point, kind="near"))
+    picture = Picture(os.fspath(path), width, height, [arms], [title or ""], paths=drawn_paths, labels=labels)
+
+    def after_layout():
+        for drawing in drawn_paths:
+            drawing.screen = _project(ax, drawing.points, proj3d, height)
+        renderer = fig.canvas.get_renderer()
+        obstacles = [] if legend is None else [tuple(legend.get_window_extent(renderer).extents)]
+        _place_labels(fig, ax, labels, proj3d, width, height, fonts[1], obstacles,
+                      [d.screen for d in drawn_paths if d.kind != "j" or d.refused])
+
+    return _save(fig, os.fspath(path), proj3d, width, height, [(ax, arms)], picture, after_layout)
 
 
 def draw_solutions(solutions, labels, path, robot="UR3", tcp=None, size=DEFAULT_SIZE, title=None,

@@ -395,10 +395,22 @@ def show(ctx, file, output, solutions_of, size, width, height, elev, azim, as_js
 
     The arm is drawn as segments between its joint origins, with the base
     frame's axes (x red, y green, z blue), the floor (z = 0 of the base), a
-    small tool frame at every pose, the path of the tool point and a legend
-    from arm colour to pose name; axes are in metres.  A red ✕ marks an
-    elbow below the base plane.  Each pose uses the solution run would
-    choose (see check).  With --solutions NAME, every inverse kinematics
+    small tool frame at every pose, the pose names (poses at one place share
+    a label) and a legend from arm colour to pose name; axes are in metres.
+    A filled red X marks an elbow below the base plane.  Each pose uses the
+    solution run would choose (see check).
+
+    The tool point's path into each pose is drawn as it would move: a joint
+    move (grey, dotted) as the TCP path of the joint interpolation, a
+    straight (move=l, orange) or screw (move=s, magenta, dash-dotted) move
+    from the samples check follows.  A path check refuses is drawn red and
+    dashed with a red ✕ where the check stopped, and named on stderr (the
+    picture is still written, exit code 0); a yellow diamond marks where a
+    checked path comes near a singularity (wrist < 5°, shoulder or elbow
+    < 20 mm).  The first pose's straight or screw move starts wherever the
+    arm is and is not drawn.
+
+    With --solutions NAME, every inverse kinematics
     solution of that one pose is drawn in its own panel, labelled with its
     configuration and joint angles; ★ marks the one run would choose.
     Unreachable poses are left out (exit code 3).  PNG, SVG or PDF, by the
@@ -453,13 +465,26 @@ def show(ctx, file, output, solutions_of, size, width, height, elev, azim, as_js
             from ur3dq.errors import UnreachableError
 
             raise UnreachableError(f"{report.path}: no pose is reachable; there is nothing to draw.")
+        paths = plot.planned_paths(drawn, robot=report.robot, tcp=report.tcp)
         picture = plot.draw_poses(
             [p.joints for p in drawn], [p.name for p in drawn], output, robot=report.robot, tcp=report.tcp,
-            size=picture_size, elev=elev, azim=azim, title=f"{report.path} ({report.robot.name}, {len(drawn)} poses)")
+            size=picture_size, elev=elev, azim=azim, title=f"{report.path} ({report.robot.name}, {len(drawn)} poses)",
+            paths=paths)
+        if drawn[0].move != "j":
+            err.print(f"Not drawn: the {'straight' if drawn[0].move == 'l' else 'screw'} move into the first pose "
+                      f"'{drawn[0].name}' starts wherever the arm is.", markup=False)
+        for p in report.refused_paths:
+            err.print(f"Path refused (drawn red and dashed, ✕ where the check stopped): {report.path}:{p.line}: "
+                      f"pose '{p.name}': {p.segment.problem}", markup=False)
         data = {"file": report.path, "output": picture.path, "width": picture.width, "height": picture.height,
-                "kind": "poses", "poses": [_arm_json(arm) for arm in picture.arms],
+                "kind": "poses",
+                "poses": [dict(_arm_json(arm), move=p.move, path_refused=p.path_refused,
+                               path_problem=p.segment.problem if p.path_refused else None)
+                          for arm, p in zip(picture.arms, drawn)],
                 "skipped": [p.name for p in skipped]}
-        message = f"Wrote {picture.path}: {len(drawn)} poses" + (f", {len(skipped)} left out." if skipped else ".")
+        message = f"Wrote {picture.path}: {len(drawn)} poses" + (f", {len(skipped)} left out" if skipped else "")
+        refused = len(report.refused_paths)
+        message += f", {refused} refused path{'s' if refused > 1 else ''}." if refused else "."
     if as_json:
         _emit_json(data)
     err.print(message, markup=False)
