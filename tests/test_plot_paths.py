@@ -287,3 +287,39 @@ def test_line_poses_of_segment_match_paths_module(tmp_path):
     assert np.allclose(paths["down"].points, dq_translation(line_poses(seg.poses[0], seg.poses[-1], seg.s)),
                        atol=1e-12)
     assert Path(tmp_path / "m.png").exists()
+
+
+@settings(max_examples=60, deadline=None)
+@given(points=st.lists(st.tuples(*[st.sampled_from([0.0, 0.0004, 0.0008, 0.0015, 0.003, 0.1])] * 3), min_size=1,
+                       max_size=25))
+def test_merged_labels_name_every_pose_once_and_keep_places_apart(points):
+    names = [f"p{k}" for k in range(len(points))]
+    labels = plot.merged_labels(names, points)
+    assert sorted(n for lab in labels for n in lab.names) == sorted(names)
+    pts = dict(zip(names, np.array(points)))
+    for lab in labels:
+        assert np.array_equal(lab.point, pts[lab.names[0]])                 # at its first pose
+        assert all(np.linalg.norm(pts[n] - lab.point) <= plot.SAME_PLACE for n in lab.names)
+        assert lab.names == sorted(lab.names, key=names.index)             # in file order
+    for i, a in enumerate(labels):                                          # one label per place
+        for b in labels[i + 1:]:
+            assert np.linalg.norm(a.point - b.point) > plot.SAME_PLACE
+    # a pose joins the earliest label within reach
+    for lab in labels:
+        for n in lab.names[1:]:
+            earlier = [o for o in labels[:labels.index(lab)] if np.linalg.norm(pts[n] - o.point) <= plot.SAME_PLACE]
+            assert not earlier
+
+
+def test_a_long_file_names_only_the_first_and_last_pose(tmp_path):
+    rng = np.random.default_rng(3)
+    qs = np.array(START) + rng.uniform(-0.3, 0.3, (plot.MAX_LABELS + 5, 6))
+    names = [f"p{k}" for k in range(len(qs))]
+    pic = plot.draw_poses(qs, names, tmp_path / "long.png", size=(640, 480))
+    legend = [t.get_text() for t in pic.axes[0].get_legend().get_texts()]
+    assert legend == [f"p0 (first of {len(qs)})", f"p{len(qs) - 1} (last)", "joint move"]
+    assert [lab.text for lab in pic.labels] == ["p0", f"p{len(qs) - 1}"]
+    assert len(pic.paths) == len(qs) - 1 and len(pic.arms) == len(qs)
+    short = plot.draw_poses(qs[:plot.LEGEND_POSES], names[:plot.LEGEND_POSES], tmp_path / "short.png", size=(640, 480))
+    assert [t.get_text() for t in short.axes[0].get_legend().get_texts()][:-1] == names[:plot.LEGEND_POSES]
+    assert len(short.labels) == plot.LEGEND_POSES

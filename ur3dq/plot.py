@@ -114,6 +114,10 @@ PATH_STYLES = {"j": ("0.35", ":", "joint move"), "l": ("tab:orange", "-", "line"
 PROBLEM_MARK, NEAR_MARK = "refused here", "near singularity"
 #: Tool points closer than this [m] share one label.
 SAME_PLACE = 1e-3
+#: With more poses than this the legend names only the first and the last (the colours run between them).
+LEGEND_POSES = 16
+#: With more labelled places than this only the first and the last pose are labelled (more would be unreadable).
+MAX_LABELS = 30
 
 
 def output_format(path):
@@ -413,24 +417,46 @@ def planned_paths(checks, robot="UR3", tcp=None, samples=JOINT_MOVE_SAMPLES):
     return out
 
 
+def _label_text(names, most=4):
+    """'a, b, c' for a few names, 'a, b, c, … (9 poses)' for many."""
+    if len(names) <= most:
+        return ", ".join(names)
+    return ", ".join(names[:most - 1]) + f", … ({len(names)} poses)"
+
+
 def merged_labels(names, points, distance=SAME_PLACE):
     """Group poses whose tool points are within ``distance`` [m]: one label per place, in first-seen order.
 
+    A pose joins the first label whose point (its first pose's tool point)
+    is within ``distance``; unnamed poses are not labelled.  More than four
+    names at one place are written as the first three and the count.
+
     >>> [(lab.text, lab.names) for lab in merged_labels(["ready", "pick", "done"], [[0, 0, 0.3], [0.1, 0, 0], [0, 0, 0.3]])]
     [('ready, done', ['ready', 'done']), ('pick', ['pick'])]
+    >>> merged_labels(list("abcdef"), [[0, 0, 0]] * 6)[0].text
+    'a, b, c, … (6 poses)'
     """
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
     labels = []
+    cells = {}                      # grid cell of side `distance` -> labels whose point is in it
     for name, p in zip(names, pts):
         if not name:
             continue
-        for lab in labels:
-            if np.linalg.norm(lab.point - p) <= distance:
-                lab.names.append(name)
-                lab.text = ", ".join(lab.names)
-                break
+        cell = tuple(np.floor(p / distance).astype(int)) if distance > 0 else tuple(p)
+        found = None
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for dz in (-1, 0, 1):
+                    for order, lab in cells.get((cell[0] + dx, cell[1] + dy, cell[2] + dz), ()):
+                        if (found is None or order < found[0]) and np.linalg.norm(lab.point - p) <= distance:
+                            found = (order, lab)
+        if found is not None:
+            found[1].names.append(name)
+            found[1].text = _label_text(found[1].names)
         else:
-            labels.append(LabelDrawing(name, [name], p.copy()))
+            lab = LabelDrawing(name, [name], p.copy())
+            cells.setdefault(cell, []).append((len(labels), lab))
+            labels.append(lab)
     return labels
 
 
@@ -651,9 +677,13 @@ def _label_candidates(w, h):
     return out
 
 
-def _overlap(a, b):
-    """Overlap area of boxes (x0, y0, x1, y1)."""
-    return max(0.0, min(a[2], b[2]) - max(a[0], b[0])) * max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+def _overlaps(boxes, others):
+    """Total overlap area (C,) of each of ``boxes`` (C, 4) with ``others`` (M, 4); boxes are (x0, y0, x1, y1)."""
+    if not len(others):
+        return np.zeros(len(boxes))
+    wx = np.minimum(boxes[:, None, 2], others[None, :, 2]) - np.maximum(boxes[:, None, 0], others[None, :, 0])
+    wy = np.minimum(boxes[:, None, 3], others[None, :, 3]) - np.maximum(boxes[:, None, 1], others[None, :, 1])
+    return (np.maximum(wx, 0.0) * np.maximum(wy, 0.0)).sum(axis=1)
 
 
 def _place_labels(fig, ax, labels, proj3d, width, height, fontsize, obstacles=(), lines=()):
@@ -672,8 +702,9 @@ def _place_labels(fig, ax, labels, proj3d, width, height, fontsize, obstacles=()
         return
     renderer = fig.canvas.get_renderer()
     anchors = _project(ax, np.array([lab.point for lab in labels]), proj3d, height)
-    ups = [(a[0], height - a[1]) for a in anchors]                     # display pixels, y up
-    taken = [tuple(b) for b in obstacles]
+    ups = np.column_stack([anchors[:, 0], height - anchors[:, 1]])          # display pixels, y up
+    dots = np.column_stack([ups - 3, ups + 3])                              # (K, 4) boxes about the points
+    taken = np.array([tuple(b) for b in obstacles], dtype=float).reshape(-1, 4)
     line_points = np.vstack([np.column_stack([p[:, 0], height - p[:, 1]]) for p in lines] or [np.zeros((0, 2))])
     for k, (lab, (x, y)) in enumerate(zip(labels, ups)):
         near = lab.kind == "near"
@@ -682,30 +713,26 @@ def _place_labels(fig, ax, labels, proj3d, width, height, fontsize, obstacles=()
                         bbox=dict(boxstyle="square,pad=0.1", facecolor="white", edgecolor="none", alpha=0.75))
         ext = text.get_window_extent(renderer)
         w, h = ext.width, ext.height
-        dots = [(px - 3, py - 3, px + 3, py + 3) for j, (px, py) in enumerate(ups) if j != k]
-        best = None
-        for dx, dy in _label_candidates(w, h):
-            box = (x + dx, y + dy, x + dx + w, y + dy + h)
-            outside = (max(0.0, 1 - box[0]) + max(0.0, box[2] - width + 1) + max(0.0, 1 - box[1])
-                       + max(0.0, box[3] - height + 1)) * h
-            covered = np.count_nonzero((line_points[:, 0] > box[0]) & (line_points[:, 0] < box[2])
-                                       & (line_points[:, 1] > box[1]) & (line_points[:, 1] < box[3]))
-            score = (outside * 10 + sum(_overlap(box, t) for t in taken) * 10 + sum(_overlap(box, d) for d in dots)
-                     + covered * 4)
-            if best is None or score < best[0] - 1e-9:
-                best = (score, box, (dx, dy))
-            if score == 0:
-                break
-        _, box, (dx, dy) = best
+        offsets = np.array(_label_candidates(w, h))
+        boxes = np.column_stack([x + offsets[:, 0], y + offsets[:, 1], x + offsets[:, 0] + w, y + offsets[:, 1] + h])
+        outside = (np.maximum(0.0, 1 - boxes[:, 0]) + np.maximum(0.0, boxes[:, 2] - width + 1)
+                   + np.maximum(0.0, 1 - boxes[:, 1]) + np.maximum(0.0, boxes[:, 3] - height + 1)) * h
+        others = np.delete(dots, k, axis=0)
+        covered = ((line_points[None, :, 0] > boxes[:, None, 0]) & (line_points[None, :, 0] < boxes[:, None, 2])
+                   & (line_points[None, :, 1] > boxes[:, None, 1]) & (line_points[None, :, 1] < boxes[:, None, 3]))
+        score = (outside * 10 + _overlaps(boxes, taken) * 10 + _overlaps(boxes, others) + covered.sum(axis=1) * 4)
+        free = np.flatnonzero(score == 0)
+        best = int(free[0]) if free.size else int(np.argmin(score))         # the nearest free place, else the least bad
+        box, (dx, dy) = boxes[best], offsets[best]
         text.set_position((box[0] / width, box[1] / height))
-        taken.append(box)
+        taken = np.vstack([taken, box[None]])
         if math.hypot(dx + (w / 2 if dx < 0 else 0), dy + (h if dy < 0 else 0)) > 10:   # set off: a leader line
             ex = min(max(x, box[0]), box[2])
             ey = min(max(y, box[1]), box[3])
             fig.add_artist(Line2D([x / width, ex / width], [y / height, ey / height], transform=fig.transFigure,
                                   color="0.4", linewidth=0.6, zorder=19))
         lab.anchor = np.array([x, height - y])
-        lab.box = (box[0], height - box[3], box[2], height - box[1])
+        lab.box = (float(box[0]), float(height - box[3]), float(box[2]), float(height - box[1]))
 
 
 def _draw_path(ax, drawing):
@@ -738,7 +765,10 @@ def draw_poses(joints, names, path, robot="UR3", tcp=None, size=DEFAULT_SIZE, ti
         Joint angles of each pose [rad], in path order.
     names : sequence of str, length N
         Labels written at each tool point (poses within :data:`SAME_PLACE`
-        of each other share one label, their names joined by ", ").
+        of each other share one label, their names joined by ", "; with
+        more than :data:`MAX_LABELS` places only the first and the last
+        pose are labelled, and with more than :data:`LEGEND_POSES` poses
+        the legend names only the first and the last).
     path : str or os.PathLike
         The picture to write; its extension (.png, .svg, .pdf) is the format.
     robot : str or Robot
@@ -798,9 +828,14 @@ def draw_poses(joints, names, path, robot="UR3", tcp=None, size=DEFAULT_SIZE, ti
     _draw_floor(ax, limits)
     _draw_base(ax)
     handles = []
-    for arm, colour in zip(arms, _colours(len(arms))):
+    colours = _colours(len(arms))
+    for arm, colour in zip(arms, colours):
         _draw_arm(ax, arm, colour, rob, tcp, linewidth=2.5 if len(arms) > 1 else 3.5)
-        handles.append(_legend_line(colour, arm.label))
+    if len(arms) <= LEGEND_POSES:
+        handles += [_legend_line(colour, arm.label) for arm, colour in zip(arms, colours)]
+    else:
+        handles += [_legend_line(colours[0], f"{arms[0].label} (first of {len(arms)})"),
+                    _legend_line(colours[-1], f"{arms[-1].label} (last)")]
     for drawing in drawn_paths:
         _draw_path(ax, drawing)
     for key in ("j", "l", "s", "refused"):
@@ -826,6 +861,8 @@ def draw_poses(joints, names, path, robot="UR3", tcp=None, size=DEFAULT_SIZE, ti
         legend = ax.legend(handles=handles, fontsize=fonts[1] - 1, framealpha=0.8, borderaxespad=0.2,
                            handlelength=1.8, columnspacing=0.8, **place)
     labels = merged_labels(names, [a.points[ArmDrawing.TOOL] for a in arms])
+    if len(labels) > MAX_LABELS:
+        labels = merged_labels([names[0], names[-1]], [arms[0].points[ArmDrawing.TOOL], arms[-1].points[ArmDrawing.TOOL]])
     for drawing in drawn_paths:
         for name, distance, point in drawing.near:
             labels.append(LabelDrawing(f"{name} {distance:.1f}{_SINGULARITY_UNITS[name]}", [], point, kind="near"))
