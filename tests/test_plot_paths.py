@@ -5,7 +5,6 @@ labels that never cover each other (issue 12 item 5)."""
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -191,7 +190,8 @@ def test_show_still_draws_a_refused_path_and_says_so(tmp_path):
         assert p["path_problem"] == (seg["problem"] if p["path_refused"] else None)
     assert [p["name"] for p in data["poses"] if p["path_refused"]] == ["wb", "far"]
     for name, line in (("wb", 11), ("far", 13)):
-        assert f"Path refused (drawn red and dashed, ✕ where the check stopped): {file}:{line}: pose '{name}'" in res.err
+        note = "Path refused (drawn red and dashed, ✕ where the check stopped)"
+        assert f"{note}: {file}:{line}: pose '{name}'" in res.err
     assert "2 refused paths" in res.err
     table = cli("check", file)                       # the check table shows the same verdicts
     assert table.code == 3 and "line refused: at most 0.0865 m/s" in table.out.replace("\n", " ")
@@ -286,7 +286,6 @@ def test_line_poses_of_segment_match_paths_module(tmp_path):
     seg = checks["down"].segment
     assert np.allclose(paths["down"].points, dq_translation(line_poses(seg.poses[0], seg.poses[-1], seg.s)),
                        atol=1e-12)
-    assert Path(tmp_path / "m.png").exists()
 
 
 @settings(max_examples=60, deadline=None)

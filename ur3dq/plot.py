@@ -55,8 +55,12 @@ from a few hundred pixels up, and the file is exactly the size asked for.
 Every function returns a :class:`Picture` that records, for each arm drawn,
 its 3D points and where they landed in the image (:attr:`ArmDrawing.screen`,
 pixels, x to the right and y *down* from the image's top-left corner, as in
-the PNG), and keeps the matplotlib figure, so tests and scripts can check
-what a picture shows.
+the PNG), the same for each path and label of :func:`draw_poses`
+(:attr:`PathDrawing.screen`, :attr:`LabelDrawing.box`), and keeps the
+matplotlib figure, so tests and scripts can check what a picture shows.
+Pose labels are placed after the layout, in image pixels: each takes the
+nearest free place around its tool point (:func:`_place_labels`), so no
+label covers another or the legend.
 """
 
 from __future__ import annotations
@@ -226,7 +230,9 @@ class Picture:
     ``panels`` is a list (one per 3D view) of lists of :class:`ArmDrawing`;
     ``axes`` the matching matplotlib 3D axes and ``figure`` the figure
     (for inspection; the file is already written); ``format`` is ``png``,
-    ``svg`` or ``pdf``.
+    ``svg`` or ``pdf``.  :func:`draw_poses` also records the ``paths``
+    drawn (:class:`PathDrawing`) and the ``labels`` written
+    (:class:`LabelDrawing`), with their places in the image.
     """
 
     path: str
@@ -325,8 +331,8 @@ def joint_move_path(q_start, q_end, robot="UR3", tcp=None, samples=JOINT_MOVE_SA
     Turning only the base by 90° from the home position swings the tool
     point on a circle about the z axis (0.194 m off it), not along the chord:
 
-    >>> p = joint_move_path([0, -math.pi / 2, 0, -math.pi / 2, 0, 0], [math.pi / 2, -math.pi / 2, 0, -math.pi / 2, 0, 0],
-    ...                     samples=3)
+    >>> home = [0, -math.pi / 2, 0, -math.pi / 2, 0, 0]
+    >>> p = joint_move_path(home, [math.pi / 2] + home[1:], samples=3)
     >>> (p.round(4) + 0.0).tolist()
     [[0.0, -0.1943, 0.6942], [0.1374, -0.1374, 0.6942], [0.1943, 0.0, 0.6942]]
     >>> round(float(np.hypot(*p[1, :2])), 4)     # the middle sample is on the circle too
@@ -409,7 +415,8 @@ def planned_paths(checks, robot="UR3", tcp=None, samples=JOINT_MOVE_SAMPLES):
             out.append(None)
         elif c.move == "j":
             prev = checks[k - 1]
-            out.append(PathDrawing("j", (prev.name, c.name), joint_move_path(prev.joints, c.joints, robot, tcp, samples)))
+            points = joint_move_path(prev.joints, c.joints, robot, tcp, samples)
+            out.append(PathDrawing("j", (prev.name, c.name), points))
         elif c.segment is not None:
             out.append(segment_path(c.segment, robot))
         else:
@@ -431,7 +438,8 @@ def merged_labels(names, points, distance=SAME_PLACE):
     is within ``distance``; unnamed poses are not labelled.  More than four
     names at one place are written as the first three and the count.
 
-    >>> [(lab.text, lab.names) for lab in merged_labels(["ready", "pick", "done"], [[0, 0, 0.3], [0.1, 0, 0], [0, 0, 0.3]])]
+    >>> labels = merged_labels(["ready", "pick", "done"], [[0, 0, 0.3], [0.1, 0, 0], [0, 0, 0.3]])
+    >>> [(lab.text, lab.names) for lab in labels]
     [('ready, done', ['ready', 'done']), ('pick', ['pick'])]
     >>> merged_labels(list("abcdef"), [[0, 0, 0]] * 6)[0].text
     'a, b, c, … (6 poses)'
@@ -862,7 +870,8 @@ def draw_poses(joints, names, path, robot="UR3", tcp=None, size=DEFAULT_SIZE, ti
                            handlelength=1.8, columnspacing=0.8, **place)
     labels = merged_labels(names, [a.points[ArmDrawing.TOOL] for a in arms])
     if len(labels) > MAX_LABELS:
-        labels = merged_labels([names[0], names[-1]], [arms[0].points[ArmDrawing.TOOL], arms[-1].points[ArmDrawing.TOOL]])
+        ends = [arms[0], arms[-1]]
+        labels = merged_labels([a.label for a in ends], [a.points[ArmDrawing.TOOL] for a in ends])
     for drawing in drawn_paths:
         for name, distance, point in drawing.near:
             labels.append(LabelDrawing(f"{name} {distance:.1f}{_SINGULARITY_UNITS[name]}", [], point, kind="near"))
