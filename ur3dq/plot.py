@@ -72,6 +72,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ur3dq.errors import UsageError
+from ur3dq.segments import NEAR_SINGULARITY
 
 __all__ = [
     "DEFAULT_SIZE", "DPI", "MAX_PIXELS", "ArmDrawing", "Picture", "require_matplotlib", "parse_size",
@@ -106,9 +107,8 @@ _FLOOR_COLOUR = (0.5, 0.5, 0.5, 0.18)
 
 #: Samples of the joint-space interpolation drawn for a joint move (start and target included).
 JOINT_MOVE_SAMPLES = 50
-#: The check's "near" range of each singularity (mm, mm, degrees: ``ur3dq.segments``' naming range);
-#: a checked path that comes closer is marked at its closest approach.
-NEAR_SINGULARITY = {"shoulder": 20.0, "elbow": 20.0, "wrist": 5.0}
+#: ``NEAR_SINGULARITY`` (from ``ur3dq.segments``): the check's "near" range of each singularity (mm,
+#: mm, degrees); a checked path that comes closer is marked at its closest approach.
 _SINGULARITY_UNITS = {"shoulder": " mm", "elbow": " mm", "wrist": "°"}
 #: Colour, line style and legend text of each kind of move, and of a refused Cartesian path.
 PATH_STYLES = {"j": ("0.35", ":", "joint move"), "l": ("tab:orange", "-", "line"),
@@ -349,20 +349,8 @@ def joint_move_path(q_start, q_end, robot="UR3", tcp=None, samples=JOINT_MOVE_SA
 
 
 def _problem_index(segment, robot):
-    """The sample where a refused segment's check stopped (first not followed), or its worst joint rate."""
-    from ur3dq import segments
-
-    n = segment.s.size
-    lost = np.flatnonzero(~np.all(np.isfinite(segment.joints), axis=1))
-    if lost.size:
-        return int(lost[0])
-    if n < 2 or not segment.distance > 0:
-        return 0
-    d1, d2 = segments._derivatives(segment.joints, segment.distance / (n - 1))
-    x = segment.distance * segment.s
-    js, ja = segments._joint_rates(d1, d2, x, segment.distance, segment.v, segment.a)
-    ratio = np.maximum(js / robot.max_joint_speed, ja / robot.max_joint_acc).max(axis=1)
-    return int(np.argmax(ratio))
+    """The sample where a refused segment's check found its problem (``SegmentCheck.at``)."""
+    return 0 if segment.at is None else int(segment.at)
 
 
 def segment_path(segment, robot="UR3"):

@@ -58,7 +58,7 @@ from ur3dq.timing import move_duration
 __all__ = [
     "JUMP_FLOOR",
     "REFINE",
-    "SINGULARITIES",
+    "SINGULARITIES", "NEAR_SINGULARITY",
     "SPEED_MARGIN",
     "SegmentCheck",
     "check_segment",
@@ -98,8 +98,10 @@ _SAME = 1e-9
 #: Samples per window of the vectorised branch following.
 _WINDOW = 1024
 
-#: A singularity is named in a too-fast refusal when the worst sample is within this of it (mm, mm, deg).
-_NEAR = {"shoulder": 20.0, "elbow": 20.0, "wrist": 5.0}
+#: A singularity is named in a too-fast refusal when the worst sample is within this of it (mm, mm, deg);
+#: pictures mark closer approaches.
+NEAR_SINGULARITY = {"shoulder": 20.0, "elbow": 20.0, "wrist": 5.0}
+_NEAR = NEAR_SINGULARITY
 
 
 @dataclass
@@ -149,6 +151,10 @@ class SegmentCheck:
     path_problem : bool
         The problem is the path (no solution, a jump, a joint limit: exit
         code 3), not the speed.
+    at : int or None
+        Index of the sample the problem is at (the first one not followed,
+        or the one with the worst joint rate relative to its limit); None
+        when ``ok``.
     """
 
     kind: str
@@ -169,6 +175,7 @@ class SegmentCheck:
     ok: bool = True
     problem: str | None = None
     path_problem: bool = False
+    at: int | None = None
 
     @property
     def final_joints(self):
@@ -558,21 +565,22 @@ def check_segment(start_pose, end_pose, start_joints, kind, v, a, robot="UR3", t
     joints, stop = _follow(poses, q_start, rob, tcp)
     n = s.size
 
-    def result(problem=None, path_problem=False, peak_v=None, peak_a=None, max_speed=0.0, upto=n):
+    def result(problem=None, path_problem=False, peak_v=None, peak_a=None, max_speed=0.0, upto=n, at=None):
         _, closest = _closest(joints[:upto], s[:upto], rob)
         nan6 = np.full(6, np.nan)
         return SegmentCheck(kind=kind, names=tuple(names), s=s, poses=poses, joints=joints, length=length,
                             angle=angle, distance=distance, duration=duration, v=v, a=a,
                             peak_joint_speed=nan6 if peak_v is None else peak_v,
                             peak_joint_acc=nan6.copy() if peak_a is None else peak_a, max_speed=max_speed,
-                            closest=closest, ok=problem is None, problem=problem, path_problem=path_problem)
+                            closest=closest, ok=problem is None, problem=problem, path_problem=path_problem,
+                            at=at)
 
     # the start: the start joints must be at the start pose
     if stop == 0 or np.max(np.abs(joints[0] - q_start)) > START_TOLERANCE:
         gap = "it has no IK solution" if stop == 0 else (
             f"the nearest IK solution is {np.max(np.abs(joints[0] - q_start)):.3g} rad away")
         joints[:] = np.nan
-        return result(f"{label}: the start joints do not reach the start pose ({gap}).", True, upto=0)
+        return result(f"{label}: the start joints do not reach the start pose ({gap}).", True, upto=0, at=0)
     if np.max(np.abs(joints[0] - q_start)) <= CHOOSE_SNAP:
         joints[0] = q_start
 
@@ -615,7 +623,7 @@ def check_segment(start_pose, end_pose, start_joints, kind, v, a, robot="UR3", t
     if problems:
         i, sentence = min(problems, key=lambda item: item[0])
         joints[i:] = np.nan
-        return result(sentence, True, upto=i)
+        return result(sentence, True, upto=i, at=i)
 
     # speeds and accelerations along the timing law
     if distance == 0.0:
@@ -653,7 +661,7 @@ def check_segment(start_pose, end_pose, start_joints, kind, v, a, robot="UR3", t
         tail = f"at most v={_floor_2(max_speed)} m/s, or use move=j."
     else:
         tail = f"no speed is slow enough with a={a:g} m/s²; lower a, or use move=j."
-    return result(f"{head}: {what}; {tail}", False, peak_v=peak_v, peak_a=peak_a, max_speed=max_speed)
+    return result(f"{head}: {what}; {tail}", False, peak_v=peak_v, peak_a=peak_a, max_speed=max_speed, at=i)
 
 
 def _branch_of(q, robot):
