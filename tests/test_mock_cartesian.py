@@ -31,7 +31,7 @@ from hypothesis import strategies as st
 from ur3dq.dualquat import dq_translation
 from ur3dq.kinematics import fk_batch, forward_kinematics
 from ur3dq.link.primary import parse_robot_message
-from ur3dq.mock.machine import Machine, _CartesianPath
+from ur3dq.mock.machine import _CartesianPath
 from ur3dq.robots import get_robot
 
 BENT = (0.3, -1.2, 1.3, -1.5, -1.4, 0.2)            # away from every singularity
@@ -39,29 +39,8 @@ NEAR_WRIST = (0.3, -1.2, 1.3, -1.5, 0.04, 0.2)      # wrist 2 at 0.04 rad: 0.04 
 UR3 = get_robot("UR3")
 
 
-class Clock:
-    def __init__(self, t=100.0):
-        self.t = t
-
-    def __call__(self):
-        return self.t
-
-
-@pytest.fixture
-def rig():
-    """A machine on a fake clock, with the messages it sent."""
-    made = []
-
-    def factory(joints=BENT):
-        clock = Clock()
-        messages = []
-        m = Machine("UR3", joints, clock=clock, on_message=lambda k, t: messages.append((k, t)))
-        made.append(m)
-        return m, clock, messages
-
-    yield factory
-    for m in made:
-        m.close()
+# the machine on a fake clock, with the messages it sent: test_mock_machine's rig (call rig(joints))
+from test_mock_machine import rig  # noqa: E402,F401
 
 
 def tcp(q):

@@ -1180,10 +1180,13 @@ def _wrap_array(x):
     return x - TWO_PI * np.round(x * (1.0 / TWO_PI))
 
 
-def _ik_chunk(g, c, ref, out_sols, out_valid):
-    """:func:`ik_batch` for one chunk; writes ``out_sols`` (n, 8, 6) and ``out_valid`` (n, 8)."""
-    n = c.shape[0]
-    d1, a2, a3, d4, d5, d6 = g.d1, g.a2, g.a3, g.d4, g.d5, g.d6
+def _wrist_point(c, d6):
+    """The batch kernels' first step: normalised poses, the rotation composed with the fixed quarter
+    turn the kernels work in (``q``, a quaternion per pose) and the wrist point p5 (the flange
+    position moved d6 back along the wrist-3 axis).
+
+    Returns ``(|r| (n,), normalised coefficients (n, 8), (qw, qx, qy, qz), (p5x, p5y, p5z))``.
+    """
     nr = np.sqrt(np.einsum("ij,ij->i", c[:, :4], c[:, :4]))
     cn = c / nr[:, None]
     rw, rx, ry, rz, dw, dx, dy, dz = cn.T
@@ -1197,6 +1200,14 @@ def _ik_chunk(g, c, ref, out_sols, out_valid):
     p5x = tx + (2.0 * d6) * (qx * qy - qw * qz)
     p5y = ty + d6 * (1.0 - 2.0 * (qx * qx + qz * qz))
     p5z = tz + (2.0 * d6) * (qy * qz + qw * qx)
+    return nr, cn, (qw, qx, qy, qz), (p5x, p5y, p5z)
+
+
+def _ik_chunk(g, c, ref, out_sols, out_valid):
+    """:func:`ik_batch` for one chunk; writes ``out_sols`` (n, 8, 6) and ``out_valid`` (n, 8)."""
+    n = c.shape[0]
+    d1, a2, a3, d4, d5, d6 = g.d1, g.a2, g.a3, g.d4, g.d5, g.d6
+    nr, cn, (qw, qx, qy, qz), (p5x, p5y, p5z) = _wrist_point(c, d6)
     rho2 = p5x * p5x + p5y * p5y
     rho = np.sqrt(rho2)
     ok_rho = rho >= d4 - g.tol
@@ -1355,19 +1366,7 @@ def ik_branch(poses, branch, robot="UR3", tcp=None, margin=math.radians(2.0)):
 def _ik_branch_chunk(g, c, i1, i5, i3, margin):
     """:func:`ik_branch` for one chunk (the regular path of :func:`_ik_chunk` for one branch)."""
     d1, a2, a3, d4, d5, d6 = g.d1, g.a2, g.a3, g.d4, g.d5, g.d6
-    nr = np.sqrt(np.einsum("ij,ij->i", c[:, :4], c[:, :4]))
-    cn = c / nr[:, None]
-    rw, rx, ry, rz, dw, dx, dy, dz = cn.T
-    tx = 2.0 * (dx * rw - dw * rx - dy * rz + dz * ry)
-    ty = 2.0 * (dy * rw - dw * ry + dx * rz - dz * rx)
-    tz = 2.0 * (dz * rw - dw * rz - dx * ry + dy * rx)
-    qw = _H * (rw + rx)
-    qx = _H * (rx - rw)
-    qy = _H * (ry - rz)
-    qz = _H * (ry + rz)
-    p5x = tx + (2.0 * d6) * (qx * qy - qw * qz)
-    p5y = ty + d6 * (1.0 - 2.0 * (qx * qx + qz * qz))
-    p5z = tz + (2.0 * d6) * (qy * qz + qw * qx)
+    nr, cn, (qw, qx, qy, qz), (p5x, p5y, p5z) = _wrist_point(c, d6)
     rho2 = p5x * p5x + p5y * p5y
     w = np.sqrt((rho2 - d4 * d4))                     # NaN inside the shoulder cylinder
     vz = p5z - d1
