@@ -228,15 +228,21 @@ def test_zero_length_segment():
 
 
 def naive_follow(solutions, valid, start):
-    """The rule written as a plain loop: at each sample the nearest valid solution, shifted by 2π towards the previous."""
+    """The rule written as a plain loop: at each sample the nearest valid solution, shifted by 2π towards the
+    previous; on a tie (within 1e-9 relative, the follower's own rule) the branch it is on stays."""
     out = np.full((solutions.shape[0], 6), np.nan)
     prev = np.asarray(start, dtype=float)
+    on = None
     for i in range(solutions.shape[0]):
-        cands = solutions[i][valid[i]]
-        if not len(cands):
+        if not valid[i].any():
             return out, i
-        shifted = cands + 2 * np.pi * np.round((prev - cands) / (2 * np.pi))
-        prev = shifted[int(np.argmin(np.linalg.norm(shifted - prev, axis=1)))]
+        shifted = solutions[i] + 2 * np.pi * np.round((prev - solutions[i]) / (2 * np.pi))
+        d2 = np.where(valid[i], np.sum((shifted - prev) ** 2, axis=1), np.inf)
+        best = int(np.argmin(d2))
+        if on is not None and valid[i, on] and d2[on] <= d2[best] * (1 + 1e-9) + segments._SAME ** 2:
+            best = on
+        prev = shifted[best]
+        on = best
         out[i] = prev
     return out, solutions.shape[0]
 

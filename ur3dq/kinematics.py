@@ -1203,6 +1203,23 @@ def _wrist_point(c, d6):
     return nr, cn, (qw, qx, qy, qz), (p5x, p5y, p5z)
 
 
+def _wrist_angles(t1, qw, qx, qy, qz):
+    """Half of θ5 (``B``), and ``P``, ``Mm`` (θ234 = P + Mm, θ6 = P − Mm) once θ1 is known, with
+    ``sin²B``, ``cos²B`` (for the singularity tests); arrays broadcast (one θ1 per pose, or two)."""
+    h = 0.5 * t1
+    ch, sh = np.cos(h), np.sin(h)
+    uw = ch * qw + sh * qz
+    ux = ch * qx + sh * qy
+    uy = ch * qy - sh * qx
+    uz = ch * qz - sh * qw
+    sB2 = ux * ux + uz * uz
+    cB2 = uw * uw + uy * uy
+    B = np.arctan2(np.sqrt(sB2), np.sqrt(cB2))
+    P = np.arctan2(-uy, uw)
+    Mm = np.arctan2(ux, -uz)
+    return B, P, Mm, sB2, cB2
+
+
 def _ik_chunk(g, c, ref, out_sols, out_valid):
     """:func:`ik_batch` for one chunk; writes ``out_sols`` (n, 8, 6) and ``out_valid`` (n, 8)."""
     n = c.shape[0]
@@ -1220,18 +1237,7 @@ def _ik_chunk(g, c, ref, out_sols, out_valid):
     c1 = (p5x * inv)[:, None] * sw - (p5y * (d4 * inv))[:, None]
     s1 = (p5y * inv)[:, None] * sw + (p5x * (d4 * inv))[:, None]
     t1 = np.arctan2(s1, c1)
-    h = 0.5 * t1
-    ch, sh = np.cos(h), np.sin(h)
-    qw2, qx2, qy2, qz2 = qw[:, None], qx[:, None], qy[:, None], qz[:, None]
-    uw = ch * qw2 + sh * qz2
-    ux = ch * qx2 + sh * qy2
-    uy = ch * qy2 - sh * qx2
-    uz = ch * qz2 - sh * qw2
-    sB2 = ux * ux + uz * uz
-    cB2 = uw * uw + uy * uy
-    B = np.arctan2(np.sqrt(sB2), np.sqrt(cB2))
-    P = np.arctan2(-uy, uw)
-    Mm = np.arctan2(ux, -uz)
+    B, P, Mm, sB2, cB2 = _wrist_angles(t1, qw[:, None], qx[:, None], qy[:, None], qz[:, None])
     m2 = np.minimum(sB2, cB2)
     tot = sB2 + cB2
     singular = m2 <= (WRIST_SINGULAR * WRIST_SINGULAR) * tot
@@ -1375,17 +1381,7 @@ def _ik_branch_chunk(g, c, i1, i5, i3, margin):
     c1 = p5x * inv * sw - p5y * (d4 * inv)
     s1 = p5y * inv * sw + p5x * (d4 * inv)
     t1 = np.arctan2(s1, c1)
-    h = 0.5 * t1
-    ch, sh = np.cos(h), np.sin(h)
-    uw = ch * qw + sh * qz
-    ux = ch * qx + sh * qy
-    uy = ch * qy - sh * qx
-    uz = ch * qz - sh * qw
-    sB2 = ux * ux + uz * uz
-    cB2 = uw * uw + uy * uy
-    B = np.arctan2(np.sqrt(sB2), np.sqrt(cB2))
-    P = np.arctan2(-uy, uw)
-    Mm = np.arctan2(ux, -uz)
+    B, P, Mm, sB2, cB2 = _wrist_angles(t1, qw, qx, qy, qz)
     t234 = P + Mm                   # not wrapped: only its sine, cosine and wrapped sums are used
     t6 = P - Mm
     s234, c234 = np.sin(t234), np.cos(t234)
