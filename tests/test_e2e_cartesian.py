@@ -100,11 +100,11 @@ def _line(a, b, n=2001):
 def test_line_and_screw_run_on_every_firmware(make_mock, tmp_path, firmware):
     top = _coeffs(START)
     down = _moved(top, dp=(0, 0, -0.05))
-    turned = _moved(down, dp=(0.04, 0.03, 0.0), rv=(0, 0, math.radians(60)))
+    turned = _moved(down, dp=(0.04, 0.03, 0.0), rv=(0, 0, math.radians(30)))   # bows 3.3 mm off the chord
     file = write_v2(tmp_path / "ls.ur3dq", [
         ("top", top, START, ""),
-        ("down", down, None, "move=l v=0.05 a=0.5"),
-        ("turned", turned, None, "move=s v=0.05 a=0.5"),
+        ("down", down, None, "move=l v=0.1 a=0.5"),
+        ("turned", turned, None, "move=s v=0.25 a=1.0"),
         ("back", top, START, ""),
     ])
     mock = make_mock(joints=START, firmware=firmware)
@@ -267,8 +267,8 @@ def test_blends_between_kinds_run_as_one_program(make_mock, tmp_path):
     file = write_v2(tmp_path / "b.ur3dq", [
         ("top", top, START, ""),
         ("side", side, None, "r=0.01"),
-        ("down", down, None, "move=l v=0.05 a=0.5 r=0.01"),
-        ("turned", turned, None, "move=s v=0.05 a=0.5 r=0.01"),
+        ("down", down, None, "move=l v=0.1 a=0.5 r=0.01"),
+        ("turned", turned, None, "move=s v=0.25 a=1.0 r=0.01"),
         ("back", top, START, ""),
     ])
     mock = make_mock(joints=START)
