@@ -312,9 +312,9 @@ def test_fast_and_full_branch_following_agree_on_a_clear_line(monkeypatch):
     calls = []
     real = segments.ik_branch
 
-    def no_fast_path(poses, branch, robot, tcp=None, margin=0.0):
+    def no_fast_path(poses, branch, robot, tcp=None, **kwargs):
         calls.append(branch)
-        j, clear = real(poses, branch, robot, tcp=tcp)
+        j, clear = real(poses, branch, robot, tcp=tcp, **kwargs)
         return j, np.zeros_like(clear)              # never clear: the full path is taken
     monkeypatch.setattr(segments, "ik_branch", no_fast_path)
     full = segments.check_segment(p0, p1, NORMAL, "l", 0.2, 0.8)

@@ -1310,7 +1310,7 @@ def _ik_chunk(g, c, ref, out_sols, out_valid):
         out_sols[~out_valid] = np.nan
 
 
-def ik_branch(poses, branch, robot="UR3", tcp=None, margin=math.radians(2.0)):
+def ik_branch(poses, branch, robot="UR3", tcp=None, margin=math.radians(2.0), wrapped=True):
     """One IK branch of many poses (vectorised): the fast path for following a branch along a path.
 
     Computes only the branch ``branch`` (0…7, the column of :func:`ik_batch`:
@@ -1333,6 +1333,9 @@ def ik_branch(poses, branch, robot="UR3", tcp=None, margin=math.radians(2.0)):
     tcp : optional TCP offset.
     margin : float
         Distance from the singularities [rad] below which a pose is not clear.
+    wrapped : bool
+        False: θ2, θ4, θ6 are not wrapped to ``[−π, π]`` (the same angles
+        mod 2π, a little cheaper) for a caller that makes them continuous.
 
     Returns
     -------
@@ -1365,12 +1368,18 @@ def ik_branch(poses, branch, robot="UR3", tcp=None, margin=math.radians(2.0)):
     with np.errstate(invalid="ignore", divide="ignore"):
         for start in range(0, n, _CHUNK):
             stop = min(n, start + _CHUNK)
-            out[start:stop], clear[start:stop] = _ik_branch_chunk(g, c[start:stop], i1, i5, i3, margin)
+            out[start:stop], clear[start:stop] = _ik_branch_chunk(g, c[start:stop], i1, i5, i3, margin, wrapped)
     return out, clear
 
 
-def _ik_branch_chunk(g, c, i1, i5, i3, margin):
-    """:func:`ik_branch` for one chunk (the regular path of :func:`_ik_chunk` for one branch)."""
+def _ik_branch_chunk(g, c, i1, i5, i3, margin, wrapped=True):
+    """:func:`ik_branch` for one chunk (the regular path of :func:`_ik_chunk` for one branch).
+
+    ``wrapped=False`` leaves θ2, θ4, θ6 as computed (within a few turns of
+    ``[−π, π]``, the same angles mod 2π), for a caller that makes them
+    continuous itself.
+    """
+    wrap = _wrap_array if wrapped else (lambda x: x)
     d1, a2, a3, d4, d5, d6 = g.d1, g.a2, g.a3, g.d4, g.d5, g.d6
     nr, cn, (qw, qx, qy, qz), (p5x, p5y, p5z) = _wrist_point(c, d6)
     rho2 = p5x * p5x + p5y * p5y
@@ -1400,22 +1409,25 @@ def _ik_branch_chunk(g, c, i1, i5, i3, margin):
     out = np.empty((c.shape[0], 6))
     out[:, 0] = t1
     if i3 == 0:
-        t2 = _wrap_array(phi4 - beta)
+        t2 = wrap(phi4 - beta)
         out[:, 2] = t3
-        out[:, 3] = _wrap_array(t234b - t2 - t3)
+        out[:, 3] = wrap(t234b - t2 - t3)
     else:
-        t2 = _wrap_array(phi4 + beta)
+        t2 = wrap(phi4 + beta)
         out[:, 2] = -t3
-        out[:, 3] = _wrap_array(t234b - t2 + t3)
+        out[:, 3] = wrap(t234b - t2 + t3)
     out[:, 1] = t2
     out[:, 4] = sign5 * 2.0 * B
-    out[:, 5] = _wrap_array(t6 - (0.0 if i5 == 0 else PI))
+    out[:, 5] = wrap(t6 - (0.0 if i5 == 0 else PI))
     sm = math.sin(margin)
-    clear = (np.isfinite(out).all(axis=1)
-             & (np.abs(np.sin(2.0 * B)) >= sm)               # wrist
+    finite = np.isfinite(out).all(axis=1)
+    sin5 = 2.0 * np.sqrt(sB2 * cB2) / (sB2 + cB2)            # |sin θ5| = |sin 2B|
+    clear = (finite
+             & (sin5 >= sm)                                   # wrist
              & (s3 * s3 >= sm * sm * (c3 * c3 + s3 * s3))     # elbow: |sin θ3| ≥ sin margin
              & (w >= d4 * math.tan(margin)))                  # shoulder: asin(d4/ρ) branches ≥ 2·margin apart
-    out[~np.isfinite(out).all(axis=1)] = np.nan
+    if not finite.all():
+        out[~finite] = np.nan
     return out, clear
 
 

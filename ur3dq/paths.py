@@ -35,8 +35,6 @@ from ur3dq.dualquat import (
     dq_conjugate,
     dq_multiply,
     dq_translation,
-    quat_conjugate,
-    quat_multiply,
     quat_rotate,
 )
 from ur3dq.errors import UsageError
@@ -88,6 +86,25 @@ def _kind(kind):
 def _aligned_end(start, end):
     """``end`` or ``−end``, whichever is on the start's side (``r0·r1 >= 0``): the shorter arc/screw."""
     return -end if float(np.dot(start[:4], end[:4])) < 0.0 else end
+
+
+def _position(c):
+    """Translation (3,) of one unit dual quaternion (8,): ``t = 2 d ⊗ r*`` (plain floats, no array checks)."""
+    rw, rx, ry, rz, dw, dx, dy, dz = (float(v) for v in c)
+    return np.array([2.0 * (dx * rw - dw * rx - dy * rz + dz * ry),
+                     2.0 * (dy * rw - dw * ry + dx * rz - dz * rx),
+                     2.0 * (dz * rw - dw * rz - dx * ry + dy * rx)])
+
+
+def _relative_rotation(r0, r1):
+    """``r0* ⊗ r1`` (4,) of two quaternions (plain floats)."""
+    aw, ax, ay, az = (float(v) for v in r0)
+    bw, bx, by, bz = (float(v) for v in r1)
+    ax, ay, az = -ax, -ay, -az
+    return np.array([aw * bw - ax * bx - ay * by - az * bz,
+                     aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw])
 
 
 def _rotation_parts(rel_r):
@@ -174,8 +191,8 @@ def line_poses(start, end, s):
     end = _aligned_end(start, _pose(end, "end"))
     s = _parameters(s)
     r0, r1 = start[:4], end[:4]
-    p0, p1 = dq_translation(start), dq_translation(end)
-    rel = quat_multiply(quat_conjugate(r0), r1)
+    p0, p1 = _position(start), _position(end)
+    rel = _relative_rotation(r0, r1)
     theta, sin_half, axis = _rotation_parts(rel)
     r = _rotated_from(r0, axis, theta, sin_half, s)
     p = p0 + s[:, None] * (p1 - p0)
@@ -290,9 +307,8 @@ def path_lengths(start, end, kind):
     if np.array_equal(start, end) and _kind(kind):
         return 0.0, 0.0                         # the same pose: exactly 0 (the relative rotation would round)
     if _kind(kind) == "l":
-        rel = quat_multiply(quat_conjugate(start[:4]), end[:4])
-        theta = _rotation_parts(rel)[0]
-        return float(np.linalg.norm(dq_translation(end) - dq_translation(start))), theta
+        theta = _rotation_parts(_relative_rotation(start[:4], end[:4]))[0]
+        return float(np.linalg.norm(_position(end) - _position(start))), theta
     theta, sin_half, _, t_par, t_perp = _screw_relative(start, end)
     stretch = 1.0 if sin_half == 0.0 else 0.5 * theta / sin_half
     return float(math.hypot(np.linalg.norm(t_par), np.linalg.norm(t_perp) * stretch)), theta

@@ -668,15 +668,15 @@ def _branch_of(q, robot):
     """The ``ik_batch`` column ``4·i1 + 2·i5 + i3`` a joint vector belongs to (kinematics module docstring).
 
     ``i5``: θ5 in [−π, 0]; ``i3``: θ3 < 0; ``i1``: the wrist point lies on the
-    ``−x`` side of the arm plane (``p·(cos θ1, sin θ1) < 0``).
+    ``−x`` side of the arm plane, ``p·(cos θ1, sin θ1) < 0``, which is
+    ``a2·cos θ2 + a3·cos(θ2 + θ3) + d5·sin(θ2 + θ3 + θ4) < 0`` (the wrist
+    point's reach in the arm plane).
     """
-    from ur3dq.kinematics import joint_positions
-
-    t1 = float(q[0])
-    p5 = joint_positions(q, robot)[5]
-    i1 = int(p5[0] * math.cos(t1) + p5[1] * math.sin(t1) < 0.0)
+    t2, t3, t4 = float(q[1]), float(q[2]), float(q[3])
+    reach = robot.a2 * math.cos(t2) + robot.a3 * math.cos(t2 + t3) + robot.d5 * math.sin(t2 + t3 + t4)
+    i1 = int(reach < 0.0)
     i5 = int(math.sin(float(q[4])) < 0.0)
-    i3 = int(math.sin(float(q[2])) < 0.0)
+    i3 = int(math.sin(t3) < 0.0)
     return 4 * i1 + 2 * i5 + i3
 
 
@@ -690,7 +690,7 @@ def _follow(poses, q_start, robot, tcp):
     2π shifts.  Otherwise all eight branches (``ik_batch``) and
     :func:`follow_branch`.
     """
-    joints, clear = ik_branch(poses, _branch_of(q_start, robot), robot, tcp=tcp)
+    joints, clear = ik_branch(poses, _branch_of(q_start, robot), robot, tcp=tcp, wrapped=False)
     if clear.all() and np.max(np.abs(_wrap(joints[0] - q_start))) <= START_TOLERANCE:
         if joints.shape[0] < 2:
             joints[0] += TWO_PI * np.round((q_start - joints[0]) / TWO_PI)
