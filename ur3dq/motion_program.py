@@ -115,7 +115,7 @@ def screw_pieces(positions, tolerance=SCREW_CHORD_TOLERANCE):
     return chosen
 
 
-def step_lines(step, radius, speed, acc) -> list:
+def step_lines(step, radius, speed, acc, radius_in=0.0) -> list:
     """The URScript lines of one plan step (see the module docstring).
 
     Parameters
@@ -125,6 +125,11 @@ def step_lines(step, radius, speed, acc) -> list:
         Blend radius at the step's pose [m] (0: stop there).
     speed, acc : float
         The plan's speed and acceleration, used where the step has none of its own.
+    radius_in : float
+        Blend radius at the pose the move starts from [m]: a screw's ``movep``
+        chain has no intermediate point within twice it of the start (nor
+        within twice ``radius`` of the end), so a blend sphere never holds
+        a point of the chain (the controller would skip the blend).
 
     Examples
     --------
@@ -153,6 +158,11 @@ def step_lines(step, radius, speed, acc) -> list:
 
     positions = dq_translation(np.asarray(seg.poses, dtype=float))
     picks = screw_pieces(positions)
+    if len(picks) > 2:                 # keep the chain's points out of both blend spheres
+        first, last = positions[0], positions[-1]
+        inner = [k for k in picks[1:-1] if np.linalg.norm(positions[k] - first) >= 2.0 * radius_in
+                 and np.linalg.norm(positions[k] - last) >= 2.0 * radius]
+        picks = [picks[0], *inner, picks[-1]]
     lengths = np.linalg.norm(np.diff(positions[picks], axis=0), axis=1)
     lines = []
     for k, idx in enumerate(picks[1:]):
@@ -190,7 +200,9 @@ def program(name, steps, radii, speed, acc, tcp) -> str:
     lines = [f"def {name}():"]
     if needs_tcp(steps):
         lines.append("  set_tcp(p[" + ",".join(_fmt(x) for x in np.asarray(tcp, dtype=float).reshape(6)) + "])")
+    before = 0.0
     for step, r in zip(steps, radii):
-        lines.extend("  " + line for line in step_lines(step, float(r), speed, acc))
+        lines.extend("  " + line for line in step_lines(step, float(r), speed, acc, radius_in=before))
+        before = float(r)
     lines.append("end")
     return "\n".join(lines) + "\n"
