@@ -382,10 +382,12 @@ def _closest(joints, s, robot):
     rho = np.hypot(vx, d4)
     shoulder = 1000.0 * vx * vx / (rho + d4)                 # ρ − d4 without cancellation
     k = 4.0 * a2 * a3
-    length = np.sqrt(a2 * a2 + a3 * a3 + 2.0 * a2 * a3 * np.cos(t3))
+    c3 = np.cos(t3)
+    length = np.sqrt(a2 * a2 + a3 * a3 + 2.0 * a2 * a3 * c3)
     stretch, fold = abs(a2) + abs(a3), abs(abs(a2) - abs(a3))
-    elbow = 1000.0 * np.minimum(k * np.sin(0.5 * t3) ** 2 / (stretch + length),
-                                k * np.cos(0.5 * t3) ** 2 / (length + fold))
+    # sin²(θ3/2) = (1 − cos θ3)/2 and cos²(θ3/2) = (1 + cos θ3)/2: one cosine for both
+    elbow = 1000.0 * np.minimum(0.5 * k * (1.0 - c3) / (stretch + length),
+                                0.5 * k * (1.0 + c3) / (length + fold))
     t5 = np.abs(_wrap(joints[:, 4]))
     wrist = np.degrees(np.minimum(t5, PI - t5))
     per = {"shoulder": shoulder, "elbow": elbow, "wrist": wrist}
@@ -442,17 +444,19 @@ DERIVATIVE_STEP = 0.005
 MAX_DERIVATIVE_SAMPLES = 20000
 
 
-def _refined(start, end, kind, s, joints, robot, tcp):
+def _refined(start, end, kind, s, joints, robot, tcp, steps=None):
     """``(s, joints)`` with extra samples where neighbouring joints differ by more than DERIVATIVE_STEP.
 
     Each extra sample's solution is the one nearest the straight joint-space
     interpolation between its two neighbours (the branch between them was
-    checked continuous), shifted by 2π towards it.
+    checked continuous), shifted by 2π towards it.  ``steps`` (N − 1,): the
+    largest joint change between neighbours, if already known.
     """
-    steps = np.abs(np.diff(joints, axis=0)).max(axis=1)
-    counts = np.maximum(np.ceil(steps / DERIVATIVE_STEP).astype(int), 1)
-    if counts.max() <= 1:
+    if steps is None:
+        steps = np.abs(np.diff(joints, axis=0)).max(axis=1)
+    if steps.size == 0 or float(steps.max()) <= DERIVATIVE_STEP:
         return s, joints
+    counts = np.maximum(np.ceil(steps / DERIVATIVE_STEP).astype(int), 1)
     extra = int((counts - 1).sum())
     if extra > MAX_DERIVATIVE_SAMPLES:
         counts = np.maximum(np.ceil(counts * (MAX_DERIVATIVE_SAMPLES / extra)).astype(int), 1)
@@ -629,7 +633,7 @@ def check_segment(start_pose, end_pose, start_joints, kind, v, a, robot="UR3", t
     if distance == 0.0:
         zero = np.zeros(6)
         return result(None, peak_v=zero, peak_a=zero.copy(), max_speed=math.inf)
-    s_fine, q_fine = _refined(start, end, kind, s, joints, rob, tcp)
+    s_fine, q_fine = _refined(start, end, kind, s, joints, rob, tcp, steps=big if steps.size else None)
     x = distance * s_fine
     if s_fine.size == n:
         d1, d2 = _derivatives(joints, distance / (n - 1))
