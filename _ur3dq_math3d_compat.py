@@ -13,7 +13,9 @@ pose through math3d (python-urx issue 117).  ur3dq therefore requires
 This module mends exactly that one name, and only for math3d:
 
 * ur3dq's wheel installs ``ur3dq-math3d-compat.pth`` into site-packages, and
-  Python runs its one line at start-up: ``install()`` below.
+  Python runs its one line at start-up: ``install()`` below.  The line does
+  nothing when this module cannot be imported (a checkout installed with
+  ``pip install -e`` and then deleted), so Python never starts with an error.
 * ``install()`` puts a finder on ``sys.meta_path`` that does nothing until
   ``math3d.utils`` is first imported.  Nothing else is imported at start-up
   (no numpy, no math3d, no ur3dq, not even ``collections``): it costs about

@@ -26,6 +26,7 @@ from ur3dq.robots import get_robot
 from ur3dq.dualquat import dq_to_pose_vector
 
 PTH = "ur3dq-math3d-compat.pth"
+ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
 
 USER_SCRIPT = r"""
 import json, sys
@@ -160,3 +161,23 @@ def test_opt_out_and_repeat_install_do_nothing(monkeypatch):
     assert first is (sys.version_info >= (3, 10))
     assert compat.install() is False                                    # never twice
     assert sum(isinstance(f, compat._Math3dUtilsFinder) for f in sys.meta_path) == int(first)
+
+
+def test_the_pth_line_is_silent_when_its_module_is_gone(tmp_path):
+    # e.g. an editable install whose checkout was deleted: Python must start without an error
+    line = (ROOT / PTH).read_text()
+    site_dir = tmp_path / "site"
+    site_dir.mkdir()
+    (site_dir / PTH).write_text(line)
+    code = f"import site, sys; site.addsitedir({str(site_dir)!r}); print('started')"
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    proc = subprocess.run([sys.executable, "-S", "-c", code], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and proc.stdout.strip() == "started", proc.stderr
+    assert proc.stderr == ""
+    # and with the module on the path, the same line installs the finder
+    code = (f"import sys; sys.path.insert(0, {str(ROOT)!r}); import site; site.addsitedir({str(site_dir)!r}); "
+            "print(any(type(f).__name__ == '_Math3dUtilsFinder' for f in sys.meta_path))")
+    proc = subprocess.run([sys.executable, "-S", "-c", code], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.stdout.strip() == "True", proc.stderr

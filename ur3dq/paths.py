@@ -72,7 +72,7 @@ def _pose(value, name):
 
 def _parameters(s):
     arr = np.asarray(s, dtype=float).reshape(-1)
-    if not np.all((arr >= 0.0) & (arr <= 1.0)):
+    if arr.size and not (arr.min() >= 0.0 and arr.max() <= 1.0):     # NaN fails too
         raise UsageError("s: expected path parameters in [0, 1]")
     return arr
 
@@ -90,27 +90,32 @@ def _aligned_end(start, end):
 
 def _position(c):
     """Translation (3,) of one unit dual quaternion (8,): ``t = 2 d ⊗ r*`` (plain floats, no array checks)."""
-    rw, rx, ry, rz, dw, dx, dy, dz = (float(v) for v in c)
+    rw, rx, ry, rz, dw, dx, dy, dz = c.tolist() if isinstance(c, np.ndarray) else (float(v) for v in c)
     return np.array([2.0 * (dx * rw - dw * rx - dy * rz + dz * ry),
                      2.0 * (dy * rw - dw * ry + dx * rz - dz * rx),
                      2.0 * (dz * rw - dw * rz - dx * ry + dy * rx)])
 
 
-def _relative_rotation(r0, r1):
-    """``r0* ⊗ r1`` (4,) of two quaternions (plain floats)."""
-    aw, ax, ay, az = (float(v) for v in r0)
-    bw, bx, by, bz = (float(v) for v in r1)
-    ax, ay, az = -ax, -ay, -az
+def _quat_product(a, b):
+    """Hamilton product ``a ⊗ b`` (4,) of two quaternions (plain floats)."""
+    aw, ax, ay, az = a.tolist() if isinstance(a, np.ndarray) else (float(v) for v in a)
+    bw, bx, by, bz = b.tolist() if isinstance(b, np.ndarray) else (float(v) for v in b)
     return np.array([aw * bw - ax * bx - ay * by - az * bz,
                      aw * bx + ax * bw + ay * bz - az * by,
                      aw * by - ax * bz + ay * bw + az * bx,
                      aw * bz + ax * by - ay * bx + az * bw])
 
 
+def _relative_rotation(r0, r1):
+    """``r0* ⊗ r1`` (4,) of two quaternions (plain floats)."""
+    w, x, y, z = r0.tolist() if isinstance(r0, np.ndarray) else (float(v) for v in r0)
+    return _quat_product((w, -x, -y, -z), r1)
+
+
 def _rotation_parts(rel_r):
     """Angle θ ∈ [0, π] and unit axis (3,) of a relative rotation with ``w >= 0`` (axis x for θ = 0)."""
     v = rel_r[1:]
-    sin_half = float(np.sqrt(np.dot(v, v)))
+    sin_half = math.hypot(*v.tolist())          # no underflow for tiny angles (a plain √(v·v) loses digits below 1e-154)
     theta = 2.0 * math.atan2(sin_half, rel_r[0])
     axis = v / sin_half if sin_half > 0.0 else np.array([1.0, 0.0, 0.0])
     return theta, sin_half, axis
@@ -194,9 +199,24 @@ def line_poses(start, end, s):
     p0, p1 = _position(start), _position(end)
     rel = _relative_rotation(r0, r1)
     theta, sin_half, axis = _rotation_parts(rel)
-    r = _rotated_from(r0, axis, theta, sin_half, s)
-    p = p0 + s[:, None] * (p1 - p0)
-    return _copy_ends(_assemble(r, p), s, start, end)
+    # r(s) = cos(sθ/2)·r0 + sin(sθ/2)·(r0 ⊗ n) and p(s) = p0 + s·Δp, so every coefficient of
+    # σ(s) = (r, ½ p ⊗ r) is a fixed combination of cos, sin, s·cos, s·sin: one (N, 4) @ (4, 8) product.
+    half = 0.5 * theta * s
+    c, sn = np.cos(half), np.sin(half)
+    rn = _quat_product(r0, np.array([0.0, *axis]))
+    basis = np.empty((4, 8))
+    basis[0, :4], basis[1, :4], basis[2:, :4] = r0, rn, 0.0
+    q0 = np.array([0.0, *p0])
+    dq = np.array([0.0, *(p1 - p0)])
+    basis[0, 4:] = 0.5 * _quat_product(q0, r0)
+    basis[1, 4:] = 0.5 * _quat_product(q0, rn)
+    basis[2, 4:] = 0.5 * _quat_product(dq, r0)
+    basis[3, 4:] = 0.5 * _quat_product(dq, rn)
+    terms = np.empty((s.size, 4))
+    terms[:, 0], terms[:, 1] = c, sn
+    np.multiply(s, c, out=terms[:, 2])
+    np.multiply(s, sn, out=terms[:, 3])
+    return _copy_ends(terms @ basis, s, start, end)
 
 
 def _screw_relative(start, end):
