@@ -350,7 +350,8 @@ SCENARIOS = (
     Scenario("fragmented_writes", "before", 0, (), False, resume=False,
              description="every message in 7-byte pieces, each its own send"),
     Scenario("slow_fragmented_writes", "before", 0, (), False, resume=False,
-             description="16-byte pieces, each held 1 ms (a state message takes most of its 100 ms period)"),
+             description="16-byte pieces, each held 0.5 ms (a state message takes about half its 100 ms period; "
+                         "1 ms left no margin on a busy machine, where a sleep lasts 2-3 ms)"),
     Scenario("starved_stream", "before", 1, (r"stale",), True, last=None, may_move=True,
              description="2-byte pieces each held 1 ms: a state message takes 0.65 s or more; no motion on it "
                          "(stale before or during the first move; stopj owed only if it moved)"),
@@ -428,7 +429,7 @@ def run_fault(scenario, firmware, workdir) -> FaultOutcome:
             mock.fragment_writes(7)
         elif sc.name == "slow_fragmented_writes":
             mock.fragment_writes(16)
-            mock.slow_writes(0.001)
+            mock.slow_writes(0.0005)
         elif sc.name == "starved_stream":
             # 2-byte pieces 1 ms apart: a 1306-byte state takes >= 0.65 s, always
             # past the 0.5 s stale limit (3-byte pieces took ~0.44 s: a coin toss).

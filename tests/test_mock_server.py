@@ -167,7 +167,7 @@ def test_no_gap_while_a_long_blended_path_is_planned(make_mock):
         # 10 Hz stream to 7-8 Hz for those 2 s (13-14 messages seen), which is no gap
         assert len(w.times[watcher.fileno()]) >= 10
         assert w.max_gap(watcher.fileno()) < 0.5
-        assert mock.wait_for(lambda: mock.program_running, timeout=3)
+        assert mock.wait_for(lambda: mock.program_running, timeout=30)   # planning 400 blended lines takes seconds on a busy machine
     finally:
         watcher.close()
 
