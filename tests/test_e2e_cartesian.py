@@ -167,7 +167,6 @@ def test_a_fast_line_near_the_wrist_singularity_is_refused_with_a_speed_that_the
     qa = (0.3, -1.5, 1.6, -1.6, 0.35, 0.2)
     a = _coeffs(qa)
     b = _coeffs((0.3, -1.5, 1.6, -1.6, -0.35, 0.2))
-    mid = line_poses(a, b, np.array([0.5]))[0]
     file = write_v2(tmp_path / "w.ur3dq", [("a", a, qa, ""), ("b", b, None, "move=l v=0.5 a=1.2")])
     check = cli("check", file, "--json")
     assert check.code == 3, check.err
@@ -183,7 +182,6 @@ def test_a_fast_line_near_the_wrist_singularity_is_refused_with_a_speed_that_the
     file2 = write_v2(tmp_path / "w2.ur3dq", [("a", a, qa, ""), ("b", b, None, f"move=l v={speed:g} a=1.2")])
     result = cli("--host", mock.host, "run", file2, "--yes")
     assert result.code == 0, result.err
-    assert mid is not None
 
 
 def test_a_line_out_of_the_workspace_is_refused_before_motion(make_mock, tmp_path):

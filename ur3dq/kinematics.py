@@ -1116,6 +1116,17 @@ def inverse_kinematics(pose, robot="UR3", near=None, tcp=None):
 # inverse kinematics: batch (numpy)
 # ---------------------------------------------------------------------------
 
+def _flange_poses(poses, tcp):
+    """``poses`` (N, 8) as flange poses: checked for shape, the TCP offset taken off (``σ ⊗ tcp*``)."""
+    c = np.asarray(poses, dtype=float)
+    if c.ndim != 2 or c.shape[1] != 8:
+        raise UsageError(f"poses: expected an array of shape (N, 8), got shape {c.shape}")
+    off = _tcp_dq(tcp)
+    if off is not None:
+        c = dq_multiply(c, dq_conjugate(dq_normalize(off)))
+    return c
+
+
 def ik_batch(poses, robot="UR3", tcp=None, reference=None):
     """Inverse kinematics of many poses at once (vectorised numpy).
 
@@ -1151,12 +1162,7 @@ def ik_batch(poses, robot="UR3", tcp=None, reference=None):
     True
     """
     g = _geometry(robot)
-    c = np.asarray(poses, dtype=float)
-    if c.ndim != 2 or c.shape[1] != 8:
-        raise UsageError(f"poses: expected an array of shape (N, 8), got shape {c.shape}")
-    off = _tcp_dq(tcp)
-    if off is not None:
-        c = dq_multiply(c, dq_conjugate(dq_normalize(off)))
+    c = _flange_poses(poses, tcp)
     N = c.shape[0]
     ref = None if reference is None else np.broadcast_to(np.asarray(reference, dtype=float), (N, 6))
     sols = np.empty((N, 8, 6))
@@ -1355,12 +1361,7 @@ def ik_branch(poses, branch, robot="UR3", tcp=None, margin=math.radians(2.0), wr
     if not (isinstance(branch, (int, np.integer)) and 0 <= int(branch) < 8):
         raise UsageError(f"branch: expected an integer 0…7, got {branch!r}")
     g = _geometry(robot)
-    c = np.asarray(poses, dtype=float)
-    if c.ndim != 2 or c.shape[1] != 8:
-        raise UsageError(f"poses: expected an array of shape (N, 8), got shape {c.shape}")
-    off = _tcp_dq(tcp)
-    if off is not None:
-        c = dq_multiply(c, dq_conjugate(dq_normalize(off)))
+    c = _flange_poses(poses, tcp)
     i1, i5, i3 = int(branch) >> 2, (int(branch) >> 1) & 1, int(branch) & 1
     n = c.shape[0]
     out = np.empty((n, 6))
