@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from ur3dq import paths
 from ur3dq.dualquat import (
@@ -69,6 +69,7 @@ def test_samples_are_unit_and_sign_continuous(a, b, kind):
 
 @settings(max_examples=200, deadline=None)
 @given(quat, vec, vec)
+@example((1.0, 1.0, 1.0, 5e-324), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))    # a subnormal rotation: its axis was not unit
 def test_pure_translation_screw_is_the_straight_line(q, t0, t1):
     a, b = pose_of(q, t0), pose_of(q, t1)
     s = np.linspace(0.0, 1.0, 33)
@@ -222,3 +223,13 @@ def test_bad_arguments_are_usage_errors():
         paths.line_poses(a, a, [1.5])
     with pytest.raises(UsageError, match="8 finite coefficients"):
         paths.screw_poses(a[:6], a, [0.5])
+
+
+@settings(max_examples=200, deadline=None)
+@given(poses_st, poses_st, kinds)
+def test_sampled_is_the_parameters_their_poses_and_the_lengths(a, b, kind):
+    # the checker's one-pass sampler gives exactly what the three public steps give
+    s, samples, length, angle = paths.sampled(a, b, kind)
+    assert np.array_equal(s, paths.sample_parameters(a, b, kind))
+    assert np.array_equal(samples, paths.poses(a, b, s, kind))
+    assert (length, angle) == paths.path_lengths(a, b, kind)

@@ -305,18 +305,42 @@ def test_one_branch_ik_is_the_batch_column_where_clear(q, robot):
             assert np.abs(diff).max() < 1e-9
 
 
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.floats(-3.1, 3.1), min_size=6, max_size=6), st.sampled_from(["UR3", "UR5e", "UR10"]))
+def test_singularity_distances_from_the_ik_equal_those_from_the_joints(q, robot):
+    # the fast path takes the distances from ik_branch's intermediates; the slow path computes them from the
+    # joints: one quantity, two formulas, equal wherever the branch exists
+    from ur3dq.kinematics import ik_branch, ik_branch_rows
+
+    rob = get_robot(robot)
+    q = np.asarray(q)
+    poses = fk_batch(np.stack([q, q + 0.013, q - 0.021]), robot)
+    for b in range(8):
+        joints, clear, dist = ik_branch(poses, b, robot, distances=True)
+        rows, clear_rows, dist_rows = ik_branch_rows(poses, b, robot, distances=True)
+        assert np.array_equal(rows.T, joints, equal_nan=True) and np.array_equal(clear_rows, clear)
+        ok = np.isfinite(joints).all(axis=1)
+        assert np.array_equal(np.isfinite(dist).all(axis=1), ok)
+        if not ok.any():
+            continue
+        per = segments._singular_distances(joints[ok], rob)
+        assert np.allclose(1000.0 * dist[ok, 0], per["shoulder"], rtol=1e-9, atol=1e-6)    # mm
+        assert np.allclose(1000.0 * dist[ok, 1], per["elbow"], rtol=1e-9, atol=1e-6)
+        assert np.allclose(np.degrees(dist[ok, 2]), per["wrist"], rtol=1e-9, atol=1e-6)   # degrees
+
+
 def test_fast_and_full_branch_following_agree_on_a_clear_line(monkeypatch):
     p0 = fk_batch(NORMAL)
     p1 = moved(p0, [0.15, 0.1, -0.05])
     fast = segments.check_segment(p0, p1, NORMAL, "l", 0.2, 0.8)
     calls = []
-    real = segments.ik_branch
+    real = segments.ik_branch_rows
 
     def no_fast_path(poses, branch, robot, tcp=None, **kwargs):
         calls.append(branch)
-        j, clear = real(poses, branch, robot, tcp=tcp, **kwargs)
-        return j, np.zeros_like(clear)              # never clear: the full path is taken
-    monkeypatch.setattr(segments, "ik_branch", no_fast_path)
+        rows, clear, dist = real(poses, branch, robot, tcp=tcp, **kwargs)
+        return rows, np.zeros_like(clear), dist     # never clear: the full path is taken
+    monkeypatch.setattr(segments, "ik_branch_rows", no_fast_path)
     full = segments.check_segment(p0, p1, NORMAL, "l", 0.2, 0.8)
     assert calls, "the fast path was asked"
     assert np.abs(fast.joints - full.joints).max() < 1e-12

@@ -104,7 +104,7 @@ def check_vector(value, length, name="vector", what="numbers"):
     arr = _as_float_array(value, name, expected)
     if arr.ndim == 0 or arr.shape[-1] != length:
         raise UsageError(f"{name}: expected {expected}, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         bad = _first_bad(~np.isfinite(arr))
         raise UsageError(f"{name}: expected {expected}, got a non-finite value at index {bad}: {float(arr[bad])!r}")
     return arr

@@ -22,7 +22,9 @@ Inverse kinematics
     :func:`solve` (all solutions with singularity flags, or the reason why
     there is none), :func:`inverse_kinematics` (just the solutions),
     :func:`ik_batch` (vectorised over poses), :func:`ik_branch` (one branch
-    of many poses, the fast path of following a path), :func:`choose` (one joint
+    of many poses, the fast path of following a path; :func:`ik_branch_rows`
+    the same joint-major, with the distances to the singularities),
+    :func:`choose` (one joint
     vector near a reference, 2π-shift aware) and :func:`configuration`
     (the shoulder/elbow/wrist branch of a joint vector).
 
@@ -77,6 +79,7 @@ __all__ = [
     "forward_kinematics",
     "ik_batch",
     "ik_branch",
+    "ik_branch_rows",
     "ik_regular",
     "inverse_kinematics",
     "joint_positions",
@@ -1178,6 +1181,7 @@ def ik_batch(poses, robot="UR3", tcp=None, reference=None):
 #: Poses per chunk in the batch kernels: the temporaries stay in the CPU cache.
 _CHUNK = 2048
 _SIGN2 = np.array([1.0, -1.0])
+_ONES6 = np.ones(6)
 _SHIFT2 = np.array([0.0, PI])
 
 
@@ -1193,9 +1197,11 @@ def _wrist_point(c, d6):
 
     Returns ``(|r| (n,), normalised coefficients (n, 8), (qw, qx, qy, qz), (p5x, p5y, p5z))``.
     """
-    nr = np.sqrt(np.einsum("ij,ij->i", c[:, :4], c[:, :4]))
-    cn = c / nr[:, None]
-    rw, rx, ry, rz, dw, dx, dy, dz = cn.T
+    rows = c.T.copy()                                       # contiguous rows: each operation below is faster
+    nr = np.sqrt(rows[0] * rows[0] + rows[1] * rows[1] + rows[2] * rows[2] + rows[3] * rows[3])
+    rows /= nr
+    cn = rows.T
+    rw, rx, ry, rz, dw, dx, dy, dz = rows
     tx = 2.0 * (dx * rw - dw * rx - dy * rz + dz * ry)
     ty = 2.0 * (dy * rw - dw * ry + dx * rz - dz * rx)
     tz = 2.0 * (dz * rw - dw * rz - dx * ry + dy * rx)
@@ -1213,17 +1219,25 @@ def _wrist_angles(t1, qw, qx, qy, qz):
     """Half of θ5 (``B``), and ``P``, ``Mm`` (θ234 = P + Mm, θ6 = P − Mm) once θ1 is known, with
     ``sin²B``, ``cos²B`` (for the singularity tests); arrays broadcast (one θ1 per pose, or two)."""
     h = 0.5 * t1
-    ch, sh = np.cos(h), np.sin(h)
+    (uw, ux, uy, uz), sB2, cB2, B = _wrist_half(np.cos(h), np.sin(h), qw, qx, qy, qz)
+    P = np.arctan2(-uy, uw)
+    Mm = np.arctan2(ux, -uz)
+    return B, P, Mm, sB2, cB2
+
+
+def _wrist_half(ch, sh, qw, qx, qy, qz):
+    """``u`` = q turned back by θ1 about the base axis, from ``(ch, sh)`` ∝ ``(cos θ1/2, sin θ1/2)``, and
+    ``sin²B``, ``cos²B``, ``B = θ5/2`` (``B`` does not depend on the length of ``(ch, sh)``).
+
+    Returns ``((uw, ux, uy, uz), sB2, cB2, B)``.
+    """
     uw = ch * qw + sh * qz
     ux = ch * qx + sh * qy
     uy = ch * qy - sh * qx
     uz = ch * qz - sh * qw
     sB2 = ux * ux + uz * uz
     cB2 = uw * uw + uy * uy
-    B = np.arctan2(np.sqrt(sB2), np.sqrt(cB2))
-    P = np.arctan2(-uy, uw)
-    Mm = np.arctan2(ux, -uz)
-    return B, P, Mm, sB2, cB2
+    return (uw, ux, uy, uz), sB2, cB2, np.arctan2(np.sqrt(sB2), np.sqrt(cB2))
 
 
 def _ik_chunk(g, c, ref, out_sols, out_valid):
@@ -1316,12 +1330,15 @@ def _ik_chunk(g, c, ref, out_sols, out_valid):
         out_sols[~out_valid] = np.nan
 
 
-def ik_branch(poses, branch, robot="UR3", tcp=None, margin=math.radians(2.0), wrapped=True):
+def ik_branch(poses, branch, robot="UR3", tcp=None, margin=math.radians(2.0), wrapped=True, distances=False):
     """One IK branch of many poses (vectorised): the fast path for following a branch along a path.
 
     Computes only the branch ``branch`` (0…7, the column of :func:`ik_batch`:
-    ``4·i1 + 2·i5 + i3``) with the arithmetic of :func:`ik_batch`'s regular
-    path, about a quarter of its work.  A pose is ``clear`` when that branch
+    ``4·i1 + 2·i5 + i3``) with the geometry of :func:`ik_batch`'s regular
+    path, about a fifth of its work: the sines and cosines of the
+    intermediate angles are formed as products of the quantities they come
+    from (half-angle and angle-sum identities), so only the six joint angles
+    themselves cost an ``arctan2``.  A pose is ``clear`` when that branch
     exists and the pose is at least ``margin`` away from every singularity
     the branch could meet there: the wrist (``|sin θ5| ≥ sin margin``), the
     elbow (``|sin θ3| ≥ sin margin``) and the shoulder (the two θ1 branches
@@ -1340,23 +1357,52 @@ def ik_branch(poses, branch, robot="UR3", tcp=None, margin=math.radians(2.0), wr
     margin : float
         Distance from the singularities [rad] below which a pose is not clear.
     wrapped : bool
-        False: θ2, θ4, θ6 are not wrapped to ``[−π, π]`` (the same angles
-        mod 2π, a little cheaper) for a caller that makes them continuous.
+        False: θ4 and θ6 are not wrapped to ``[−π, π]`` (the same angles
+        mod 2π, within ``[−4π, 4π]``, a little cheaper) for a caller that
+        makes them continuous.
+    distances : bool
+        Also return the distances to the three singularities.
 
     Returns
     -------
     joints : ndarray (N, 6)
         The branch's solution, angles in ``[−π, π]`` (NaN where it does not exist).
     clear : ndarray (N,) of bool
+    singular_distances : ndarray (N, 3), only with ``distances=True``
+        Per pose, on this branch: the wrist point's distance outside the
+        shoulder-singular cylinder (radius d4 about the base axis) [m]; the
+        wrist point's distance from the stretched or folded elbow (shoulder
+        to wrist-1 distance from ``|a2| + |a3|`` or ``||a2| − |a3||``) [m];
+        θ5's distance from 0 mod π [rad].  NaN where the branch does not
+        exist.
 
     Examples
     --------
     >>> q = np.array([[0.5, -1.2, 1.1, -0.7, 0.9, 0.3], [0.5, -1.2, 1.1, -0.7, 0.01, 0.3]])
     >>> sols, valid = ik_batch(fk_batch(q))
     >>> k = int(np.argmin(np.abs(sols[0] - q[0]).max(axis=1)))      # the branch of q[0]
-    >>> joints, clear = ik_branch(fk_batch(q), k)
+    >>> joints, clear, dist = ik_branch(fk_batch(q), k, distances=True)
     >>> bool(np.abs(joints[0] - q[0]).max() < 1e-12), clear.tolist()   # the second: 0.6° from the wrist singularity
     (True, [True, False])
+    >>> dist[1].round(4).tolist()         # 266 mm outside the shoulder cylinder, 67 mm from the stretched elbow
+    [0.2664, 0.0671, 0.01]
+    """
+    rows, clear, dist_rows = ik_branch_rows(poses, branch, robot, tcp, margin, wrapped, distances)
+    return (rows.T, clear, dist_rows.T) if distances else (rows.T, clear)
+
+
+def ik_branch_rows(poses, branch, robot="UR3", tcp=None, margin=math.radians(2.0), wrapped=True, distances=False):
+    """:func:`ik_branch` with joint-major results: ``(joints (6, N), clear (N,), distances (3, N) or None)``.
+
+    The same numbers as :func:`ik_branch` (which returns the transposes),
+    one row per joint: per-joint operations along a path (differences,
+    cumulative sums, ranges) are several times faster on rows than on the
+    columns of an ``(N, 6)`` array.
+
+    >>> q = np.array([0.5, -1.2, 1.1, -0.7, 0.9, 0.3])
+    >>> rows, clear, _ = ik_branch_rows(fk_batch(q)[None], 0)
+    >>> rows.shape, bool(np.allclose(rows[:, 0], ik_branch(fk_batch(q)[None], 0)[0][0], rtol=0, atol=0))
+    ((6, 1), True)
     """
     if not (isinstance(branch, (int, np.integer)) and 0 <= int(branch) < 8):
         raise UsageError(f"branch: expected an integer 0…7, got {branch!r}")
@@ -1364,72 +1410,89 @@ def ik_branch(poses, branch, robot="UR3", tcp=None, margin=math.radians(2.0), wr
     c = _flange_poses(poses, tcp)
     i1, i5, i3 = int(branch) >> 2, (int(branch) >> 1) & 1, int(branch) & 1
     n = c.shape[0]
-    out = np.empty((n, 6))
+    out = np.empty((6, n))
     clear = np.empty(n, dtype=bool)
+    dist = np.empty((3, n)) if distances else None
     with np.errstate(invalid="ignore", divide="ignore"):
         for start in range(0, n, _CHUNK):
             stop = min(n, start + _CHUNK)
-            out[start:stop], clear[start:stop] = _ik_branch_chunk(g, c[start:stop], i1, i5, i3, margin, wrapped)
-    return out, clear
+            _ik_branch_chunk(g, c[start:stop], i1, i5, i3, margin, wrapped, out[:, start:stop], clear[start:stop],
+                             None if dist is None else dist[:, start:stop])
+    return out, clear, dist
 
 
-def _ik_branch_chunk(g, c, i1, i5, i3, margin, wrapped=True):
-    """:func:`ik_branch` for one chunk (the regular path of :func:`_ik_chunk` for one branch).
+def _ik_branch_chunk(g, c, i1, i5, i3, margin, wrapped, out, clear, dist):
+    """:func:`ik_branch_rows` for one chunk: writes ``out`` (6, n), ``clear`` (n,) and, unless None, ``dist`` (3, n).
 
-    ``wrapped=False`` leaves θ2, θ4, θ6 as computed (within a few turns of
-    ``[−π, π]``, the same angles mod 2π), for a caller that makes them
-    continuous itself.
+    The geometry of :func:`_ik_chunk`'s regular path for one branch.  Where
+    that takes an angle only to use its sine and cosine (θ1/2, θ234, φ4 ∓ β),
+    here the sine and cosine are products of the quantities the angle came
+    from, so the six ``arctan2`` are the joint angles (θ5 as twice ``B``).
     """
-    wrap = _wrap_array if wrapped else (lambda x: x)
     d1, a2, a3, d4, d5, d6 = g.d1, g.a2, g.a3, g.d4, g.d5, g.d6
     nr, cn, (qw, qx, qy, qz), (p5x, p5y, p5z) = _wrist_point(c, d6)
     rho2 = p5x * p5x + p5y * p5y
-    w = np.sqrt((rho2 - d4 * d4))                     # NaN inside the shoulder cylinder
+    w2 = rho2 - d4 * d4
+    w = np.sqrt(w2)                                   # NaN inside the shoulder cylinder
     vz = p5z - d1
     sw = w if i1 == 0 else -w
     inv = 1.0 / rho2
-    c1 = p5x * inv * sw - p5y * (d4 * inv)
-    s1 = p5y * inv * sw + p5x * (d4 * inv)
-    t1 = np.arctan2(s1, c1)
-    B, P, Mm, sB2, cB2 = _wrist_angles(t1, qw, qx, qy, qz)
-    t234 = P + Mm                   # not wrapped: only its sine, cosine and wrapped sums are used
-    t6 = P - Mm
-    s234, c234 = np.sin(t234), np.cos(t234)
+    c1 = (p5x * sw - p5y * d4) * inv
+    s1 = (p5y * sw + p5x * d4) * inv
+    out[0] = np.arctan2(s1, c1)
+    # (cos θ1/2, sin θ1/2) times a factor: (1 + c1, s1) + sgn(s1)·(s1, 1 − c1) is that times 2(cos θ1/2 + |sin θ1/2|)
+    # ≥ 2 (sums of non-negative terms: no cancellation).  Everything below is a ratio of products of two of
+    # u's components, in which the factor cancels.
+    sg = np.copysign(1.0, s1)
+    ch = (1.0 + c1) + sg * s1
+    sh = s1 + sg * (1.0 - c1)
+    (uw, ux, uy, uz), sB2, cB2, B = _wrist_half(ch, sh, qw, qx, qy, qz)      # θ5 = ±2B
+    # θ234 = P + M and θ6 = P − M with e^{iP} ∝ (uw, −uy), e^{iM} ∝ (−uz, ux), both products of length √(sB2·cB2)
+    xy, wz, yz, wx = ux * uy, uw * uz, uy * uz, uw * ux
+    c234u, s234u = xy - wz, yz + wx
+    t6 = np.arctan2(yz - wx, -(wz + xy))
+    m = np.sqrt(sB2 * cB2)
+    inv_m = 1.0 / m
     sign5 = 1.0 if i5 == 0 else -1.0
-    x4 = sw - sign5 * d5 * s234
-    z4 = vz + sign5 * d5 * c234
+    x4 = sw - (sign5 * d5) * (s234u * inv_m)
+    z4 = vz + (sign5 * d5) * (c234u * inv_m)
     L2 = x4 * x4 + z4 * z4
     one_minus = (g.S2 - L2) * (1.0 / g.a2a3_2)
     one_plus = (L2 - g.D2) * (1.0 / g.a2a3_2)
     c3 = 0.5 * (one_plus - one_minus)
     s3 = np.sqrt(one_minus * one_plus)                # NaN beyond the stretched or folded elbow
     t3 = np.arctan2(s3, c3)
-    phi4 = np.arctan2(z4, x4)
-    beta = np.arctan2(a3 * s3, a2 + a3 * c3)
-    t234b = t234 + (0.0 if i5 == 0 else PI)
-    out = np.empty((c.shape[0], 6))
-    out[:, 0] = t1
+    # θ2 = φ4 ∓ β with e^{iφ4} ∝ (x4, z4), e^{iβ} ∝ (a2 + a3 c3, a3 s3)
+    bx, by = a2 + a3 * c3, a3 * s3
     if i3 == 0:
-        t2 = wrap(phi4 - beta)
-        out[:, 2] = t3
-        out[:, 3] = wrap(t234b - t2 - t3)
+        t2 = np.arctan2(z4 * bx - x4 * by, x4 * bx + z4 * by)
+        out[2] = t3
     else:
-        t2 = wrap(phi4 + beta)
-        out[:, 2] = -t3
-        out[:, 3] = wrap(t234b - t2 + t3)
-    out[:, 1] = t2
-    out[:, 4] = sign5 * 2.0 * B
-    out[:, 5] = wrap(t6 - (0.0 if i5 == 0 else PI))
+        t2 = np.arctan2(z4 * bx + x4 * by, x4 * bx - z4 * by)
+        out[2] = -t3
+    out[1] = t2
+    t4 = np.arctan2(s234u, c234u) - t2 - out[2]
+    if i5:
+        t4 += PI
+        t6 -= PI
+    out[3] = _wrap_array(t4) if wrapped else t4
+    out[4] = (2.0 * sign5) * B
+    out[5] = _wrap_array(t6) if wrapped else t6
     sm = math.sin(margin)
-    finite = np.isfinite(out).all(axis=1)
-    sin5 = 2.0 * np.sqrt(sB2 * cB2) / (sB2 + cB2)            # |sin θ5| = |sin 2B|
-    clear = (finite
-             & (sin5 >= sm)                                   # wrist
-             & (s3 * s3 >= sm * sm * (c3 * c3 + s3 * s3))     # elbow: |sin θ3| ≥ sin margin
-             & (w >= d4 * math.tan(margin)))                  # shoulder: asin(d4/ρ) branches ≥ 2·margin apart
+    finite = np.isfinite(_ONES6 @ out)                       # a NaN in any joint (angles are bounded: no overflow)
+    sin5 = 2.0 * m / (sB2 + cB2)                             # |sin θ5| = |sin 2B|
+    np.logical_and(finite, sin5 >= sm, out=clear)            # wrist
+    clear &= s3 * s3 >= sm * sm * (c3 * c3 + s3 * s3)        # elbow: |sin θ3| ≥ sin margin
+    clear &= w >= d4 * math.tan(margin)                      # shoulder: asin(d4/ρ) branches ≥ 2·margin apart
+    if dist is not None:
+        rho = np.sqrt(rho2)
+        L = np.sqrt(L2)
+        dist[0] = w2 / (rho + d4)                           # ρ − d4 without cancellation
+        dist[1] = np.minimum((g.S2 - L2) / (g.S + L), (L2 - g.D2) / (L + g.D))
+        dist[2] = np.minimum(2.0 * B, PI - 2.0 * B)
+        dist[:, ~finite] = np.nan
     if not finite.all():
-        out[~finite] = np.nan
-    return out, clear
+        out[:, ~finite] = np.nan
 
 
 #: :func:`ik_regular` leaves a pose to the scalar solver when it lies within this × reach (m) of a domain

@@ -31,12 +31,6 @@ import math
 
 import numpy as np
 
-from ur3dq.dualquat import (
-    dq_conjugate,
-    dq_multiply,
-    dq_translation,
-    quat_rotate,
-)
 from ur3dq.errors import UsageError
 
 __all__ = [
@@ -47,6 +41,7 @@ __all__ = [
     "path_lengths",
     "poses",
     "sample_parameters",
+    "sampled",
     "screw_poses",
     "uniform_parameters",
 ]
@@ -58,6 +53,10 @@ KINDS = ("l", "s")
 MAX_STEP = 1e-3
 MAX_ANGLE = math.radians(0.5)
 
+#: A relative rotation with ``sin(θ/2)`` at or below this is none (θ = 0): its axis, ``v / sin(θ/2)`` of
+#: subnormal ``v``, would not be unit, and ``sin(sθ/2)/sin(θ/2)`` noise (hypothesis found θ = 1e-323).
+_TINY_HALF = 1e-150
+
 
 # ---------------------------------------------------------------------------
 # helpers
@@ -65,7 +64,7 @@ MAX_ANGLE = math.radians(0.5)
 
 def _pose(value, name):
     arr = np.asarray(value, dtype=float)
-    if arr.shape != (8,) or not np.all(np.isfinite(arr)):
+    if arr.shape != (8,) or not np.isfinite(arr).all():
         raise UsageError(f"{name}: expected 8 finite coefficients (rw rx ry rz dw dx dy dz), got {value!r}")
     return arr
 
@@ -116,9 +115,10 @@ def _rotation_parts(rel_r):
     """Angle θ ∈ [0, π] and unit axis (3,) of a relative rotation with ``w >= 0`` (axis x for θ = 0)."""
     v = rel_r[1:]
     sin_half = math.hypot(*v.tolist())          # no underflow for tiny angles (a plain √(v·v) loses digits below 1e-154)
+    if sin_half <= _TINY_HALF:
+        return 0.0, 0.0, np.array([1.0, 0.0, 0.0])
     theta = 2.0 * math.atan2(sin_half, rel_r[0])
-    axis = v / sin_half if sin_half > 0.0 else np.array([1.0, 0.0, 0.0])
-    return theta, sin_half, axis
+    return theta, sin_half, v / sin_half
 
 
 def _half_ratio(s, theta, sin_half):
@@ -128,31 +128,27 @@ def _half_ratio(s, theta, sin_half):
     return np.sin(0.5 * theta * s) / sin_half
 
 
-def _assemble(r, p):
-    """Unit dual quaternions (N, 8) from rotations r (N, 4) and positions p (N, 3): ``d = ½ (0, p) ⊗ r``."""
-    out = np.empty((r.shape[0], 8))
-    out[:, :4] = r
-    rw, rx, ry, rz = r[:, 0], r[:, 1], r[:, 2], r[:, 3]
-    tx, ty, tz = 0.5 * p[:, 0], 0.5 * p[:, 1], 0.5 * p[:, 2]
-    out[:, 4] = -(tx * rx + ty * ry + tz * rz)
-    out[:, 5] = tx * rw + ty * rz - tz * ry
-    out[:, 6] = -tx * rz + ty * rw + tz * rx
-    out[:, 7] = tx * ry - ty * rx + tz * rw
-    return out
+def _combination(basis, theta, s, start, end, sin_half=None, uniform=False):
+    """Poses (N, 8) ``[c, sn, s·c, s·sn] @ basis`` with ``c, sn = cos, sin(sθ/2)``; the ends copied exactly.
 
-
-def _rotated_from(r0, axis, theta, sin_half, s):
-    """``r0 ⊗ (cos(sθ/2), sin(sθ/2) n)`` (N, 4) without forming the (N, 4) factor."""
-    c = np.cos(0.5 * theta * s)
-    k = _half_ratio(s, theta, sin_half) * sin_half          # sin(sθ/2), exact 0 at s = 0
-    w0, x0, y0, z0 = (float(v) for v in r0)
-    nx, ny, nz = (float(v) for v in axis)
-    out = np.empty((s.size, 4))
-    out[:, 0] = w0 * c - k * (x0 * nx + y0 * ny + z0 * nz)
-    out[:, 1] = x0 * c + k * (w0 * nx + y0 * nz - z0 * ny)
-    out[:, 2] = y0 * c + k * (w0 * ny - x0 * nz + z0 * nx)
-    out[:, 3] = z0 * c + k * (w0 * nz + x0 * ny - y0 * nx)
-    return out
+    Both kinds of path are such a combination: one ``(N, 4) @ (4, 8)``
+    product; a screw (``basis`` (5, 8), ``sin_half`` given) adds the term
+    ``sin(sθ/2) / sin(θ/2)``.  ``uniform``: ``s`` is from
+    :func:`uniform_parameters` (0 first, 1 last, and only there).
+    """
+    half = (0.5 * theta) * s
+    terms = np.empty((s.size, basis.shape[0]))
+    np.cos(half, out=terms[:, 0])
+    np.sin(half, out=terms[:, 1])
+    np.multiply(s, terms[:, 0], out=terms[:, 2])
+    np.multiply(s, terms[:, 1], out=terms[:, 3])
+    if sin_half is not None:
+        terms[:, 4] = terms[:, 1] / sin_half if sin_half > 0.0 else s
+    out = terms @ basis
+    if uniform:
+        out[0], out[-1] = start, end
+        return out
+    return _copy_ends(out, s, start, end)
 
 
 def _copy_ends(out, s, start, end):
@@ -192,40 +188,43 @@ def line_poses(start, end, s):
     >>> [round(float(x), 9) + 0.0 for x in dq_to_pose_vector(line_poses(a, b, [0.5])[0])]
     [0.1, 0.0, 0.0, 0.0, 0.0, 0.785398163]
     """
-    start = _pose(start, "start")
-    end = _aligned_end(start, _pose(end, "end"))
-    s = _parameters(s)
-    r0, r1 = start[:4], end[:4]
+    start, end = _ends(start, end)
+    return _line_poses(start, end, _parameters(s), _line_rotation(start, end))
+
+
+def _line_rotation(start, end):
+    """(θ, sin(θ/2), axis) of the relative rotation ``r0* ⊗ r1`` of a line (ends from :func:`_ends`)."""
+    return _rotation_parts(_relative_rotation(start[:4], end[:4]))
+
+
+def _line_poses(start, end, s, rotation, uniform=False):
+    """:func:`line_poses` of checked ends and parameters, ``rotation`` from :func:`_line_rotation`."""
+    theta, sin_half, axis = rotation
+    r0 = start[:4]
     p0, p1 = _position(start), _position(end)
-    rel = _relative_rotation(r0, r1)
-    theta, sin_half, axis = _rotation_parts(rel)
-    # r(s) = cos(sθ/2)·r0 + sin(sθ/2)·(r0 ⊗ n) and p(s) = p0 + s·Δp, so every coefficient of
-    # σ(s) = (r, ½ p ⊗ r) is a fixed combination of cos, sin, s·cos, s·sin: one (N, 4) @ (4, 8) product.
-    half = 0.5 * theta * s
-    c, sn = np.cos(half), np.sin(half)
+    # r(s) = cos(sθ/2)·r0 + sin(sθ/2)·(r0 ⊗ n) and p(s) = p0 + s·Δp: d(s) = ½ p(s) ⊗ r(s)
     rn = _quat_product(r0, np.array([0.0, *axis]))
-    basis = np.empty((4, 8))
-    basis[0, :4], basis[1, :4], basis[2:, :4] = r0, rn, 0.0
     q0 = np.array([0.0, *p0])
     dq = np.array([0.0, *(p1 - p0)])
+    basis = np.zeros((4, 8))
+    basis[0, :4], basis[1, :4] = r0, rn
     basis[0, 4:] = 0.5 * _quat_product(q0, r0)
     basis[1, 4:] = 0.5 * _quat_product(q0, rn)
     basis[2, 4:] = 0.5 * _quat_product(dq, r0)
     basis[3, 4:] = 0.5 * _quat_product(dq, rn)
-    terms = np.empty((s.size, 4))
-    terms[:, 0], terms[:, 1] = c, sn
-    np.multiply(s, c, out=terms[:, 2])
-    np.multiply(s, sn, out=terms[:, 3])
-    return _copy_ends(terms @ basis, s, start, end)
+    return _combination(basis, theta, s, start, end, uniform=uniform)
 
 
 def _screw_relative(start, end):
     """(θ, sin(θ/2), axis n, t_par (3,), t_perp (3,)) of ``σ0* ⊗ σ1`` on the shorter screw (relative frame)."""
-    rel = dq_multiply(dq_conjugate(start), end)
+    rw, rx, ry, rz, dw, dx, dy, dz = start.tolist()
+    rel = np.empty(8)                           # (r0*, d0*) ⊗ (r1, d1) = (r0* ⊗ r1, r0* ⊗ d1 + d0* ⊗ r1), plain floats
+    rel[:4] = _quat_product((rw, -rx, -ry, -rz), end[:4])
+    rel[4:] = _quat_product((rw, -rx, -ry, -rz), end[4:]) + _quat_product((dw, -dx, -dy, -dz), end[:4])
     if rel[0] < 0.0:
         rel = -rel
     theta, sin_half, axis = _rotation_parts(rel[:4])
-    t = dq_translation(rel)
+    t = _position(rel)
     t_par = float(np.dot(t, axis)) * axis
     return theta, sin_half, axis, t_par, t - t_par
 
@@ -273,14 +272,31 @@ def screw_poses(start, end, s):
     >>> np.round(dq_to_pose_vector(screw_poses(a, b, [0.5])[0]), 6) + 0.0
     array([ 0.15    , -0.062132,  0.      ,  0.      ,  0.      ,  0.785398])
     """
-    start = _pose(start, "start")
-    end = _aligned_end(start, _pose(end, "end"))
-    s = _parameters(s)
-    theta, sin_half, axis, t_par, t_perp = _screw_relative(start, end)
-    # σ0 ⊗ (r_s, ½ t_s r_s) = (r0 r_s, ½ (p0 + R0 t_s) ⊗ r0 r_s): the rotation and the base-frame position
-    r = _rotated_from(start[:4], axis, theta, sin_half, s)
-    p = dq_translation(start) + quat_rotate(start[:4], _screw_translations(s, theta, sin_half, axis, t_par, t_perp))
-    return _copy_ends(_assemble(r, p), s, start, end)
+    start, end = _ends(start, end)
+    return _screw_poses(start, end, _parameters(s), _screw_relative(start, end))
+
+
+def _screw_poses(start, end, s, screw, uniform=False):
+    """:func:`screw_poses` of checked ends and parameters, ``screw`` from :func:`_screw_relative`."""
+    theta, sin_half, axis, t_par, t_perp = screw
+    # (σ0* ⊗ σ1)^s = (c + sn·n, k·W + ½ s·c·t∥ − ½ s·sn·d) with c, sn = cos, sin(sθ/2), k = sn / sin(θ/2)
+    # (→ s as θ → 0), d = t·n and W = ½ (cos(θ/2)·t⊥ + sin(θ/2)·t × n) (sin(θ/2) times the screw's moment):
+    # σ0 ⊗ (σ0* ⊗ σ1)^s is a fixed combination of c, sn, s·c, s·sn and k, none of them large
+    r0, d0 = start[:4], start[4:]
+    n = np.array([0.0, *axis])
+    rn = _quat_product(r0, n)
+    d = float(np.dot(t_par, axis))
+    tx, ty, tz = (t_par + t_perp).tolist()
+    nx, ny, nz = axis.tolist()
+    t_cross_n = np.array([ty * nz - tz * ny, tz * nx - tx * nz, tx * ny - ty * nx])
+    moment = 0.5 * (math.cos(0.5 * theta) * t_perp + sin_half * t_cross_n)
+    basis = np.zeros((5, 8))
+    basis[0, :4], basis[0, 4:] = r0, d0
+    basis[1, :4], basis[1, 4:] = rn, _quat_product(d0, n)
+    basis[2, 4:] = (0.5 * d) * rn
+    basis[3, 4:] = (-0.5 * d) * r0
+    basis[4, 4:] = _quat_product(r0, np.array([0.0, *moment]))
+    return _combination(basis, theta, s, start, end, sin_half, uniform)
 
 
 def poses(start, end, s, kind):
@@ -322,16 +338,50 @@ def path_lengths(start, end, kind):
     >>> [round(x, 6) for x in path_lengths(a, b, "l")], [round(x, 6) for x in path_lengths(a, b, "s")]
     ([0.3, 1.570796], [0.333216, 1.570796])
     """
+    start, end = _ends(start, end)
+    return _lengths(start, end, _kind(kind), _relative(start, end, kind))
+
+
+def _ends(start, end):
+    """Checked ends (8,), ``end`` on the start's side (:func:`_aligned_end`)."""
     start = _pose(start, "start")
-    end = _aligned_end(start, _pose(end, "end"))
-    if np.array_equal(start, end) and _kind(kind):
+    return start, _aligned_end(start, _pose(end, "end"))
+
+
+def _relative(start, end, kind):
+    """The relative motion of a segment: :func:`_line_rotation` or :func:`_screw_relative`."""
+    return _line_rotation(start, end) if kind == "l" else _screw_relative(start, end)
+
+
+def _lengths(start, end, kind, relative):
+    """:func:`path_lengths` of checked ends, ``relative`` from :func:`_relative`."""
+    if np.array_equal(start, end):
         return 0.0, 0.0                         # the same pose: exactly 0 (the relative rotation would round)
-    if _kind(kind) == "l":
-        theta = _rotation_parts(_relative_rotation(start[:4], end[:4]))[0]
-        return float(np.linalg.norm(_position(end) - _position(start))), theta
-    theta, sin_half, _, t_par, t_perp = _screw_relative(start, end)
+    if kind == "l":
+        return float(np.linalg.norm(_position(end) - _position(start))), relative[0]
+    theta, sin_half, _, t_par, t_perp = relative
     stretch = 1.0 if sin_half == 0.0 else 0.5 * theta / sin_half
     return float(math.hypot(np.linalg.norm(t_par), np.linalg.norm(t_perp) * stretch)), theta
+
+
+def sampled(start, end, kind, max_step=MAX_STEP, max_angle=MAX_ANGLE):
+    """A segment sampled for checking: ``(s (N,), poses (N, 8), length, angle)`` in one pass.
+
+    The same as :func:`sample_parameters`, :func:`poses` of them and
+    :func:`path_lengths`, with the ends checked and the relative motion
+    computed once (for a checker that samples many short segments).
+
+    >>> s, samples, length, angle = sampled([1, 0, 0, 0, 0, 0, 0, 0], [1, 0, 0, 0, 0, 0.0025, 0, 0], "l")
+    >>> s.tolist(), samples[:, 5].round(12).tolist(), length, angle
+    ([0.0, 0.2, 0.4, 0.6, 0.8, 1.0], [0.0, 0.0005, 0.001, 0.0015, 0.002, 0.0025], 0.005, 0.0)
+    """
+    start, end = _ends(start, end)
+    relative = _relative(start, end, _kind(kind))
+    length, angle = _lengths(start, end, kind, relative)
+    s = uniform_parameters(length, angle, max_step, max_angle)
+    if kind == "l":
+        return s, _line_poses(start, end, s, relative, uniform=True), length, angle
+    return s, _screw_poses(start, end, s, relative, uniform=True), length, angle
 
 
 def sample_parameters(start, end, kind, max_step=MAX_STEP, max_angle=MAX_ANGLE):
@@ -390,8 +440,7 @@ def chord_deviation(start, end, kind):
     >>> chord_deviation(a, b, "l")
     0.0
     """
-    start = _pose(start, "start")
-    end = _aligned_end(start, _pose(end, "end"))
+    start, end = _ends(start, end)
     if _kind(kind) == "l":
         return 0.0
     theta, sin_half, axis, t_par, t_perp = _screw_relative(start, end)

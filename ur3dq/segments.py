@@ -51,7 +51,7 @@ import numpy as np
 from ur3dq import paths
 from ur3dq.dualquat import DualQuaternion, check_vector, dq_translation
 from ur3dq.errors import UsageError
-from ur3dq.kinematics import CHOOSE_SNAP, LIMIT_SLACK, ik_batch, ik_branch
+from ur3dq.kinematics import CHOOSE_SNAP, LIMIT_SLACK, ik_batch, ik_branch_rows
 from ur3dq.robots import get_robot
 from ur3dq.timing import move_duration
 
@@ -363,7 +363,7 @@ def _clearly_nearest(solutions, own, q, k):
     ``q[j − 1]``.  One joint per branch instead of six: the common case
     costs a seventh of the full comparison.
     """
-    if not np.all(np.isfinite(own)):
+    if not np.isfinite(own).all():
         return False
     step = q[1:] - q[:-1]
     step = np.sqrt(np.einsum("ij,ij->i", step, step))
@@ -371,11 +371,15 @@ def _clearly_nearest(solutions, own, q, k):
     for idx, joint in _GROUPS[k]:
         diff = np.abs(_wrap(solutions[:, idx, joint] - own[:, joint, None]))
         bound = np.fmin(bound, np.fmin.reduce(diff, axis=1))
-    return bool(np.all(bound > 2.0 * step + _SAME))
+    return bool((bound > 2.0 * step + _SAME).all())
 
 
-def _closest(joints, s, robot):
-    """Distances (mm, mm, deg) to the three singularities per followed sample, and the closest approaches."""
+def _singular_distances(joints, robot):
+    """Distances to the three singularities per sample: ``{"shoulder": mm, "elbow": mm, "wrist": deg}`` of (N,).
+
+    From the joints (N, 6); :func:`ur3dq.kinematics.ik_branch` gives the same
+    from the poses (``distances=True``, see :func:`_follow`).
+    """
     a2, a3, d4, d5 = robot.a2, robot.a3, abs(robot.d4), robot.d5
     t2, t3 = joints[:, 1], joints[:, 2]
     vx = a2 * np.cos(t2) + a3 * np.cos(t2 + t3) + d5 * np.sin(t2 + t3 + joints[:, 3])
@@ -390,50 +394,56 @@ def _closest(joints, s, robot):
                                 0.5 * k * (1.0 + c3) / (length + fold))
     t5 = np.abs(_wrap(joints[:, 4]))
     wrist = np.degrees(np.minimum(t5, PI - t5))
-    per = {"shoulder": shoulder, "elbow": elbow, "wrist": wrist}
+    return {"shoulder": shoulder, "elbow": elbow, "wrist": wrist}
+
+
+def _closest(per, s, upto):
+    """The closest approach ``(distance, s)`` to each singularity over the first ``upto`` samples."""
     closest = {}
     for name, values in per.items():
-        if values.size:
-            i = int(np.argmin(values))                      # the followed joints are finite
+        if upto:
+            i = int(np.argmin(values[:upto]))               # the followed joints are finite
             closest[name] = (float(values[i]), float(s[i]))
         else:
             closest[name] = (math.nan, math.nan)
-    return per, closest
+    return closest
 
 
-def _profile(x, distance, v, a):
-    """Path speed Ḋ and |D̈| at path points ``x`` (N,) of the trapezoid (D, v, a).
+def _ramp_speeds(x, distance, a):
+    """``g = min(√(2ax), √(2a(D − x)))`` (N,): the path speed the trapezoid's ramps allow at points ``x``."""
+    return np.sqrt((2.0 * a) * np.minimum(x, np.maximum(distance - x, 0.0)))
 
-    ``g = min(√(2ax), √(2a(D − x)))`` is the speed the ramps allow at ``x``;
-    the point is on a ramp (``|D̈| = a``, ``Ḋ = g``) when ``v > g``, else
-    cruising at ``v``.
+
+def _joint_rates(d1, d2, g, v, a):
+    """Joint speeds and acceleration bounds (6, N) at ``v``/``a`` from ``|dq/dD|``, ``|d²q/dD²|`` (6, N).
+
+    At a point with ramp speed ``g`` (:func:`_ramp_speeds`) the path is on a
+    ramp when ``v > g`` (``Ḋ = g``, ``|D̈| = a``), else cruising (``Ḋ = v``,
+    ``D̈ = 0``).
     """
-    g = np.sqrt(2.0 * a * np.minimum(x, np.maximum(distance - x, 0.0)))
     ramp = v > g
-    return np.where(ramp, g, v), np.where(ramp, a, 0.0)
+    speed = np.where(ramp, g, v)
+    return d1 * speed, d2 * (speed * speed) + d1 * np.where(ramp, a, 0.0)
 
 
-def _joint_rates(d1, d2, x, distance, v, a):
-    """Joint speeds and acceleration bounds (N, 6) at ``v``/``a`` from ``|dq/dD|`` and ``|d²q/dD²|`` (N, 6)."""
-    speed, acc = _profile(x, distance, v, a)
-    return d1 * speed[:, None], d2 * (speed * speed)[:, None] + d1 * acc[:, None]
-
-
-def _max_speed(d1, d2, x, distance, a, vmax, amax):
+def _max_speed(d1, d2, g, a, vmax, amax):
     """Largest v keeping every joint within SPEED_MARGIN of vmax and amax: inf, a speed, or 0 (closed form).
 
-    Per sample and joint: on a ramp (``v > g``) the rates do not depend on
-    ``v``; if they are within the limits there every ``v`` is fine for this
-    sample (then ``Lv/d1 ≥ g`` and ``√(La/d2) ≥ g`` too), else ``v`` must
-    stay ``≤ g`` and cruise within the limits: ``v ≤ min(g, Lv/|q'|, √(La/|q''|))``.
+    ``d1``, ``d2`` (6, N) as for :func:`_joint_rates`.  Per sample and
+    joint: on a ramp (``v > g``) the rates do not depend on ``v``; if they
+    are within the limits there every ``v`` is fine for this sample (then
+    ``Lv/d1 ≥ g`` and ``√(La/d2) ≥ g`` too), else ``v`` must stay ``≤ g``
+    and cruise within the limits: ``v ≤ min(g, Lv/|q'|, √(La/|q''|))``.
     """
-    lim_v, lim_a = SPEED_MARGIN * vmax, SPEED_MARGIN * amax
-    g = np.sqrt(2.0 * a * np.minimum(x, np.maximum(distance - x, 0.0)))[:, None]
-    ramp_ok = (d1 * g <= lim_v) & (d2 * g * g + d1 * a <= lim_a)
+    lim_v, lim_a = (SPEED_MARGIN * vmax)[:, None], (SPEED_MARGIN * amax)[:, None]
+    ramp_v = d1 * g
+    ramp_a = d2 * (g * g) + d1 * a
+    if not d1.size or ((ramp_v.max(axis=1) <= lim_v[:, 0]).all() and (ramp_a.max(axis=1) <= lim_a[:, 0]).all()):
+        return math.inf                        # within the limits even at v = ∞ (ramps only)
+    ramp_ok = (ramp_v <= lim_v) & (ramp_a <= lim_a)
     with np.errstate(divide="ignore"):
         cruise = np.minimum(lim_v / d1, np.sqrt(lim_a / d2))
-    bound = np.where(ramp_ok, np.inf, np.minimum(g, cruise))
-    return float(bound.min()) if bound.size else math.inf
+    return float(np.where(ramp_ok, np.inf, np.minimum(g, cruise)).min())
 
 
 #: The speed estimate needs the joints sampled at least this finely [rad]: where neighbouring
@@ -480,29 +490,35 @@ def _refined(start, end, kind, s, joints, robot, tcp, steps=None):
 
 
 def _gradients(q, x):
-    """``|dq/dx|`` and ``|d²q/dx²|`` (N, 6) on a non-uniform grid ``x`` (N,) (second-order differences)."""
-    if q.shape[0] == 2:
-        d1 = np.abs((q[1] - q[0]) / (x[1] - x[0]))
-        return np.repeat(d1[None], 2, axis=0), np.zeros_like(q)
-    d1 = np.gradient(q, x, axis=0)
-    d2 = np.gradient(d1, x, axis=0)
+    """``|dq/dx|`` and ``|d²q/dx²|`` (6, N) of rows ``q`` (6, N) on a non-uniform grid ``x`` (N,) (second order)."""
+    if q.shape[1] == 2:
+        d1 = np.abs((q[:, 1] - q[:, 0]) / (x[1] - x[0]))
+        return np.repeat(d1[:, None], 2, axis=1), np.zeros_like(q)
+    d1 = np.gradient(q, x, axis=1)
+    d2 = np.gradient(d1, x, axis=1)
     return np.abs(d1), np.abs(d2)
 
 
 def _derivatives(q, h):
-    """``|dq/dx|`` and ``|d²q/dx²|`` (N, 6) of samples ``q`` spaced ``h`` apart (central differences, N ≥ 2)."""
+    """``|dq/dx|`` and ``|d²q/dx²|`` (6, N) of rows ``q`` (6, N) spaced ``h`` apart (central differences, N ≥ 2)."""
     d1 = np.empty_like(q)
-    if q.shape[0] == 2:
-        d1[:] = (q[1] - q[0]) / h
+    if q.shape[1] == 2:
+        d1[:] = ((q[:, 1] - q[:, 0]) / h)[:, None]
         return np.abs(d1), np.zeros_like(q)
-    d1[1:-1] = (q[2:] - q[:-2]) * (0.5 / h)
-    d1[0] = (q[1] - q[0]) / h
-    d1[-1] = (q[-1] - q[-2]) / h
+    np.subtract(q[:, 2:], q[:, :-2], out=d1[:, 1:-1])
+    d1[:, 1:-1] *= 0.5 / h
+    d1[:, 0] = (q[:, 1] - q[:, 0]) / h
+    d1[:, -1] = (q[:, -1] - q[:, -2]) / h
     d2 = np.empty_like(q)
-    d2[1:-1] = (q[2:] - 2.0 * q[1:-1] + q[:-2]) * (1.0 / (h * h))
-    d2[0] = d2[1]
-    d2[-1] = d2[-2]
-    return np.abs(d1), np.abs(d2)
+    np.subtract(q[:, 2:], q[:, 1:-1], out=d2[:, 1:-1])
+    d2[:, 1:-1] -= q[:, 1:-1]
+    d2[:, 1:-1] += q[:, :-2]
+    d2[:, 1:-1] *= 1.0 / (h * h)
+    d2[:, 0] = d2[:, 1]
+    d2[:, -1] = d2[:, -2]
+    np.abs(d1, out=d1)
+    np.abs(d2, out=d2)
+    return d1, d2
 
 
 # ---------------------------------------------------------------------------
@@ -561,18 +577,25 @@ def check_segment(start_pose, end_pose, start_joints, kind, v, a, robot="UR3", t
         raise UsageError(f"start joints: expected 6 joint angles (rad), got shape {q_start.shape}")
     label = f"segment {names[0]}→{names[1]}"
 
-    length, angle = paths.path_lengths(start, end, kind)
-    s = paths.uniform_parameters(length, angle)             # = paths.sample_parameters(start, end, kind)
-    poses = paths.poses(start, end, s, kind)
+    s, poses, length, angle = paths.sampled(start, end, kind)
     distance = max(length, angle)
     duration = move_duration(distance, v, a)
-    joints, stop = _follow(poses, q_start, rob, tcp)
+    rows, stop, fast_per, big = _follow(poses, q_start, rob, tcp)
+    joints = rows.T                                          # (N, 6) view: rows (6, N) for per-joint operations
     n = s.size
+    known = {"per": fast_per}
+
+    def distances():
+        """Per sample, the distances to the singularities (from the fast path's IK, or from the joints)."""
+        if known["per"] is None:
+            known["per"] = _singular_distances(joints, rob)
+        return known["per"]
 
     def result(problem=None, path_problem=False, peak_v=None, peak_a=None, max_speed=0.0, upto=n, at=None):
-        _, closest = _closest(joints[:upto], s[:upto], rob)
+        closest = _closest(distances() if upto else {name: None for name in SINGULARITIES}, s, upto)
         nan6 = np.full(6, np.nan)
-        return SegmentCheck(kind=kind, names=tuple(names), s=s, poses=poses, joints=joints, length=length,
+        return SegmentCheck(kind=kind, names=tuple(names), s=s, poses=poses, joints=np.ascontiguousarray(joints),
+                            length=length,
                             angle=angle, distance=distance, duration=duration, v=v, a=a,
                             peak_joint_speed=nan6 if peak_v is None else peak_v,
                             peak_joint_acc=nan6.copy() if peak_a is None else peak_a, max_speed=max_speed,
@@ -580,20 +603,21 @@ def check_segment(start_pose, end_pose, start_joints, kind, v, a, robot="UR3", t
                             at=at)
 
     # the start: the start joints must be at the start pose
-    if stop == 0 or np.max(np.abs(joints[0] - q_start)) > START_TOLERANCE:
-        gap = "it has no IK solution" if stop == 0 else (
-            f"the nearest IK solution is {np.max(np.abs(joints[0] - q_start)):.3g} rad away")
+    start_gap = float(np.abs(joints[0] - q_start).max()) if stop else math.inf
+    if start_gap > START_TOLERANCE:
+        gap = "it has no IK solution" if stop == 0 else f"the nearest IK solution is {start_gap:.3g} rad away"
         joints[:] = np.nan
         return result(f"{label}: the start joints do not reach the start pose ({gap}).", True, upto=0, at=0)
-    if np.max(np.abs(joints[0] - q_start)) <= CHOOSE_SNAP:
+    if start_gap <= CHOOSE_SNAP:
         joints[0] = q_start
 
     # problems along the path, the earliest first: a jump, a joint limit, no solution
     problems = []   # (index, sentence)
-    steps = np.abs(np.diff(joints[:stop], axis=0))
-    if steps.size:
-        big = steps.max(axis=1)
-        suspicious = np.flatnonzero(big > JUMP_FLOOR)
+    if big is None:
+        big = np.abs(np.diff(rows[:, :stop], axis=1)).max(axis=0) if stop > 1 else np.zeros(0)
+    suspicious = np.flatnonzero(big > JUMP_FLOOR)
+    if suspicious.size:
+        steps = np.abs(np.diff(joints[:stop], axis=0))
         if suspicious.size > MAX_REFINED:
             suspicious = suspicious[np.argsort(big[suspicious])[-MAX_REFINED:]]
         for j in np.sort(suspicious).tolist():
@@ -606,8 +630,7 @@ def check_segment(start_pose, end_pose, start_joints, kind, v, a, robot="UR3", t
                     problems.append((i, f"{label} leaves the workspace at {_where(sub_s, sub_pose)}: "
                                         "no inverse-kinematics solution there."))
                 else:
-                    per, _ = _closest(joints[:j + 2], s[:j + 2], rob)
-                    near = _near_phrase(per, j + 1)
+                    near = _near_phrase(distances(), j + 1)
                     near = f", {near} there" if near else ""
                     problems.append((i, f"{label} cannot stay on one IK branch at {_where(s[i], poses[i])}{near}: "
                                         f"{JOINT_NAMES[joint]} would jump by {steps[j, joint]:.2f} rad between "
@@ -615,8 +638,9 @@ def check_segment(start_pose, end_pose, start_joints, kind, v, a, robot="UR3", t
                                         "too closely); add a pose in between or use move=j."))
                 break
     lo, hi = rob.joint_limits[:, 0], rob.joint_limits[:, 1]
-    outside = (joints[:stop] < lo - LIMIT_SLACK) | (joints[:stop] > hi + LIMIT_SLACK)
-    if outside.any():
+    followed = rows[:, :stop]
+    if (followed.min(axis=1) < lo - LIMIT_SLACK).any() or (followed.max(axis=1) > hi + LIMIT_SLACK).any():
+        outside = (joints[:stop] < lo - LIMIT_SLACK) | (joints[:stop] > hi + LIMIT_SLACK)
         i = int(np.argmax(outside.any(axis=1)))
         joint = int(np.argmax(outside[i]))
         problems.append((i, f"{label} takes {JOINT_NAMES[joint]} to {joints[i, joint]:.3f} rad at {_where(s[i], poses[i])}, "
@@ -633,27 +657,29 @@ def check_segment(start_pose, end_pose, start_joints, kind, v, a, robot="UR3", t
     if distance == 0.0:
         zero = np.zeros(6)
         return result(None, peak_v=zero, peak_a=zero.copy(), max_speed=math.inf)
-    s_fine, q_fine = _refined(start, end, kind, s, joints, rob, tcp, steps=big if steps.size else None)
+    s_fine, q_fine = _refined(start, end, kind, s, joints, rob, tcp, steps=big)
     x = distance * s_fine
     if s_fine.size == n:
-        d1, d2 = _derivatives(joints, distance / (n - 1))
+        d1, d2 = _derivatives(rows, distance / (n - 1))
     else:
-        d1, d2 = _gradients(q_fine, x)
-    js, ja = _joint_rates(d1, d2, x, distance, v, a)
+        d1, d2 = _gradients(np.ascontiguousarray(q_fine.T), x)
+    g = _ramp_speeds(x, distance, a)
+    js, ja = _joint_rates(d1, d2, g, v, a)
     vmax, amax = rob.max_joint_speed, rob.max_joint_acc
-    peak_v, peak_a = js.max(axis=0), ja.max(axis=0)
-    max_speed = _max_speed(d1, d2, x, distance, a, vmax, amax)
-    if np.all(peak_v <= vmax) and np.all(peak_a <= amax):
+    peak_v, peak_a = js.max(axis=1), ja.max(axis=1)
+    max_speed = _max_speed(d1, d2, g, a, vmax, amax)
+    if (peak_v <= vmax).all() and (peak_a <= amax).all():
         return result(None, peak_v=peak_v, peak_a=peak_a, max_speed=max_speed)
-    ratio_v, ratio_a = js / vmax, ja / amax
+    ratio_v, ratio_a = js / vmax[:, None], ja / amax[:, None]
     if ratio_v.max() >= ratio_a.max():
-        i, joint = np.unravel_index(int(np.argmax(ratio_v)), ratio_v.shape)
-        what = f"{JOINT_NAMES[joint]} would turn at {_fmt(js[i, joint])} rad/s (limit {vmax[joint]:.2f} rad/s)"
+        joint, i = np.unravel_index(int(np.argmax(ratio_v)), ratio_v.shape)
+        what = f"{JOINT_NAMES[joint]} would turn at {_fmt(js[joint, i])} rad/s (limit {vmax[joint]:.2f} rad/s)"
     else:
-        i, joint = np.unravel_index(int(np.argmax(ratio_a)), ratio_a.shape)
-        what = f"{JOINT_NAMES[joint]} would accelerate at {_fmt(ja[i, joint])} rad/s² (limit {amax[joint]:.0f} rad/s²)"
+        joint, i = np.unravel_index(int(np.argmax(ratio_a)), ratio_a.shape)
+        what = f"{JOINT_NAMES[joint]} would accelerate at {_fmt(ja[joint, i])} rad/s² (limit {amax[joint]:.0f} rad/s²)"
     i = int(min(n - 1, np.searchsorted(s, s_fine[i])))      # the fine sample's place among the path samples
-    per, closest = _closest(joints, s, rob)
+    per = distances()
+    closest = _closest(per, s, n)
     near = [(per[name][i] / _NEAR[name], name) for name in per if per[name][i] < _NEAR[name]]
     if near:
         name = min(near)[1]
@@ -685,31 +711,44 @@ def _branch_of(q, robot):
 
 
 def _follow(poses, q_start, robot, tcp):
-    """The followed branch ``(joints (N, 6), stop)`` of :func:`follow_branch`, fast where that is provably the same.
+    """The followed branch of :func:`follow_branch`, joint-major, fast where that is provably the same.
+
+    Returns ``(rows (6, N), stop, per, big)``: the followed joints (one row
+    per joint: ``rows.T`` is :func:`follow_branch`'s ``joints``) and the
+    first sample not followed; on the fast path also the distances to the
+    singularities (as :func:`_singular_distances`) and the largest joint
+    step between neighbouring samples (N − 1,), else None.
 
     Fast path: every sample clear of the singularities on the start joints'
-    branch (:func:`ur3dq.kinematics.ik_branch`, 2° margin: no other branch
-    within about 4°) and no joint step above :data:`JUMP_FLOOR`; then the
-    nearest solution at every sample is that branch's, made continuous by
-    2π shifts.  Otherwise all eight branches (``ik_batch``) and
-    :func:`follow_branch`.
+    branch (:func:`ur3dq.kinematics.ik_branch_rows`, 2° margin: no other
+    branch within about 4°) and no joint step above :data:`JUMP_FLOOR`;
+    then the nearest solution at every sample is that branch's, made
+    continuous by 2π shifts.  Otherwise all eight branches (``ik_batch``)
+    and :func:`follow_branch`.
     """
-    joints, clear = ik_branch(poses, _branch_of(q_start, robot), robot, tcp=tcp, wrapped=False)
-    if clear.all() and np.max(np.abs(_wrap(joints[0] - q_start))) <= START_TOLERANCE:
-        if joints.shape[0] < 2:
-            joints[0] += TWO_PI * np.round((q_start - joints[0]) / TWO_PI)
-            return joints, 1
-        step = np.diff(joints, axis=0)
-        if (np.abs(step) > PI).any():                 # an angle wrapped past ±π: continue it instead
-            step -= TWO_PI * np.round(step / TWO_PI)
-        first = joints[0] + TWO_PI * np.round((q_start - joints[0]) / TWO_PI)
-        joints[0] = first
-        np.cumsum(step, axis=0, out=joints[1:])
-        joints[1:] += first
-        if np.abs(step).max() <= JUMP_FLOOR:
-            return joints, joints.shape[0]
+    rows, clear, dist = ik_branch_rows(poses, _branch_of(q_start, robot), robot, tcp=tcp, wrapped=False,
+                                       distances=True)
+    if clear.all() and np.abs(_wrap(rows[:, 0] - q_start)).max() <= START_TOLERANCE:
+        first = rows[:, 0] + TWO_PI * np.round((q_start - rows[:, 0]) * (1.0 / TWO_PI))
+        if rows.shape[1] < 2:
+            rows[:, 0] = first
+            big = np.zeros(0)
+        else:
+            step = np.diff(rows, axis=1)
+            size = np.abs(step)
+            if (size > PI).any():                     # an angle wrapped past ±π: continue it instead
+                step -= TWO_PI * np.round(step * (1.0 / TWO_PI))
+                size = np.abs(step)
+            np.cumsum(step, axis=1, out=rows[:, 1:])
+            rows[:, 1:] += first[:, None]
+            rows[:, 0] = first
+            big = size.max(axis=0)
+        if not big.size or big.max() <= JUMP_FLOOR:
+            per = {"shoulder": 1000.0 * dist[0], "elbow": 1000.0 * dist[1], "wrist": np.degrees(dist[2])}
+            return rows, rows.shape[1], per, big
     sols, valid = ik_batch(poses, robot, tcp=tcp, reference=q_start)
-    return follow_branch(sols, valid, q_start)
+    joints, stop = follow_branch(sols, valid, q_start)
+    return np.ascontiguousarray(joints.T), stop, None, None
 
 
 def _examine_step(start, end, kind, s0, s1, q0, q1, coarse, robot, tcp):
