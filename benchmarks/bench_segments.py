@@ -8,6 +8,9 @@ Rows (each a segment at 1 mm / 0.5° spacing, v = 0.25 m/s, a = 1.2 m/s²):
 * ``UR10 line 1 m``: a 1 m straight line (1001 samples), the issue's example.
 * ``UR10 screw``: 0.6 m with a 60° turn (ScLERP helix).
 * ``UR3 line 0.3 m``: a UR3-sized line (301 samples).
+* ``UR3 line 0.5 mm``: two samples: the fixed cost of a segment (checks,
+  sampling set-up, some 250 numpy calls), which short segments cannot
+  spread over many samples.
 
 Columns: samples, the median time of the whole ``check_segment`` (sampling,
 ``ik_batch``, branch following, jump and limit checks, speed check and
@@ -15,8 +18,9 @@ Columns: samples, the median time of the whole ``check_segment`` (sampling,
 ``ik_batch`` alone on the same sample poses (measured interleaved with the
 check, so both see the same machine load), and check ÷ baseline.  The
 target is ≥ 500,000 samples/s end to end; the ratio shows how much of
-that is the IK itself.  Medians, because these machines are noisy.  Not
-run by pytest.
+that is the IK itself.  Below the table: the fixed cost per segment (the
+two-sample row) and the marginal rate beyond it (from the 1 m line).
+Medians, because these machines are noisy.  Not run by pytest.
 """
 
 from __future__ import annotations
@@ -51,6 +55,8 @@ def cases():
     q3 = np.array([0.5, -1.2, 1.1, -1.5, -1.6, 0.3])
     p3 = fk_batch(q3, "UR3")
     out.append(("UR3 line 0.3 m", "UR3", p3, dq_from_rotation_translation(p3[:4], dq_translation(p3) + [0, 0.3, 0]), q3, "l"))
+    out.append(("UR3 line 0.5 mm", "UR3", p3, dq_from_rotation_translation(p3[:4], dq_translation(p3) + [0, 5e-4, 0]), q3,
+                "l"))
     return out
 
 
@@ -90,6 +96,10 @@ def main(argv=None):
                       f"{tc / ti:.2f}", f"{n / tc / TARGET:.2f}")
     Console(width=160).print(table)
     print()
+    (_, n_long, t_long, _), (_, n_short, t_short, _) = rows[0], rows[-1]
+    marginal = (n_long - n_short) / (t_long - t_short) if t_long > t_short else math.inf
+    print(f"fixed cost per segment: {t_short * 1e3:.3f} ms; beyond it {marginal:,.0f} samples/s "
+          f"({rows[0][0]} vs {rows[-1][0]})")
     print(f"target: >= {TARGET:,} path samples/s end to end (a 1 m line at 1 mm in <= 2 ms)")
 
 

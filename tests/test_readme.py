@@ -81,3 +81,18 @@ def test_own_urx_robot_example_runs_against_the_simulator(make_mock, tmp_path):
 
     now = dq_to_pose_vector(fk_batch(np.array([mock.joints]), get_robot("UR3")))[0]
     np.testing.assert_allclose(now[:3], np.array(pose[:3]) - [0, 0, 0.01], atol=1e-4)   # 1 cm down
+
+
+@pytest.mark.timeout(120)
+def test_segment_check_example_prints_what_the_readme_says(tmp_path):
+    (block,) = [b for b in code_blocks("python") if "check_segment(" in b]
+    done = subprocess.run([sys.executable, "-c", block], cwd=tmp_path, capture_output=True, text=True, timeout=110)
+    assert done.returncode == 0, done.stderr
+    first, second = done.stdout.strip().splitlines()
+    said = re.search(r"It prints `(.*?)`", README, flags=re.S).group(1)
+    def words(text):                                # numpy pads the printed array: "[0.   0.06 … 0.  ]"
+        return " ".join(text.replace("[", "[ ").replace("]", " ]").split())
+    assert words(first) == words(said)
+    closest, max_speed = second.rsplit(" ", 1)
+    degrees, where = (float(v) for v in closest.strip("()").split(","))
+    assert round(degrees) == 88 and round(100 * where) == 22 and max_speed == "inf"
