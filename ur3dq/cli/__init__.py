@@ -13,9 +13,11 @@ Errors reach the user as one sentence on stderr with the exit code of
 
 from __future__ import annotations
 
+import _thread
 import importlib
 import os
 import sys
+import threading
 from dataclasses import dataclass, field
 
 import click
@@ -188,12 +190,41 @@ def _interrupt_once(signum, frame):
     People press Ctrl-C several times; a second KeyboardInterrupt could
     land inside the ``stopj`` that the first one triggered, or in the
     interpreter's shutdown (a traceback, exit -2 instead of 130).  Every
-    wait on the way out has a timeout, so ignoring them cannot hang.
+    wait on the way out has a timeout, so ignoring them cannot hang.  A
+    Ctrl-C that lands in code exec'd from a string is delivered again
+    5 ms later (see the comment inside).
     """
     import signal
 
+    global _deferred
+    if _deferred < _MAX_DEFERRALS and _inside_text_exec(frame):
+        # CPython (3.11) marks a KeyboardInterrupt that leaves code run by exec()/eval() of a string
+        # as unhandled even when ur3dq catches it later, and the process then ends by SIGINT (exit -2,
+        # not 130).  dataclasses and namedtuple build their methods that way, so a Ctrl-C during a
+        # lazy import (rich's tables) hit it.  Deliver the interrupt a moment later, outside.
+        _deferred += 1
+        timer = threading.Timer(_DEFER_S, _thread.interrupt_main)
+        timer.daemon = True
+        timer.start()
+        return
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     raise KeyboardInterrupt
+
+
+#: A Ctrl-C that lands in exec'd text is delivered again after this [s], at most this many times
+#: (code that runs long inside exec'd text is interrupted there all the same).
+_DEFER_S = 0.005
+_MAX_DEFERRALS = 40
+_deferred = 0
+
+
+def _inside_text_exec(frame):
+    """Whether ``frame`` or a caller runs code compiled from a string by exec()/eval() (``<string>``)."""
+    while frame is not None:
+        if frame.f_code.co_filename == "<string>":
+            return True
+        frame = frame.f_back
+    return False
 
 
 def _install_interrupt_once():
