@@ -724,3 +724,24 @@ def test_sim_command_with_the_real_cell_options():
     assert proc.returncode == 0, err
     assert "Not ideal:" in out and "simulation mode" in out and "operator program PLAYING" in out
     assert "fault      stall" in out and "Traceback" not in err
+
+
+def test_speed_scaling_on_the_wire_splits_the_slider_off_with_the_samples_own_slider(make_mock):
+    # The slider may move between the machine's sample and the frame built from it (CI saw a realtime
+    # packet with speedScaling 0.3 just after the slider went back to 100 %): the split into slider and
+    # reduced factor uses the slider the sample was computed with.
+    import dataclasses
+
+    mock = make_mock()
+    mock.set_speed_slider(0.3)
+    assert mock.wait_for(lambda: mock.sample().speed_scaling == 0.3, timeout=5)
+    stale = mock.sample()
+    assert stale.speed_fraction == 0.3
+    mock.set_speed_slider(1.0)                      # the controller's slider has moved on
+    mock._fresh_sample = lambda *a, **k: stale
+    frame = mock._frame(rt=True)
+    assert frame.speed_scaling == 1.0               # no reduced-mode limiting: 0.3 / 0.3
+    # and a sample limited by reduced mode keeps that factor alone
+    reduced = dataclasses.replace(stale, speed_scaling=0.15)
+    mock._fresh_sample = lambda *a, **k: reduced
+    assert mock._frame(rt=True).speed_scaling == pytest.approx(0.5)

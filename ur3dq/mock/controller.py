@@ -1028,8 +1028,10 @@ class MockController:
             q, qt, qd, tcp = tuple(s.q_actual), tuple(s.q_target), tuple(s.qd_actual), tuple(s.tcp)
             running, dout, scaling = bool(s.program_running), int(s.digital_out), float(s.speed_scaling)
             # on the wire speedScaling is the controller's own limiting (REDUCED mode) alone; the
-            # slider is targetSpeedFraction; the arm runs at their product (UR's ROS driver convention)
-            scaling = min(1.0, scaling / max(0.01, self._speed_fraction))
+            # slider is targetSpeedFraction; the arm runs at their product (UR's ROS driver convention).
+            # Both from the sample: the slider may change between the sample and this frame.
+            fraction = float(s.speed_fraction)
+            scaling = min(1.0, scaling / max(0.01, fraction))
             hint = getattr(s, "pose_hint", None)
             t = s.time - self._t0 if getattr(s, "time", None) is not None else self._now()
         qd_target = qd

@@ -260,6 +260,10 @@ class MachineSample:
     speed_scaling : float
         The effective speed scaling: slider × reduced-mode factor (not 0
         while stalled).
+    speed_fraction : float
+        The speed slider this sample was computed with (0.01 … 1), so that a
+        reader splits ``speed_scaling`` into slider and reduced factor from
+        one consistent state.
     last_error : str or None
         The last runtime exception reported (``"<line>: <what>"``).
     moving : bool
@@ -283,6 +287,7 @@ class MachineSample:
     last_error: str | None
     moving: bool = False
     pose_hint: tuple | None = None
+    speed_fraction: float = 1.0
 
 
 class _Run:
@@ -995,7 +1000,7 @@ class Machine:
             program_running=self._run is not None or moving,
             tcp=self._tcp, payload_mass=self._payload_mass, payload_cog=self._payload_cog,
             digital_out=self._dout, speed_scaling=self._scaling, last_error=self._last_error,
-            moving=moving, pose_hint=hint)
+            moving=moving, pose_hint=hint, speed_fraction=self._speed_fraction)
 
     def _state(self, t=None):
         return self._motion.state(self._vt if t is None else t)
