@@ -349,7 +349,7 @@ def test_show_solutions_marks_the_elbow_down_solutions(tmp_path):
     expected = [bool(joint_positions(s["joints_rad"], "UR3")[2][2] < 0) for s in data["solutions"]]
     assert any(expected) and not all(expected)             # this pose has both kinds
     pic = plot.draw_solutions([s["joints_rad"] for s in data["solutions"]], [s["label"] for s in data["solutions"]],
-                              tmp_path / "again.png")
+                              tmp_path / "again.png", size=(400, 300))     # the marks, not the pixels: a small one
     assert [len(elbow_marks(ax)) for ax in pic.axes] == [int(e) for e in expected]
 
 
