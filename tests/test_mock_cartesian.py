@@ -44,7 +44,8 @@ from test_mock_machine import rig  # noqa: E402,F401
 
 
 def tcp(q):
-    return np.asarray(forward_kinematics(q, "UR3").translation, dtype=float)
+    """TCP position (3,) of joints q, by the batch forward kinematics (the scalar one is ~50x slower)."""
+    return dq_translation(fk_batch(np.asarray(q, dtype=float), UR3))
 
 
 def tcps_of(samples):
