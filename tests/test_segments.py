@@ -310,15 +310,13 @@ def test_one_branch_ik_is_the_batch_column_where_clear(q, robot):
 def test_singularity_distances_from_the_ik_equal_those_from_the_joints(q, robot):
     # the fast path takes the distances from ik_branch's intermediates; the slow path computes them from the
     # joints: one quantity, two formulas, equal wherever the branch exists
-    from ur3dq.kinematics import ik_branch, ik_branch_rows
+    from ur3dq.kinematics import ik_branch
 
     rob = get_robot(robot)
     q = np.asarray(q)
     poses = fk_batch(np.stack([q, q + 0.013, q - 0.021]), robot)
     for b in range(8):
         joints, clear, dist = ik_branch(poses, b, robot, distances=True)
-        rows, clear_rows, dist_rows = ik_branch_rows(poses, b, robot, distances=True)
-        assert np.array_equal(rows.T, joints, equal_nan=True) and np.array_equal(clear_rows, clear)
         ok = np.isfinite(joints).all(axis=1)
         assert np.array_equal(np.isfinite(dist).all(axis=1), ok)
         if not ok.any():

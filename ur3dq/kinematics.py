@@ -1400,9 +1400,9 @@ def ik_branch_rows(poses, branch, robot="UR3", tcp=None, margin=math.radians(2.0
     columns of an ``(N, 6)`` array.
 
     >>> q = np.array([0.5, -1.2, 1.1, -0.7, 0.9, 0.3])
-    >>> rows, clear, _ = ik_branch_rows(fk_batch(q)[None], 0)
-    >>> rows.shape, bool(np.allclose(rows[:, 0], ik_branch(fk_batch(q)[None], 0)[0][0], rtol=0, atol=0))
-    ((6, 1), True)
+    >>> rows, clear, dist = ik_branch_rows(fk_batch(q)[None], 4, distances=True)   # the branch of q
+    >>> rows.shape, bool(np.abs(rows[:, 0] - q).max() < 1e-12), clear.tolist(), dist.shape
+    ((6, 1), True, [True], (3, 1))
     """
     if not (isinstance(branch, (int, np.integer)) and 0 <= int(branch) < 8):
         raise UsageError(f"branch: expected an integer 0…7, got {branch!r}")

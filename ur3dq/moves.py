@@ -68,18 +68,14 @@ KINDS = {"j": "joint move (movej)", "l": "straight line (movel)", "s": "screw mo
 def has_motion_attributes(poses) -> bool:
     """Whether any pose gives ``move`` other than ``j`` or its own ``v``, ``a`` or ``r``.
 
-    On every plan of every file, so plain attribute reads (8 ms for 100,000
-    poses; ``getattr`` with defaults took 190 ms); objects without the
-    attributes count as plain poses.
+    On every plan of every file, so plain attribute reads of
+    :class:`ur3dq.posefile.Pose` (8 ms for 100,000 poses; ``getattr`` with
+    defaults took 190 ms).
     """
-    try:
-        for p in poses:
-            if p.move != "j" or p.v is not None or p.a is not None or p.r is not None:
-                return True
-        return False
-    except AttributeError:
-        return any(getattr(p, "move", "j") != "j" or any(getattr(p, k, None) is not None for k in ("v", "a", "r"))
-                   for p in poses)
+    for p in poses:
+        if p.move != "j" or p.v is not None or p.a is not None or p.r is not None:
+            return True
+    return False
 
 
 def check_tcp_speed(speed, acc, what="--tcp-speed", what_acc="--tcp-acc"):
