@@ -210,6 +210,10 @@ class CheckReport:
     acc: float
     max_joint_move: float
     poses: list = field(default_factory=list)
+    #: The calibrated model the poses were solved in (a CalibratedRobot), None: the nominal model.
+    model: object = None
+    #: One sentence where the file's model and the one asked for differ (runner.planning_model), else None.
+    model_note: str | None = None
 
     @property
     def all_reachable(self) -> bool:
@@ -263,6 +267,8 @@ class CheckReport:
             "all_reachable": self.all_reachable,
             "estimated_time_s": self.total_duration,
             "exit_code": self.exit_code,
+            "kinematics": runner.model_text(self.model),
+            "kinematics_note": self.model_note,
         }
 
 
@@ -373,8 +379,56 @@ def _check_paths(core, by_name, speed, acc, tcp_speed, tcp_acc, max_joint_move):
             pass
 
 
+def _in_model(checks, poses, model, tcp, robot, speed, acc, max_joint_move):
+    """The reachable poses' joints re-solved in the calibrated ``model`` (as ``run`` plans them there).
+
+    Each pose's nominal choice seeds its branch: the calibrated solution
+    nearest it is taken, or the recorded joints where their calibrated FK
+    reproduces the pose; solution counts are the calibrated model's, a pose
+    it cannot reach becomes unreachable with the residual as its reason, and
+    the moves between consecutive poses are measured again.
+    """
+    from ur3dq.calibrated import ik_batch_calibrated
+
+    rows = [k for k, c in enumerate(checks) if c.reachable and c.joints is not None]
+    if not rows:
+        return
+    tcp_arg = None if not np.any(tcp) else tcp
+    limits = np.asarray(robot.joint_limits, dtype=float)
+    rigid = np.array([runner._rigid(poses[k]).coefficients for k in rows]).reshape(-1, 8)
+    seeds = np.array([checks[k].joints for k in rows], dtype=float).reshape(-1, 6)
+    sols, valid, residual = ik_batch_calibrated(rigid, model, tcp=tcp_arg, reference=seeds, residuals=True)
+    chosen, found = runner._nearest_rows(sols, valid, seeds, limits)
+    for j, k in enumerate(rows):
+        c, pose = checks[k], poses[k]
+        if not found[j]:
+            c.reachable, c.solutions, c.joints = False, 0, None
+            c.reason = runner._calibrated_reason(residual[j])
+            continue
+        distinct = {tuple(np.round(q, 11)) for q in sols[j][valid[j]]}
+        c.solutions = len(distinct)
+        if pose.joints is not None and runner.replays_exactly(pose.joints, rigid[j], model, tcp_arg):
+            c.joints = np.asarray(pose.joints, dtype=float).copy()
+        else:
+            c.joints = chosen[j].copy()
+    previous = None
+    for c in checks:
+        if not c.reachable or c.joints is None:
+            continue
+        if previous is not None and c.move_from is not None:
+            delta = np.abs(c.joints - previous)
+            lead = int(np.argmax(delta))
+            c.largest_move = float(delta[lead])
+            c.leading_joint = runner.JOINT_NAMES[lead]
+            if c.move == "j":
+                c.duration = float(runner._durations(np.array([c.largest_move]), speed, acc)[0])
+            c.move_too_large = c.largest_move > max_joint_move
+        previous = c.joints
+
+
 def check_poses(posefile_or_path, robot=None, speed=runner.DEFAULT_SPEED, acc=runner.DEFAULT_ACC,
-                max_joint_move=runner.DEFAULT_MAX_JOINT_MOVE, tcp=None, tcp_speed=None, tcp_acc=None) -> CheckReport:
+                max_joint_move=runner.DEFAULT_MAX_JOINT_MOVE, tcp=None, tcp_speed=None, tcp_acc=None,
+                calibration=None) -> CheckReport:
     """Solve and plan every pose of a file without a robot.
 
     Parameters
@@ -392,6 +446,11 @@ def check_poses(posefile_or_path, robot=None, speed=runner.DEFAULT_SPEED, acc=ru
     tcp_speed, tcp_acc : float, optional
         TCP speed [m/s] and acceleration [m/s²] of Cartesian moves without
         their own ``v``/``a`` (``ur3dq.moves`` defaults).
+    calibration : CalibratedRobot, optional
+        An arm's calibration (e.g. from ``--calibration FILE``): the poses are
+        solved in the model :func:`ur3dq.runner.planning_model` chooses, as
+        ``run`` on that arm would (Cartesian paths are sampled in the nominal
+        model; their joints differ from the calibrated ones by ~mrad).
 
     Returns
     -------
@@ -436,6 +495,10 @@ def check_poses(posefile_or_path, robot=None, speed=runner.DEFAULT_SPEED, acc=ru
     if not pf.poses:
         runner.plan(base, robot=robot, speed=speed, acc=acc, tcp=tcp)   # raises "contains no poses"
     _, planned_robot, planned_tcp = runner._plan_options(pf, robot, speed, acc, inf, 1, tcp)
+    if calibration is not None and calibration.robot.name != planned_robot.name:
+        raise UsageError(f"{path} was recorded for a {planned_robot.name}, but the calibration is a "
+                         f"{calibration.robot.name}'s; its poses cannot be checked in another model.")
+    model, model_note = runner.planning_model(pf.kinematics, calibration)
     with runner._gc_paused():     # many small objects, no cycles
         poses = list(pf.poses)
         reasons, counts = _solve_each(poses, path, planned_robot, planned_tcp)
@@ -476,5 +539,8 @@ def check_poses(posefile_or_path, robot=None, speed=runner.DEFAULT_SPEED, acc=ru
                 previous = pose.name
             _check_paths(core, by_name, speed, acc, tcp_speed, tcp_acc, max_joint_move)
             break
+        if model is not None:
+            _in_model(checks, poses, model, planned_tcp, planned_robot, speed, acc, max_joint_move)
     return CheckReport(path=path, robot=planned_robot, tcp=np.asarray(planned_tcp, dtype=float), speed=float(speed),
-                       acc=float(acc), max_joint_move=float(max_joint_move), poses=checks)
+                       acc=float(acc), max_joint_move=float(max_joint_move), poses=checks, model=model,
+                       model_note=model_note)

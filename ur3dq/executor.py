@@ -39,7 +39,6 @@ from typing import Callable
 
 import numpy as np
 
-from ur3dq import kinematics
 from ur3dq.errors import ConnectionFailure, Interrupted, RobotNotReady, UsageError, in_context
 from ur3dq.plan_model import (
     PATH_TOLERANCE,
@@ -54,6 +53,7 @@ from ur3dq.plan_model import (
     StepResult,
     check_first_move,
     check_segment_start,
+    plan_fk,
     verify_arrival,
 )
 
@@ -89,6 +89,7 @@ class _Deviation:
         from ur3dq.dualquat import dq_translation
 
         self.robot = plan.robot
+        self.model = plan.model
         self.tcp = None if not np.any(plan.tcp) else plan.tcp
         self.points = dq_translation(np.asarray(step.segment.poses, dtype=float))
         self.largest = 0.0
@@ -97,8 +98,7 @@ class _Deviation:
     def update(self, joints, fraction):
         from ur3dq.dualquat import dq_translation
 
-        p = dq_translation(kinematics.fk_batch(np.asarray(joints, dtype=float).reshape(1, 6), self.robot,
-                                                tcp=self.tcp))[0]
+        p = dq_translation(plan_fk(joints, self.robot, self.tcp, self.model))[0]
         a, b = self.points[:-1], self.points[1:]
         ab = b - a
         nn = np.einsum("ij,ij->i", ab, ab)
@@ -333,7 +333,8 @@ def _execute_poses(plan: Plan, link, on_progress: Callable[[Progress], None] | N
             # (also keeps a short or zero move's program from overlapping the next check).
             actual = np.asarray(link.wait_still(timeout=SETTLE_TIMEOUT), dtype=float).reshape(6)
             joint_error, position_error, rotation_error, reached = verify_arrival(
-                step, actual, plan.robot, plan.tcp, joint_tolerance, position_tolerance, rotation_tolerance)
+                step, actual, plan.robot, plan.tcp, joint_tolerance, position_tolerance, rotation_tolerance,
+                model=plan.model)
             if not reached:
                 raise NotArrived(
                     f"Pose '{step.name}' (line {step.line}) was not reached: the arm stopped "
@@ -566,7 +567,8 @@ def _execute_blended(plan: Plan, link, blend, on_progress: Callable[[Progress], 
         tracker.segment = len(steps) - 1
         last = steps[-1]
         joint_error, position_error, rotation_error, reached = verify_arrival(
-            last, actual, plan.robot, plan.tcp, joint_tolerance, position_tolerance, rotation_tolerance)
+            last, actual, plan.robot, plan.tcp, joint_tolerance, position_tolerance, rotation_tolerance,
+            model=plan.model)
         if not reached:
             raise NotArrived(
                 f"Pose '{last.name}' (line {last.line}), the end of the blended path, was not reached: the arm "

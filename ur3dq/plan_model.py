@@ -31,7 +31,7 @@ __all__ = [
     "JOINT_TOLERANCE", "POSITION_TOLERANCE", "ROTATION_TOLERANCE", "joint_tolerance", "pose_error",
     "SETTLE_TIMEOUT", "JOINT_NAMES", "PATH_TOLERANCE", "SEGMENT_START_TOLERANCE",
     "MoveTooLarge", "NotArrived", "LeftPath", "PlanStep", "Plan", "StepResult", "Progress",
-    "verify_arrival", "check_first_move", "check_segment_start",
+    "verify_arrival", "check_first_move", "check_segment_start", "model_text", "checksum_words", "plan_fk",
 ]
 
 #: Position [m] and rotation [rad] difference of two poses (sign-insensitive);
@@ -66,6 +66,25 @@ def _floats(values):
     if type(values) is np.ndarray and values.dtype == np.float64 and values.ndim == 1:
         return values.tolist()
     return [float(x) for x in values]
+
+
+def checksum_words(sums) -> str:
+    """``"checksums 00000001 … 00000006"`` (8 hex digits each), or ``"checksums unknown"`` for None."""
+    return "checksums unknown" if sums is None else "checksums " + " ".join(f"{c:08x}" for c in sums)
+
+
+def model_text(model) -> str:
+    """``"nominal"`` or ``"calibrated 5eaba860 … ffffffff"`` for a plan's model (None: nominal).
+
+    >>> from ur3dq.calibrated import perturbed_calibration
+    >>> model_text(None), model_text(perturbed_calibration("UR3", seed=1, checksums=[1, 2, 3, 4, 5, 6]))[:28]
+    ('nominal', 'calibrated 00000001 00000002')
+    """
+    if model is None or model.is_nominal:
+        return "nominal"
+    if model.checksums is None:
+        return f"calibrated ({model.identity})"
+    return "calibrated " + " ".join(f"{c:08x}" for c in model.checksums)
 
 
 def action_dict(action) -> dict:
@@ -189,6 +208,10 @@ class Plan:
     steps: list = field(default_factory=list)
     loop: int = 1
     start_at: str | None = None
+    #: The calibrated model the targets were solved in (a CalibratedRobot), None: the nominal model.
+    model: object = None
+    #: One sentence where the file's model and the arm's differ (runner.planning_model), else None.
+    model_note: str | None = None
 
     @property
     def total_duration(self) -> float:
@@ -218,6 +241,8 @@ class Plan:
             "start_at": self.start_at,
             "start_joints_rad": None if self.start_joints is None else [float(x) for x in self.start_joints],
             "estimated_time_s": self.total_duration,
+            "kinematics": model_text(self.model),
+            "kinematics_note": self.model_note,
         }
 
 
@@ -293,18 +318,36 @@ def _degrees(rad):
     return f"{math.degrees(rad):.1f}°"
 
 
+def plan_fk(joints, robot, tcp=None, model=None):
+    """TCP poses (N, 8) of joints (N, 6) in a plan's model: ``model`` (a CalibratedRobot) or the nominal ``robot``."""
+    q = np.asarray(joints, dtype=float).reshape(-1, 6)
+    if model is not None and not model.is_nominal:
+        from ur3dq.calibrated import fk_batch_calibrated
+
+        return fk_batch_calibrated(q, model, tcp=tcp)
+    return kinematics.fk_batch(q, robot, tcp=tcp)
+
+
 def verify_arrival(step, actual, robot, tcp, joint_tolerance=None,
-                   position_tolerance=POSITION_TOLERANCE, rotation_tolerance=ROTATION_TOLERANCE):
+                   position_tolerance=POSITION_TOLERANCE, rotation_tolerance=ROTATION_TOLERANCE, model=None):
     """Compare the joints read after a move with the step's target and stored pose.
 
     ``joint_tolerance`` None: :func:`joint_tolerance` of the robot and TCP.
+    ``model``: the plan's calibrated model (:attr:`Plan.model`), whose FK
+    then measures the pose errors.
     Returns (joint_error rad, position_error m, rotation_error rad, reached).
     """
     if joint_tolerance is None:
         joint_tolerance = _joint_tolerance_for(robot, tcp, position_tolerance)
     actual = np.asarray(actual, dtype=float).reshape(6)
     joint_error = float(np.max(np.abs(actual - step.target)))
-    position_error, rotation_error = pose_error(kinematics.forward_kinematics(actual, robot=robot, tcp=tcp), step.pose)
+    if model is not None and not model.is_nominal:
+        from ur3dq.dualquat import DualQuaternion
+
+        achieved = DualQuaternion.from_coefficients(plan_fk(actual, robot, tcp, model)[0])
+    else:
+        achieved = kinematics.forward_kinematics(actual, robot=robot, tcp=tcp)
+    position_error, rotation_error = pose_error(achieved, step.pose)
     reached = (joint_error <= joint_tolerance and position_error <= position_tolerance
                and rotation_error <= rotation_tolerance)
     return joint_error, position_error, rotation_error, reached

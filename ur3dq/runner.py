@@ -59,6 +59,7 @@ from pathlib import Path
 import numpy as np
 
 from ur3dq import kinematics
+from ur3dq.calibrated import CalibratedRobot, forward_kinematics_calibrated, ik_batch_calibrated, solve_calibrated
 from ur3dq.errors import UnreachableError, UsageError
 # The one executor, and the plan model it runs, re-exported here (the names scripts use).
 from ur3dq.executor import execute, stop_own_motion
@@ -81,6 +82,9 @@ from ur3dq.plan_model import (
     check_segment_start,
     joint_tolerance,
     pose_error,
+    checksum_words,
+    model_text,
+    plan_fk,
     verify_arrival,
 )
 from ur3dq.timing import move_duration
@@ -136,7 +140,9 @@ def replays_exactly(joints, pose, robot, tcp=None) -> bool:
     True when they lie within the model's limits and their forward
     kinematics (flange, or TCP with ``tcp``) reproduces the pose to
     :data:`IK_CHECK_TOLERANCE` (m and rad).  A pose that was edited,
-    transformed or computed after recording is solved instead.
+    transformed or computed after recording is solved instead.  ``robot``
+    may be a :class:`~ur3dq.calibrated.CalibratedRobot`: the FK is then the
+    calibrated model's.
 
     >>> from ur3dq.robots import get_robot
     >>> q = [0.5, -1.2, 1.1, -0.7, 0.9, 0.3]
@@ -148,8 +154,70 @@ def replays_exactly(joints, pose, robot, tcp=None) -> bool:
     limits = np.asarray(robot.joint_limits, dtype=float)
     if np.any(joints < limits[:, 0]) or np.any(joints > limits[:, 1]):
         return False
-    dp, dr = pose_error(kinematics.forward_kinematics(joints, robot=robot, tcp=tcp), pose)
+    if isinstance(robot, CalibratedRobot):
+        achieved = forward_kinematics_calibrated(joints, robot, tcp=tcp)
+    else:
+        achieved = kinematics.forward_kinematics(joints, robot=robot, tcp=tcp)
+    dp, dr = pose_error(achieved, pose)
     return dp <= IK_CHECK_TOLERANCE and dr <= IK_CHECK_TOLERANCE
+
+
+def planning_model(file_kinematics, calibration):
+    """The model a file is planned in on an arm with ``calibration``, and what the plan says about it.
+
+    Parameters
+    ----------
+    file_kinematics : None, "nominal" or tuple of 6 int
+        :attr:`ur3dq.posefile.PoseFile.kinematics`: the model the poses were
+        recorded in (None: the file does not say, read as nominal).
+    calibration : CalibratedRobot or None
+        The arm's calibration (:meth:`ur3dq.link.Link.calibration`, or an
+        offline ``--calibration`` file); None or a nominal table: nominal.
+
+    Returns
+    -------
+    model : CalibratedRobot or None
+        The calibrated model to plan in; None: the nominal model.
+    note : str or None
+        One sentence for the plan where the file's model and the arm's
+        differ (None where they agree).
+
+    The rules: a calibrated arm plans a file recorded in a calibrated model
+    in its own calibration; with the same checksums the recorded joints
+    replay bit for bit (their calibrated FK reproduces the pose), with
+    other checksums every pose is re-solved so that the TCP goes to the
+    same place.  A nominal (or v1) file is planned in the nominal model,
+    also on a calibrated arm: its poses are where the nominal model puts
+    the recorded joints, so replaying those joints is what returns the arm
+    to where it was taught.
+
+    >>> from ur3dq.calibrated import perturbed_calibration
+    >>> cal = perturbed_calibration("UR3", seed=1, checksums=[1, 2, 3, 4, 5, 6])
+    >>> planning_model((1, 2, 3, 4, 5, 6), cal)[0] is cal, planning_model((9, 2, 3, 4, 5, 6), cal)[1][:40]
+    (True, 'The file was recorded in the calibrated ')
+    >>> planning_model(None, cal)[0] is None, planning_model(None, None)
+    (True, (None, None))
+    """
+    from ur3dq.posefile import _model_words
+
+    sums = None if file_kinematics in (None, "nominal") else tuple(int(c) for c in file_kinematics)
+    own = None if calibration is None or calibration.is_nominal else calibration
+    own_sums = None if own is None or own.checksums is None else tuple(own.checksums)
+    if own is None:
+        if sums is None:
+            return None, None
+        return None, (f"The file was recorded in {_model_words(sums)}, but this arm's model is the nominal one: "
+                      f"its poses are re-solved in the nominal model and the recorded joints are not replayed.")
+    if sums is None:
+        return None, (f"This arm is calibrated ({checksum_words(own_sums)}), but the file's poses are in "
+                      f"the nominal model: they are planned in the nominal model, so recorded joints replay as "
+                      f"taught; poses without recorded joints may land millimetres off (re-record them to store "
+                      f"calibrated poses).")
+    if sums == own_sums:
+        return own, None
+    return own, (f"The file was recorded in {_model_words(sums)}, this arm's calibration has "
+                 f"{checksum_words(own_sums)}: every pose is re-solved in this arm's model so that the TCP goes "
+                 f"to the same place, and the recorded joints are not replayed.")
 
 
 def _solve_one(pose, path, robot, tcp, reference, recorded=None):
@@ -163,7 +231,11 @@ def _solve_one(pose, path, robot, tcp, reference, recorded=None):
     # numbers); solve and check against the nearest rigid pose, which the
     # closed-form IK reproduces exactly, not the raw coefficients.
     rigid = _rigid(pose)
-    result = kinematics.solve(rigid, robot=robot, reference=reference, tcp=tcp)
+    model = robot if isinstance(robot, CalibratedRobot) else None   # solve in a calibrated model (plan's fallback)
+    if model is not None:
+        result = solve_calibrated(rigid, model, reference=reference, tcp=tcp)
+    else:
+        result = kinematics.solve(rigid, robot=robot, reference=reference, tcp=tcp)
     solutions = np.asarray(result.solutions, dtype=float).reshape(-1, 6)
     if len(solutions) == 0:
         reason = result.reason or "no inverse-kinematics solution"
@@ -187,7 +259,10 @@ def _solve_one(pose, path, robot, tcp, reference, recorded=None):
             f"{_where(path, pose)} is out of reach: the chosen solution is outside the joint limits.",
             pose_name=pose.name, reason="outside the joint limits",
         )
-    achieved = kinematics.forward_kinematics(target, robot=robot, tcp=tcp)
+    if model is not None:
+        achieved = forward_kinematics_calibrated(target, model, tcp=tcp)
+    else:
+        achieved = kinematics.forward_kinematics(target, robot=robot, tcp=tcp)
     dp, dr = pose_error(achieved, rigid)
     if dp > IK_CHECK_TOLERANCE or dr > IK_CHECK_TOLERANCE:
         reason = f"the solution misses the pose by {dp:.3g} m and {dr:.3g} rad"
@@ -197,7 +272,7 @@ def _solve_one(pose, path, robot, tcp, reference, recorded=None):
     singular_flags = np.asarray(result.singular, dtype=bool).reshape(-1)
     singular = bool(singular_flags[which]) if len(singular_flags) else False
     try:
-        configuration = dict(kinematics.configuration(target, robot))
+        configuration = dict(kinematics.configuration(target, robot if model is None else model.robot))
     except Exception:  # a description only; never block a run on it
         configuration = {}
     return target, singular, configuration
@@ -807,7 +882,8 @@ def _plan_options(pf, robot, speed, acc, max_joint_move, loop, tcp):
 
 
 def plan(posefile_or_path, robot=None, reference=None, speed=DEFAULT_SPEED, acc=DEFAULT_ACC, tcp=None,
-         max_joint_move=DEFAULT_MAX_JOINT_MOVE, start_at=None, loop=1, tcp_speed=None, tcp_acc=None) -> Plan:
+         max_joint_move=DEFAULT_MAX_JOINT_MOVE, start_at=None, loop=1, tcp_speed=None, tcp_acc=None,
+         calibration=None) -> Plan:
     """Read, validate and solve a whole pose file into a checked :class:`Plan`.
 
     Parameters
@@ -837,6 +913,11 @@ def plan(posefile_or_path, robot=None, reference=None, speed=DEFAULT_SPEED, acc=
         (``move=l``/``move=s`` in a v2 file) without their own ``v``/``a``;
         default :data:`ur3dq.moves.DEFAULT_TCP_SPEED` / ``DEFAULT_TCP_ACC``
         (PolyScope's 250 mm/s, 1200 mm/s²).
+    calibration : CalibratedRobot, optional
+        The arm's calibration (:meth:`ur3dq.link.Link.calibration`, or read
+        from a file offline).  Which model the targets are solved in follows
+        :func:`planning_model` (the file's ``# kinematics:`` header against
+        this); :attr:`Plan.model` and :attr:`Plan.model_note` say it.
 
     Returns
     -------
@@ -881,31 +962,60 @@ def plan(posefile_or_path, robot=None, reference=None, speed=DEFAULT_SPEED, acc=
 
     tcp_speed, tcp_acc = moves.check_tcp_speed(moves.DEFAULT_TCP_SPEED if tcp_speed is None else tcp_speed,
                                                moves.DEFAULT_TCP_ACC if tcp_acc is None else tcp_acc)
-    core = _plan_core(posefile_or_path, robot, reference, speed, acc, tcp, max_joint_move, start_at, loop)
-    with _gc_paused():            # many small objects, no cycles: the collector would only rescan them
-        steps = _make_steps(core, speed, acc)
-    if moves.has_motion_attributes(core.selected):
-        steps = _apply_moves(core, steps, speed, acc, tcp_speed, tcp_acc, max_joint_move)
+    pf = _load(posefile_or_path)
+    model, model_note = planning_model(pf.kinematics, calibration)
+    if calibration is not None and calibration.robot.name != pf.robot.name:
+        raise UsageError(f"{pf.path} was recorded for a {pf.robot.name}, but the calibration is a "
+                         f"{calibration.robot.name}'s; its poses cannot be planned in another model.")
+    try:
+        core = _plan_core(pf, robot, reference, speed, acc, tcp, max_joint_move, start_at, loop)
+        with _gc_paused():            # many small objects, no cycles: the collector would only rescan them
+            steps = _make_steps(core, speed, acc)
+        if moves.has_motion_attributes(core.selected):
+            steps = _apply_moves(core, steps, speed, acc, tcp_speed, tcp_acc, max_joint_move)
+        if model is not None:
+            steps = _in_model(core, steps, model, speed, acc, max_joint_move)
+    except (UnreachableError, MoveTooLarge):
+        if model is None:
+            raise
+        # The nominal choice failed where the calibrated model may not (a pose a fraction of a mm
+        # beyond the nominal reach, or at a stretched elbow): plan pose by pose in the model itself.
+        core = _plan_core(pf, robot, reference, speed, acc, tcp, max_joint_move, start_at, loop, model=model)
+        with _gc_paused():
+            steps = _make_steps(core, speed, acc)
+        if moves.has_motion_attributes(core.selected):
+            steps = _apply_moves(core, steps, speed, acc, tcp_speed, tcp_acc, max_joint_move, model=model)
+            steps = _in_model(core, steps, model, speed, acc, max_joint_move)
     return Plan(path=core.path, robot=core.robot, tcp=core.tcp, speed=float(speed), acc=float(acc),
                 max_joint_move=float(max_joint_move), start_joints=core.current, steps=steps, loop=loop,
-                start_at=start_at)
+                start_at=start_at, model=model, model_note=model_note)
 
 
-def _apply_moves(core, steps, speed, acc, tcp_speed, tcp_acc, max_joint_move):
-    """``ur3dq.moves.apply`` on the steps (v2 motion attributes), then the joint moves re-checked."""
+def _apply_moves(core, steps, speed, acc, tcp_speed, tcp_acc, max_joint_move, model=None):
+    """``ur3dq.moves.apply`` on the steps (v2 motion attributes), then the joint moves re-checked.
+
+    ``model`` (a CalibratedRobot): poses re-chosen on the way are solved in it.
+    """
     from ur3dq import moves
 
     robot, tcp, path = core.robot, core.tcp, core.path
     tcp_arg = None if not np.any(tcp) else tcp
 
     def resolve(pose, reference):
-        return _solve_one(pose, path, robot, tcp_arg, reference, None)
+        return _solve_one(pose, path, robot if model is None else model, tcp_arg, reference, None)
 
     def fk(joints):
-        return kinematics.fk_batch(np.asarray(joints, dtype=float).reshape(1, 6), robot, tcp=tcp_arg)[0]
+        return plan_fk(joints, robot, tcp_arg, model)[0]
 
     out = moves.apply(steps, core.selected, path=path, robot=robot, tcp=tcp, speed=speed, acc=acc,
                       tcp_speed=tcp_speed, tcp_acc=tcp_acc, start_joints=core.current, resolve=resolve, fk=fk)
+    _refuse_large_joint_moves(core, out, max_joint_move)
+    return out
+
+
+def _refuse_large_joint_moves(core, out, max_joint_move):
+    """MoveTooLarge for the first joint move of ``out`` above ``max_joint_move``."""
+    path = core.path
     n = len(core.selected)
     for i, step in enumerate(out):
         if step.move == "j" and step.largest_move > max_joint_move:
@@ -916,6 +1026,112 @@ def _apply_moves(core, steps, speed, acc, tcp_speed, tcp_acc, max_joint_move):
                 f"{_where(path, pose)}: the move from {origin} turns the {JOINT_NAMES[step.leading_joint]} joint "
                 f"by {_degrees(step.largest_move)}, more than the {_degrees(max_joint_move)} allowed; add an "
                 f"intermediate pose or raise --max-joint-move.")
+
+
+def _nearest_rows(sols, valid, refs, limits):
+    """Per row the valid solution nearest ``refs`` (N, 6) after 2π shifts towards it, within ``limits``.
+
+    ``sols`` (N, 8, 6) and ``valid`` (N, 8) as :func:`ur3dq.calibrated.ik_batch_calibrated`
+    returns them.  Returns (chosen (N, 6), found (N,) bool).
+    """
+    two_pi = kinematics.TWO_PI
+    refs = np.asarray(refs, dtype=float)
+    with np.errstate(invalid="ignore"):
+        shifted = sols + two_pi * np.round((refs[:, None, :] - sols) / two_pi)
+        lo, hi = limits[:, 0], limits[:, 1]
+        inside = valid & np.all((shifted >= lo - kinematics.LIMIT_SLACK) & (shifted <= hi + kinematics.LIMIT_SLACK),
+                                axis=2)
+        distance = np.where(inside, np.max(np.abs(shifted - refs[:, None, :]), axis=2), np.inf)
+    best = np.argmin(distance, axis=1)
+    rows = np.arange(len(refs))
+    chosen = np.clip(shifted[rows, best], lo, hi)
+    return chosen, np.isfinite(distance[rows, best])
+
+
+def _calibrated_reason(residual):
+    finite = residual[np.isfinite(residual)]
+    if not finite.size:
+        return "no inverse-kinematics solution in this arm's calibrated model"
+    return (f"no inverse-kinematics solution in this arm's calibrated model within the joint limits "
+            f"(smallest residual {finite.min():.3g} m/rad)")
+
+
+def _in_model(core, steps, model, speed, acc, max_joint_move):
+    """The steps with their targets solved in the calibrated ``model`` (each on its nominal target's branch).
+
+    The nominal plan chose every branch (nearest the recorded joints or the
+    previous target) and checked every path; this moves each target to the
+    calibrated solution nearest it (a fraction of a degree away on the same
+    branch), or to the recorded joints where their calibrated FK reproduces
+    the pose (:func:`replays_exactly`: a file recorded on this calibration
+    replays bit for bit).  A Cartesian move's sampled branch is re-solved
+    the same way, sample by sample, so the joints a screw motion's
+    ``movep`` chain passes through are this arm's too.  Then the starts,
+    joint distances and durations follow the new targets and
+    :class:`MoveTooLarge` is checked again.
+    """
+    n = len(core.selected)
+    path = core.path
+    tcp_arg = None if not np.any(core.tcp) else core.tcp
+    limits = np.asarray(core.robot.joint_limits, dtype=float)
+    seeds = np.array([step.target for step in steps[:n]], dtype=float).reshape(n, 6)
+    sols, valid, residual = ik_batch_calibrated(core.rigid, model, tcp=tcp_arg, reference=seeds, residuals=True)
+    replays = [pose.joints is not None and replays_exactly(pose.joints, core.rigid[k], model, tcp_arg)
+               for k, pose in enumerate(core.selected)]
+    done_segments = {}
+
+    def followed(step, pose):
+        """The segment's samples re-solved in the model (one solve per segment object)."""
+        key = id(step.segment)
+        if key not in done_segments:
+            segment = step.segment
+            q = np.asarray(segment.joints, dtype=float)
+            s_sols, s_valid, s_res = ik_batch_calibrated(np.asarray(segment.poses, dtype=float), model,
+                                                         tcp=tcp_arg, reference=q, residuals=True)
+            s_chosen, s_found = _nearest_rows(s_sols, s_valid, q, limits)
+            if not s_found.all():
+                j = int(np.argmin(s_found))
+                reason = (f"the {'straight line' if step.move == 'l' else 'screw path'} cannot be followed in this "
+                          f"arm's calibrated model at {100 * float(segment.s[j]):.0f} % of the way: "
+                          f"{_calibrated_reason(s_res[j])}")
+                raise UnreachableError(f"{_where(path, pose)}: {reason}.", pose_name=pose.name, reason=reason)
+            done_segments[key] = dataclasses.replace(segment, joints=s_chosen)
+        return done_segments[key]
+
+    out = []
+    previous = None
+    for i, step in enumerate(steps):
+        k = i % n
+        pose = core.selected[k]
+        segment = step.segment
+        if segment is not None and segment.ok:
+            segment = followed(step, pose)
+            target = segment.joints[-1].copy()
+        else:
+            target, ok = _nearest_rows(sols[k:k + 1], valid[k:k + 1], step.target.reshape(1, 6), limits)
+            if not ok[0]:
+                reason = _calibrated_reason(residual[k])
+                raise UnreachableError(f"{_where(path, pose)} is out of reach: {reason}.", pose_name=pose.name,
+                                       reason=reason)
+            target = target[0]
+        if replays[k] and (segment is None or float(np.max(np.abs(np.asarray(pose.joints, dtype=float) - target))) <= 1e-6):
+            target = np.asarray(pose.joints, dtype=float).copy()      # recorded on this calibration: bit for bit
+            if segment is not None:
+                joints = segment.joints.copy()
+                joints[-1] = target
+                segment = dataclasses.replace(segment, joints=joints)
+        start = step.start.copy() if previous is None else previous.copy()
+        delta = np.abs(target - start)
+        lead = int(np.argmax(delta))
+        largest = float(delta[lead])
+        duration = step.duration
+        if step.move == "j":
+            duration = move_duration(largest, speed if step.speed is None else step.speed,
+                                     acc if step.acc is None else step.acc)
+        out.append(dataclasses.replace(step, start=start, target=target, largest_move=largest, leading_joint=lead,
+                                       duration=duration, segment=segment))
+        previous = target
+    _refuse_large_joint_moves(core, out, max_joint_move)
     return out
 
 
@@ -929,8 +1145,12 @@ class _Core:
             setattr(self, key, value)
 
 
-def _plan_core(posefile_or_path, robot, reference, speed, acc, tcp, max_joint_move, start_at, loop) -> _Core:
-    """plan() up to the PlanSteps: options checked, every pose solved, every move checked (MoveTooLarge)."""
+def _plan_core(posefile_or_path, robot, reference, speed, acc, tcp, max_joint_move, start_at, loop,
+               model=None) -> _Core:
+    """plan() up to the PlanSteps: options checked, every pose solved, every move checked (MoveTooLarge).
+
+    ``model`` (a CalibratedRobot): every pose is solved in it, pose by pose (plan's fallback).
+    """
     pf = _load(posefile_or_path)
     path, robot, tcp = _plan_options(pf, robot, speed, acc, max_joint_move, loop, tcp)
     poses = list(pf.poses)
@@ -950,11 +1170,13 @@ def _plan_core(posefile_or_path, robot, reference, speed, acc, tcp, max_joint_mo
     # Solve every pose (the skipped ones only to prove they are reachable).
     with _gc_paused():            # many small objects, no cycles: the collector would only rescan them
         try:
+            if model is not None:
+                raise _NoBatch
             batch = _Batch(poses, robot, tcp)
             chosen = _choose_batch(poses, first, path, robot, tcp, current, batch)
             rigid = batch.rigid[first:]
         except _NoBatch:
-            chosen = _choose_scalar(poses, first, path, robot, tcp, current)
+            chosen = _choose_scalar(poses, first, path, robot if model is None else model, tcp, current)
             rigid = np.array([_rigid(pose).coefficients for pose in poses[first:]]).reshape(-1, 8)
             rigid.setflags(write=False)
     selected = poses[first:]
@@ -1049,7 +1271,7 @@ __all__ = [
     "JOINT_TOLERANCE", "POSITION_TOLERANCE", "ROTATION_TOLERANCE", "SETTLE_TIMEOUT", "HOME", "JOINT_NAMES",
     "MoveTooLarge", "NotArrived", "LeftPath", "PATH_TOLERANCE", "check_segment_start", "PlanStep", "Plan", "StepResult", "Progress",
     "move_duration", "pose_error", "joint_tolerance", "verify_arrival", "stop_own_motion", "plan",
-    "check_first_move", "execute", "replays_exactly",
+    "check_first_move", "execute", "replays_exactly", "planning_model", "model_text",
 ]
 
 

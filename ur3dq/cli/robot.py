@@ -321,7 +321,7 @@ def run(ctx, file, speed, acc, yes, dry_run, start_at, loop, max_joint_move, tcp
     with _before_motion(dry_run), \
             connect_from_session(session, robot=pf.robot.name, joints=sim_joints, source=str(file)) as link:
         current = link.joints()
-        the_plan = runner.plan(pf, reference=current, **options)
+        the_plan = runner.plan(pf, reference=current, calibration=link.calibration(), **options)
         blended = _blended(the_plan, radius, link)
         controller = link.status()
         ask_simulation = False
@@ -498,6 +498,17 @@ def _blended(the_plan, radius, link):
     return blending.prepare(the_plan, radius or 0.0, start=start, tcps=tcps)
 
 
+def plan_model_line(the_plan) -> str:
+    """``"Kinematics: nominal DH table."`` or the calibrated model the targets were solved in, and the plan's note."""
+    from ur3dq.runner import model_text
+
+    if the_plan.model is None:
+        line = "Kinematics: the nominal DH table of the model."
+    else:
+        line = f"Kinematics: this arm's calibration ({model_text(the_plan.model)})."
+    return line if the_plan.model_note is None else f"{line} {the_plan.model_note}"
+
+
 def _show_plan(console, the_plan, as_json, note=None, blended=None, show_program=False, wide=False):
     """The plan for people (a table, summarised above 200 moves) or as JSON (every move, always)."""
     if as_json:
@@ -511,6 +522,7 @@ def _show_plan(console, the_plan, as_json, note=None, blended=None, show_program
         echo_pieces(iter_json_with_records(data, ["plan", "steps"], the_plan.steps, lambda step: step._json_pairs()))
     else:
         _plan_table(the_plan, blended).print(console, wide=wide)
+        console.print(plan_model_line(the_plan), markup=False, highlight=False)
         if blended is not None:
             if blended.clamped:
                 from rich.markup import escape
