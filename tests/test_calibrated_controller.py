@@ -151,3 +151,18 @@ def _controller_tcp_pose(mock):
     """The TCP pose the controller reports (its CartesianInfo), read through a link."""
     with Link.connect(mock.host, timeout=3.0) as link:
         return link.status().tcp_pose
+
+
+def test_get_inverse_kin_solves_in_the_calibrated_model(make_mock):
+    mock = make_mock(calibration=CAL, joints=Q)
+    target = fk_batch_calibrated(np.asarray([Q]), CAL)[0]
+    pose = ",".join(repr(float(v)) for v in dq_to_pose_vector(target[None, :])[0])
+    near = ",".join(repr(v + 0.01) for v in Q)
+    with socket.create_connection((mock.host, 30002), timeout=2) as s:
+        s.sendall(f"def p():\ntextmsg(get_inverse_kin(p[{pose}], qnear=[{near}]))\nend\n".encode())
+        assert mock.wait_for(lambda: any(k == "text" for k, _ in mock.sent_messages), 3.0)
+    text = [t for k, t in mock.sent_messages if k == "text"][0]
+    q = np.array([float(x) for x in re.findall(r"-?\d+\.\d+(?:e-?\d+)?", text)])
+    assert q.shape == (6,) and np.abs(q - Q).max() < 1e-9, text        # the taught joints, not the nominal IK's
+    nominal = np.asarray(forward_kinematics(Q).coefficients)
+    assert pose_error(fk_batch_calibrated(q[None, :], CAL)[0], target)[0] < 1e-9 < pose_error(nominal, target)[0]

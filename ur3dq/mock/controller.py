@@ -264,10 +264,11 @@ class MockController:
         realistic ones).  KinematicsInfo then reports it (checksums,
         status 2), and the TCP pose of CartesianInfo, the real-time stream,
         RTDE, ``get_actual_tcp_pose`` and ``get_forward_kin`` is its forward
-        kinematics, as on a real controller.  Not modelled: motion planning
-        (``movel``/``movep`` interpolate, and ``get_inverse_kin`` solves, in
-        the nominal model), so a Cartesian move's pose target is reached
-        within the calibration's millimetres, not exactly.  Default: nominal.
+        kinematics, as on a real controller; ``get_inverse_kin`` and a
+        ``movej``/``movel`` to a pose solve in it too.  Not modelled: the
+        path between the ends of ``movel``/``movep`` is interpolated in the
+        nominal model (a line bent by the calibration's variation along it,
+        micrometres), while the ends are exact.  Default: nominal.
 
     Real-cell properties (all off by default; see the module docstring,
     "Not an ideal robot"):

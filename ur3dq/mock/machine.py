@@ -775,8 +775,8 @@ class Machine:
     def __init__(self, robot, joints, clock=time.monotonic, on_message=None, can_move=None, on_event=None,
                  digital_out=0, digital_in=0, calibration=None):
         self.robot = get_robot(robot)
-        #: a ur3dq.calibrated.CalibratedRobot: get_forward_kin and get_actual_tcp_pose answer in it
-        #: (motion planning, movel/movep and get_inverse_kin stay on the nominal model: see the controller)
+        #: a ur3dq.calibrated.CalibratedRobot: get_forward_kin, get_actual_tcp_pose, get_inverse_kin and
+        #: movej(p[...]) answer in it (movel/movep interpolate on the nominal model: see the controller)
         self.calibration = None if calibration is None or calibration.is_nominal else calibration
         q = tuple(float(v) for v in joints)
         if len(q) != 6 or not all(math.isfinite(v) for v in q):
@@ -1672,8 +1672,15 @@ class Machine:
         from ur3dq.errors import UnreachableError
 
         try:
-            sols = kin.inverse_kinematics(dq.DualQuaternion.from_pose_vector(pose), self.robot, near=near,
-                                          tcp=None if not any(tcp) else tcp)
+            target = dq.DualQuaternion.from_pose_vector(pose)
+            if self.calibration is not None:
+                # the controller solves poses in its own calibrated model (get_inverse_kin, movej(p[...]))
+                from ur3dq.calibrated import inverse_kinematics_calibrated
+
+                sols = inverse_kinematics_calibrated(target, self.calibration, near=near,
+                                                     tcp=None if not any(tcp) else tcp)
+            else:
+                sols = kin.inverse_kinematics(target, self.robot, near=near, tcp=None if not any(tcp) else tcp)
         except ValueError as exc:
             raise ScriptError(line, f"{name}(): invalid pose {_fmt(pose)}: {exc}") from None
         if len(sols) == 0:
