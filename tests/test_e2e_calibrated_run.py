@@ -123,3 +123,37 @@ def test_a_nominal_file_is_planned_in_the_nominal_model(make_mock, tmp_path, cal
     assert plan["kinematics"] == "nominal"
     assert (plan["kinematics_note"] is not None) == calibrated_arm
     assert [step["target_rad"] for step in plan["steps"]] == [list(q) for q in TAUGHT]
+
+
+def test_the_exported_program_of_a_calibrated_file_brings_arm_b_to_the_recorded_tcp(make_mock, tmp_path):
+    """``ur3dq export`` of a file recorded on A: every move goes to its pose by B's own get_inverse_kin."""
+    from ur3dq import export as ex
+    from ur3dq.link.channels import send_once
+
+    path = tmp_path / "taught.ur3dq"
+    _, reported = _record_on_a(make_mock, path)
+    out = tmp_path / "taught.script"
+    r = cli("export", path, "-o", out)
+    assert r.code == 0, r.err
+    text = out.read_text()
+    assert text.count("movej(get_inverse_kin(p[") == len(TAUGHT) and "movej([" not in text
+    mock_b = make_mock(calibration=_table(CAL_B), joints=TAUGHT[0])
+    stopped = ("key", f"PROGRAM_XXX_STOPPED {ex.PROGRAM_NAME}")
+    before = len(mock_b.sent_messages)
+    send_once(mock_b.host, text.encode("ascii"))
+    assert mock_b.wait_for(lambda: stopped in mock_b.sent_messages[before:], 20.0), mock_b.sent_messages[before:]
+    miss = pose_error(_controller_pose(mock_b), reported[-1])
+    assert miss[0] <= 1e-5 and miss[1] <= 1e-7, miss
+
+
+def test_the_exported_program_of_a_nominal_file_replays_its_joints(tmp_path):
+    from ur3dq.kinematics import forward_kinematics
+
+    path = tmp_path / "nominal.ur3dq"
+    path.write_text("# ur3dq poses v1\n# robot: UR3\n" + "".join(
+        posefile.format_pose_line(f"p{k}", forward_kinematics(q), joints=q) for k, q in enumerate(TAUGHT)))
+    out = tmp_path / "nominal.script"
+    r = cli("export", path, "-o", out)
+    assert r.code == 0, r.err
+    text = out.read_text()
+    assert "get_inverse_kin" not in text and text.count("movej([") == len(TAUGHT)

@@ -9,7 +9,12 @@ checked, v2 motion attributes applied, the same options) and writes *one*
 program ``def ur3dq_export(): … end`` holding the motion commands ``run``
 would send, built by :mod:`ur3dq.motion_program`:
 
-* ``move=j``: ``movej`` to the chosen joints;
+* ``move=j``: ``movej`` to the chosen joints; in a file recorded in a
+  calibrated model (``# kinematics: calibrated …``),
+  ``movej(get_inverse_kin(p[…], qnear=[…]), a, v, r)`` instead, so that the
+  arm that runs it, on whatever calibration, brings the TCP to the
+  recorded pose in its own model (the joints a calibrated file stores
+  are one arm's; a nominal file's joints are replayed as taught);
 * ``move=l``: ``movel(get_inverse_kin(p[…], qnear=[…]), a, v, r)``: the
   stored TCP *pose*, turned into joints by the controller's own (calibrated)
   model near the chosen joints (PolyScope replays a waypoint the same way);
@@ -274,9 +279,11 @@ def export_bytes(data: bytes, path="<string>", *, robot=None, speed=None, acc=No
     for k, step in enumerate(steps):
         if step.actions:
             radii[k] = 0.0                 # a pose with actions is a stop point (requested_radii says so too)
+    calibrated = pf.kinematics not in (None, "nominal")
     text, moves, actions = _program(plan, radii, start, version or __version__, digest, path,
                                     dict(speed=speed, acc=acc, tcp_speed=tcp_speed, tcp_acc=tcp_acc, blend=radius,
-                                         loop=loop, max_joint_move=max_joint_move, start_at=start_at))
+                                         loop=loop, max_joint_move=max_joint_move, start_at=start_at),
+                                    calibrated=calibrated)
     duration = float(sum(s.duration for s in steps))
     return Export(text=text, plan=plan, radii=radii, sha256=digest, moves=moves, actions=actions, duration=duration)
 
@@ -319,7 +326,7 @@ def _header(plan, radii, start, version, digest, path, options, moves, actions) 
     ]
 
 
-def _program(plan, radii, start, version, digest, path, options):
+def _program(plan, radii, start, version, digest, path, options, calibrated=False):
     from ur3dq.motion_program import action_lines, joints_text, step_lines, tcp_line
     from ur3dq.plan_model import SEGMENT_START_TOLERANCE
 
@@ -378,7 +385,8 @@ def _program(plan, radii, start, version, digest, path, options):
     for k, (step, r) in enumerate(zip(plan.steps, radii)):
         pass_note = f", pass {step.pass_number}" if plan.loop > 1 else ""
         add(f"# move {k + 1} of {total}: file line {step.line}, move={step.move}{pass_note}")
-        body.extend(step_lines(step, float(r), plan.speed, plan.acc, radius_in=before, linear="pose"))
+        body.extend(step_lines(step, float(r), plan.speed, plan.acc, radius_in=before, linear="pose",
+                               joint="pose" if calibrated else "joints"))
         moves += 1
         before = float(r)
         for action in step.actions:
@@ -386,7 +394,12 @@ def _program(plan, radii, start, version, digest, path, options):
             body.extend(action_lines(action))
             actions += 1
     lines = [f"def {PROGRAM_NAME}():"]
-    lines.extend("  " + line for line in _header(plan, radii, start, version, digest, path, options, moves, actions))
+    header = _header(plan, radii, start, version, digest, path, options, moves, actions)
+    if calibrated:
+        k = next(i for i, line in enumerate(header) if line.startswith("# robot: "))
+        header[k] = (f"# robot: {plan.robot.name} (the program halts on another model); poses recorded in a "
+                     f"calibrated model: every move goes to its pose by the arm's own get_inverse_kin")
+    lines.extend("  " + line for line in header)
     lines.extend("  " + line for line in body)
     lines.append("end")
     text = "\n".join(lines) + "\n"

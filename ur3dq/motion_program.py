@@ -28,8 +28,11 @@ A standalone program (``ur3dq export``, :mod:`ur3dq.export`) is written
 with ``linear="pose"``: its ``l`` moves carry the stored TCP *pose*, and the
 controller's own (calibrated) model turns it into joints near the planned
 ones, ``movel(get_inverse_kin(p[x, y, z, rx, ry, rz], qnear=[q]), a, v, r)``
-(PolyScope replays a waypoint the same way).  Its actions after a pose
-are :func:`action_lines`.
+(PolyScope replays a waypoint the same way).  With ``joint="pose"`` (a
+file recorded in a calibrated model) its ``j`` moves do the same,
+``movej(get_inverse_kin(p[…], qnear=[q]), a, v, r)``, so the program
+brings any arm's TCP to the recorded place in that arm's own model.  Its
+actions after a pose are :func:`action_lines`.
 
 Programs hold only numbers (joints, speeds, radii, the TCP offset), never
 a pose name or other text from a file.
@@ -161,7 +164,7 @@ def screw_pieces(positions, tolerance=SCREW_CHORD_TOLERANCE):
     return chosen
 
 
-def step_lines(step, radius, speed, acc, radius_in=0.0, linear="joints") -> list:
+def step_lines(step, radius, speed, acc, radius_in=0.0, linear="joints", joint="joints") -> list:
     """The URScript lines of one plan step (see the module docstring).
 
     Parameters
@@ -176,6 +179,9 @@ def step_lines(step, radius, speed, acc, radius_in=0.0, linear="joints") -> list
         chain has no intermediate point within twice it of the start (nor
         within twice ``radius`` of the end), so a blend sphere never holds
         a point of the chain (the controller would skip the blend).
+    linear, joint : {"joints", "pose"}
+        What ``l`` and ``j`` moves carry: the chosen joints, or the stored
+        pose solved by the controller near them (``get_inverse_kin``).
 
     Examples
     --------
@@ -195,6 +201,10 @@ def step_lines(step, radius, speed, acc, radius_in=0.0, linear="joints") -> list
     tail = f"a={_fmt(a)}, v={_fmt(v)}, r={_fmt(radius)})"
     kind = step.move
     if kind == "j":
+        if joint == "pose":
+            return [f"movej(get_inverse_kin({pose_text(step.pose.coefficients)}, qnear={_joints(step.target)}), {tail}"]
+        if joint != "joints":
+            raise ValueError(f"joint must be 'joints' or 'pose', not {joint!r}")
         return [f"movej({_joints(step.target)}, {tail}"]
     if kind == "l":
         if linear == "pose":
@@ -226,7 +236,12 @@ def step_lines(step, radius, speed, acc, radius_in=0.0, linear="joints") -> list
         else:
             r = min(PIECE_BLEND_MAX, 0.25 * float(min(lengths[k], lengths[k + 1])))
             q = seg.joints[idx]
-        lines.append(f"movep({_joints(q)}, a={_fmt(a)}, v={_fmt(v)}, r={_fmt(r)})")
+        if joint == "pose":
+            c = step.pose.coefficients if last else seg.poses[idx]
+            lines.append(f"movep(get_inverse_kin({pose_text(c)}, qnear={_joints(q)}), a={_fmt(a)}, v={_fmt(v)}, "
+                         f"r={_fmt(r)})")
+        else:
+            lines.append(f"movep({_joints(q)}, a={_fmt(a)}, v={_fmt(v)}, r={_fmt(r)})")
     return lines
 
 
