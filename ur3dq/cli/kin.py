@@ -16,6 +16,7 @@ import re
 import click
 
 from ur3dq.cli import COMMANDS
+from ur3dq.cli.options import calibration_option
 from ur3dq.cli.tables import WIDE_HELP
 from ur3dq.errors import UnreachableError, UsageError
 
@@ -26,6 +27,32 @@ _SPLIT = re.compile(r"[\s,;]+")
 def _robot(ctx):
     obj = ctx.find_root().obj
     return getattr(obj, "robot", None) or "UR3"
+
+
+def _model(ctx, calibration):
+    """(Robot, CalibratedRobot or None): the command's model, and the --calibration model read from its file.
+
+    The file's model must be --robot's when that is given; without --robot
+    the file's model is used (a calibration.conf names none and needs
+    --robot).
+    """
+    from ur3dq.calibration_file import read_calibration
+    from ur3dq.cli import explicit_robot
+    from ur3dq.robots import get_robot
+
+    if calibration is None:
+        return get_robot(_robot(ctx)), None
+    model = read_calibration(calibration, robot=explicit_robot(ctx), robot_source="--robot")
+    return model.robot, model
+
+
+def _model_text(robot, model, calibration):
+    """``"UR3, nominal"`` or ``"UR3, calibrated (checksums …) from FILE"``: the model row of the output."""
+    from ur3dq.calibration_file import model_words
+
+    if model is None:
+        return model_words(robot)
+    return f"{model_words(model)} from {calibration}"
 
 
 def _floats(values, count, what):
@@ -74,35 +101,47 @@ def _fmt_fixed(values, digits=6):
 @click.option("--deg", is_flag=True, help="The joint angles are in degrees (default radians).")
 @click.option("--tcp", metavar='"X Y Z RX RY RZ"', default=None,
               help="TCP offset in the flange frame (m, rotation vector in rad), as on the pendant.")
+@calibration_option
 @click.option("--json", "as_json", is_flag=True, help="Print JSON on stdout (SI units).")
 @click.option("--plot", "plot_path", metavar="PATH", type=click.Path(dir_okay=False), default=None,
               help="Also draw this configuration into a picture (.png, .svg or .pdf by extension), titled with the "
                    "model and the TCP position (needs the plot extra: pip install 'ur3dq[plot]').")
 @click.pass_context
-def fk(ctx, joints, method, deg, tcp, as_json, plot_path):
+def fk(ctx, joints, method, deg, tcp, calibration, as_json, plot_path):
     """Forward kinematics: the flange (or TCP) pose of six joint angles.
 
     Prints the unit dual quaternion (rw rx ry rz dw dx dy dz, with rw >= 0
     as in pose files), the thesis's pair form ([w + xi + yj + zk], <x, y,
     z>), the position in m and mm and the rotation vector (rad), and UR's
     pose vector p[x,y,z,rx,ry,rz] (m, rad; for `ur3dq ik` or a v2 pose file
-    at 6 decimals, lossless with --json or `ur3dq convert`).
+    at 6 decimals, lossless with --json or `ur3dq convert`).  The "model"
+    row says which model was used: nominal, or the calibrated model of
+    --calibration FILE (exact to 1e-12 in the arm's own model; the --plot
+    picture is drawn with the nominal link lengths).
 
-    Example: ur3dq fk 0 -1.5708 0 -1.5708 0 0
+    \b
+    Examples:
+      ur3dq fk 0 -1.5708 0 -1.5708 0 0
+      ur3dq fk 0 -90 0 -90 0 0 --deg --calibration arm.json
     """
+    from ur3dq.calibration_file import kinematics_json
     from ur3dq.kinematics import forward_kinematics
     from ur3dq.posevector import format_pose_vector
-    from ur3dq.robots import get_robot
     from ur3dq.units import check_magnitude
 
-    robot = get_robot(_robot(ctx))
+    robot, model = _model(ctx, calibration)
     q = _floats(joints, 6, "joints")
     if not deg:
         for k, v in enumerate(q, 1):     # 0 -90 0 -90 0 0 are degrees typed by habit, not radians
             check_magnitude("angle", [v], f"joint {k}")
     q_rad = [math.radians(v) for v in q] if deg else q
     offset = _vector_option(tcp, 6, "--tcp")
-    pose = forward_kinematics(q_rad, robot, method=method, tcp=offset).canonical()
+    if model is None:
+        pose = forward_kinematics(q_rad, robot, method=method, tcp=offset).canonical()
+    else:
+        from ur3dq.calibrated import forward_kinematics_calibrated
+
+        pose = forward_kinematics_calibrated(q_rad, model, method=method, tcp=offset).canonical()
     c = pose.coefficients
     t = pose.translation
     rv = pose.rotation_vector()
@@ -124,6 +163,7 @@ def fk(ctx, joints, method, deg, tcp, as_json, plot_path):
             "rotation_vector_rad": rv.tolist(),
             "pose_vector": t.tolist() + rv.tolist(),
             "pose_m_rad": t.tolist() + rv.tolist(),
+            "kinematics": kinematics_json(robot if model is None else model, calibration),
         }, indent=2))
         return
     from ur3dq.cli.tables import FitTable
@@ -133,6 +173,7 @@ def fk(ctx, joints, method, deg, tcp, as_json, plot_path):
     table.add_column("what", style="bold", wrap=True)
     table.add_column("value", wrap=True)
     rows = [
+        ("model", _model_text(robot, model, calibration)),
         ("joints [rad]", _fmt_fixed(q_rad)),
         ("joints [deg]", _fmt_fixed([math.degrees(v) for v in q_rad], 3)),
         ("dual quaternion", _fmt(c)),
@@ -183,10 +224,11 @@ def _read_as(form, given, pose):
 @click.option("--deg", is_flag=True, help="--near is in degrees (solutions are always shown in both units).")
 @click.option("--tcp", metavar='"X Y Z RX RY RZ"', default=None,
               help="The pose is a TCP pose with this offset in the flange frame (m, rad).")
+@calibration_option
 @click.option("--json", "as_json", is_flag=True, help="Print JSON on stdout (SI units).")
 @click.option("--wide", is_flag=True, help=WIDE_HELP)
 @click.pass_context
-def ik(ctx, coefficients, near, deg, tcp, as_json, wide):
+def ik(ctx, coefficients, near, deg, tcp, calibration, as_json, wide):
     """Inverse kinematics: every joint solution of a dual-quaternion pose.
 
     The pose is the 8 coefficients rw rx ry rz dw dx dy dz of a unit dual
@@ -198,20 +240,26 @@ def ik(ctx, coefficients, near, deg, tcp, as_json, wide):
     the one `ur3dq run` would choose (closest to --near) is marked.  Exit
     code 3 when there is none.
 
+    With --calibration FILE the solutions are those of the arm's own
+    calibrated model (refined from the nominal closed form until its
+    forward kinematics reproduces the pose to 1e-12 m and rad); the output
+    says which model was used.
+
     \b
     Examples:
       ur3dq ik 0.1 -0.2 0.3 2.2 -2.2 0
       ur3dq ik 'p[0.1,-0.2,0.3,2.2,-2.2,0]' --near "0 -90 0 -90 0 0" --deg
+      ur3dq ik 0.1 -0.2 0.3 2.2 -2.2 0 --calibration arm.json
     """
     import numpy as np
 
+    from ur3dq.calibration_file import kinematics_json
     from ur3dq.dualquat import DualQuaternion
     from ur3dq.kinematics import choose, configuration, fk_batch, pose_error, solve
-    from ur3dq.robots import get_robot
 
     from ur3dq.posevector import FORM_POSE_VECTOR, parse_pose_arguments, pose_vector_to_coefficients
 
-    robot = get_robot(_robot(ctx))
+    robot, model = _model(ctx, calibration)
     form, given = parse_pose_arguments(coefficients, "pose")
     if form == FORM_POSE_VECTOR:
         pose = DualQuaternion.from_coefficients(pose_vector_to_coefficients(given), name="pose")
@@ -227,13 +275,24 @@ def ik(ctx, coefficients, near, deg, tcp, as_json, wide):
     from ur3dq.runner import HOME
 
     reference = np.array(HOME) if ref is None else np.array(ref)
-    res = solve(pose, robot, reference=reference, tcp=offset)
+    if model is None:
+        res = solve(pose, robot, reference=reference, tcp=offset)
+    else:
+        from ur3dq.calibrated import solve_calibrated
+
+        res = solve_calibrated(pose, model, reference=reference, tcp=offset)
     sols = res.solutions
     chosen = None
     chosen_joints = None
     if len(sols):
         target = np.repeat(pose.coefficients[None], len(sols), axis=0)
-        dp, da = pose_error(fk_batch(sols, robot, tcp=offset), target)
+        if model is None:
+            reached = fk_batch(sols, robot, tcp=offset)
+        else:
+            from ur3dq.calibrated import fk_batch_calibrated
+
+            reached = fk_batch_calibrated(sols, model, tcp=offset)
+        dp, da = pose_error(reached, target)
         try:
             chosen_joints = choose(sols, reference, robot.joint_limits)
         except UnreachableError:
@@ -267,6 +326,7 @@ def ik(ctx, coefficients, near, deg, tcp, as_json, wide):
             "chosen": chosen,
             "chosen_joints_rad": None if chosen_joints is None else chosen_joints.tolist(),
             "reason": res.reason,
+            "kinematics": kinematics_json(robot if model is None else model, calibration),
         }, indent=2))
     else:
         from ur3dq.cli.tables import FitTable
@@ -286,6 +346,7 @@ def ik(ctx, coefficients, near, deg, tcp, as_json, wide):
                           f"{dp[i]:.1e}", f"{da[i]:.1e}", "yes" if res.singular[i] else "")
         console = _console()
         console.print(_e(read_as))
+        console.print(_e(f"model: {_model_text(robot, model, calibration)}"))
         if len(sols):
             table.print(console, wide=wide)
             if chosen_joints is not None:

@@ -16,6 +16,7 @@ import math
 import click
 
 from ur3dq.cli import COMMANDS
+from ur3dq.cli.options import calibration_option
 from ur3dq.cli.tables import WIDE_HELP
 
 
@@ -372,15 +373,77 @@ def _solution_label(q, configuration, chosen):
     return f"{'★ ' if chosen else ''}{conf}\n{deg} deg"
 
 
-def _arm_json(arm, key="name"):
+def _arm_json(arm, key="name", model=None, tcp=None):
+    """One drawn arm as JSON; with a calibrated ``model`` the tool point is that model's FK (the drawing's is nominal)."""
+    tool = [float(x) for x in arm.points[-1]]
+    if model is not None and not model.is_nominal:
+        import numpy as np
+
+        from ur3dq.calibrated import fk_batch_calibrated
+        from ur3dq.dualquat import DualQuaternion
+
+        offset = None if tcp is None or not np.any(tcp) else np.asarray(tcp, dtype=float)
+        c = fk_batch_calibrated(np.asarray(arm.joints, dtype=float)[None, :], model, tcp=offset)[0]
+        tool = [float(x) for x in DualQuaternion.from_coefficients(c).translation]
     return {
         key: arm.label,
         "joints_rad": [float(x) for x in arm.joints],
-        "tool_point_m": [float(x) for x in arm.points[-1]],
+        "tool_point_m": tool,
         "screen_px": {"base": [float(x) for x in arm.screen[arm.BASE]],
                       "flange": [float(x) for x in arm.screen[arm.FLANGE]],
                       "tool": [float(x) for x in arm.screen[arm.TOOL]]},
     }
+
+
+def calibrated_checks(pf, report, model):
+    """The report's poses with their joints re-solved in ``model`` (a calibrated model), on the same branches.
+
+    Each reachable pose's calibrated IK solution nearest the joints ``check``
+    chose nominally is taken (nearest the recorded joints, and then exactly
+    them, when the file was recorded in ``model``); a pose without one
+    becomes unreachable with the reason.  Paths and the other fields stay
+    the nominal check's.  Returns a new list of PoseCheck.
+    """
+    import dataclasses
+
+    import numpy as np
+
+    from ur3dq.calibrated import ik_batch_calibrated
+    from ur3dq.calibration_file import recorded_in_model
+    from ur3dq.errors import UnreachableError
+    from ur3dq.kinematics import choose
+
+    by_line = {p.line: p for p in pf.poses}
+    same = recorded_in_model(pf, model)
+    rows = [k for k, p in enumerate(report.poses) if p.reachable]
+    out = list(report.poses)
+    if not rows:
+        return out
+    refs = []
+    for k in rows:
+        recorded = by_line[report.poses[k].line].joints
+        refs.append(recorded if same and recorded is not None else report.poses[k].joints)
+    refs = np.asarray(refs, dtype=float)
+    poses = np.asarray([by_line[report.poses[k].line].coefficients for k in rows])
+    tcp = None if not np.any(report.tcp) else report.tcp
+    sols, valid, residual = ik_batch_calibrated(poses, model, tcp=tcp, reference=refs, residuals=True)
+    for i, k in enumerate(rows):
+        p = report.poses[k]
+        reason = None
+        if valid[i].any():
+            try:
+                q = choose(sols[i][valid[i]], refs[i], model.joint_limits)
+            except UnreachableError as exc:
+                reason = f"{exc.reason or 'outside the joint limits'} in the calibrated model"
+        else:
+            finite = residual[i][np.isfinite(residual[i])]
+            reason = ("the inverse kinematics on the calibrated model did not converge"
+                      + (f" (smallest residual {finite.min():.3g} m/rad)" if finite.size else ""))
+        if reason is None:
+            out[k] = dataclasses.replace(p, joints=q)
+        else:
+            out[k] = dataclasses.replace(p, reachable=False, reason=reason, joints=None, configuration=None)
+    return out
 
 
 @click.command(short_help=COMMANDS["show"][1])
@@ -394,9 +457,10 @@ def _arm_json(arm, key="name"):
 @click.option("--height", type=int, metavar="PX", help="Picture height in pixels (width follows unless given).")
 @click.option("--elev", type=float, default=20.0, show_default=True, metavar="DEG", help="Camera elevation.")
 @click.option("--azim", type=float, default=-60.0, show_default=True, metavar="DEG", help="Camera azimuth.")
+@calibration_option
 @click.option("--json", "as_json", is_flag=True, help="Print what was drawn as JSON on stdout.")
 @click.pass_context
-def show(ctx, file, output, solutions_of, size, width, height, elev, azim, as_json):
+def show(ctx, file, output, solutions_of, size, width, height, elev, azim, calibration, as_json):
     """Draw the arm at each pose of FILE into a picture (needs the plot extra).
 
     The arm is drawn as segments between its joint origins, with the base
@@ -422,6 +486,13 @@ def show(ctx, file, output, solutions_of, size, width, height, elev, azim, as_js
     Unreachable poses are left out (exit code 3).  PNG, SVG or PDF, by the
     extension of -o.
 
+    The joints are solved in the nominal model, or with --calibration FILE
+    in the arm's calibrated model (the arm is drawn with the nominal link
+    lengths: the millimetres do not show); stderr says which model, and
+    whether the file was recorded in it (its "# kinematics:" header): a
+    file recorded in a calibrated model is otherwise solved nominally, and
+    a file recorded in another model is re-solved in the given one.
+
     \b
     Examples:
       ur3dq show poses/pick_and_place.ur3dq -o path.png
@@ -429,44 +500,56 @@ def show(ctx, file, output, solutions_of, size, width, height, elev, azim, as_js
     """
     import numpy as np
 
-    from ur3dq import plot
+    from ur3dq import plot, posefile
+    from ur3dq.calibration_file import kinematics_json, model_for
     from ur3dq.check import check_poses
 
     picture_size = plot.parse_size(size, width, height)
     plot.output_format(output)                      # -o s.jpg: refused before any work
     plot.require_matplotlib()                       # before any work: a clear install hint
-    report = check_poses(file, robot=_explicit_robot(ctx), max_joint_move=math.inf)
+    pf = posefile.read(file)
+    report = check_poses(pf, robot=_explicit_robot(ctx), max_joint_move=math.inf)
+    model, model_note = model_for(pf, calibration)
     err = _stderr_console()
-    skipped = [p for p in report.poses if not p.reachable]
+    err.print(model_note, markup=False)
+    checks = report.poses if model is None else calibrated_checks(pf, report, model)
+    kinematics = kinematics_json(report.robot if model is None else model, calibration, note=model_note)
+    title_model = report.robot.name if model is None or model.is_nominal else f"{report.robot.name}, calibrated"
+    skipped = [p for p in checks if not p.reachable]
     for p in skipped:
         err.print(f"Not drawn (out of reach): {report.path}:{p.line}: pose '{p.name}': {p.reason}.", markup=False)
     if solutions_of is not None:
-        from ur3dq import kinematics, posefile, runner
+        from ur3dq import kinematics, runner
         from ur3dq.errors import UnreachableError
 
-        pf = posefile.read(file)
         pose = pf[solutions_of]
-        checked = next(p for p in report.poses if p.name == solutions_of)
+        checked = next(p for p in checks if p.name == solutions_of)
         if not checked.reachable:
             raise UnreachableError(f"{report.path}:{pose.line}: pose '{pose.name}' is out of reach: {checked.reason}; "
                                    f"there is no solution to draw.", pose_name=pose.name, reason=checked.reason)
         reference = pose.joints if pose.joints is not None else runner.HOME
-        result = kinematics.solve(pose.pose, robot=report.robot, reference=reference, tcp=report.tcp)
+        if model is None:
+            result = kinematics.solve(pose.pose, robot=report.robot, reference=reference, tcp=report.tcp)
+        else:
+            from ur3dq.calibrated import solve_calibrated
+
+            result = solve_calibrated(pose.pose, model, reference=reference,
+                                      tcp=report.tcp if np.any(report.tcp) else None)
         sols = np.asarray(result.solutions, dtype=float).reshape(-1, 6)
         chosen = int(np.argmin(np.max(np.abs(kinematics.wrap_angle(sols - checked.joints)), axis=1)))
         confs = [kinematics.configuration(q, report.robot) for q in sols]
         labels = [_solution_label(q, c, i == chosen) for i, (q, c) in enumerate(zip(sols, confs))]
         picture = plot.draw_solutions(
             sols, labels, output, robot=report.robot, tcp=report.tcp, size=picture_size, elev=elev, azim=azim,
-            title=f"{pose.name}: {len(sols)} inverse-kinematics solutions ({report.robot.name})", highlight=chosen)
+            title=f"{pose.name}: {len(sols)} inverse-kinematics solutions ({title_model})", highlight=chosen)
         data = {"file": report.path, "output": picture.path, "width": picture.width, "height": picture.height,
                 "kind": "solutions", "pose": pose.name,
-                "solutions": [dict(_arm_json(arm, "label"), configuration=c, chosen=i == chosen)
+                "solutions": [dict(_arm_json(arm, "label", model, report.tcp), configuration=c, chosen=i == chosen)
                               for i, (arm, c) in enumerate(zip(picture.arms, confs))],
-                "skipped": []}
+                "skipped": [], "kinematics": kinematics}
         message = f"Wrote {picture.path}: {len(sols)} solutions of pose '{pose.name}'."
     else:
-        drawn = [p for p in report.poses if p.reachable]
+        drawn = [p for p in checks if p.reachable]
         if not drawn:
             from ur3dq.errors import UnreachableError
 
@@ -474,7 +557,7 @@ def show(ctx, file, output, solutions_of, size, width, height, elev, azim, as_js
         paths = plot.planned_paths(drawn, robot=report.robot, tcp=report.tcp)
         picture = plot.draw_poses(
             [p.joints for p in drawn], [p.name for p in drawn], output, robot=report.robot, tcp=report.tcp,
-            size=picture_size, elev=elev, azim=azim, title=f"{report.path} ({report.robot.name}, {len(drawn)} poses)",
+            size=picture_size, elev=elev, azim=azim, title=f"{report.path} ({title_model}, {len(drawn)} poses)",
             paths=paths)
         if drawn[0].move != "j":
             err.print(f"Not drawn: the {'straight' if drawn[0].move == 'l' else 'screw'} move into the first pose "
@@ -484,14 +567,18 @@ def show(ctx, file, output, solutions_of, size, width, height, elev, azim, as_js
                       f"pose '{p.name}': {p.segment.problem}", markup=False)
         data = {"file": report.path, "output": picture.path, "width": picture.width, "height": picture.height,
                 "kind": "poses",
-                "poses": [dict(_arm_json(arm), move=p.move, path_refused=p.path_refused,
+                "poses": [dict(_arm_json(arm, "name", model, report.tcp), move=p.move, path_refused=p.path_refused,
                                path_problem=p.segment.problem if p.path_refused else None)
                           for arm, p in zip(picture.arms, drawn)],
-                "skipped": [p.name for p in skipped]}
+                "skipped": [p.name for p in skipped], "kinematics": kinematics}
         message = f"Wrote {picture.path}: {len(drawn)} poses" + (f", {len(skipped)} left out" if skipped else "")
         refused = len(report.refused_paths)
         message += f", {refused} refused path{'s' if refused > 1 else ''}." if refused else "."
     if as_json:
         _emit_json(data)
     err.print(message, markup=False)
-    return report.exit_code if skipped else 0
+    if skipped:
+        from ur3dq.errors import EXIT_UNREACHABLE
+
+        return report.exit_code or EXIT_UNREACHABLE     # a pose out of reach in the calibrated model only: 3 too
+    return 0

@@ -10,9 +10,20 @@ from __future__ import annotations
 
 import click
 
-__all__ = ["TCP_HELP", "exit_epilog", "planning_options"]
+__all__ = ["CALIBRATION_HELP", "TCP_HELP", "calibration_option", "exit_epilog", "planning_options"]
 
 TCP_HELP = 'TCP offset "x y z rx ry rz" (m, rad, as on the pendant; spaces or commas).'
+
+
+CALIBRATION_HELP = ("Compute in the arm's calibrated model from FILE: the JSON of `ur3dq status --save-calibration`, "
+                    "the output of `ur3dq status --json`, or the controller's calibration.conf (needs --robot or "
+                    "the file's model).  Default: the nominal model.")
+
+
+def calibration_option(command):
+    """Add ``--calibration FILE`` (:data:`CALIBRATION_HELP`; read by :mod:`ur3dq.calibration_file`)."""
+    return click.option("--calibration", "calibration", metavar="FILE", type=click.Path(dir_okay=False),
+                        default=None, help=CALIBRATION_HELP)(command)
 
 
 def exit_epilog() -> str:

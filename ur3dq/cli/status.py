@@ -102,7 +102,9 @@ def calibration_comparison(joints, tcp_pose, tcp_offset, calibration):
     Returns ``{"calibration": {...}}`` as documented in docs/json.md
     (``status``'s ``calibration`` object): ``state`` ``"calibrated"``,
     ``"nominal"`` (the table is the nominal one) or ``"not reported"``; the
-    checksums (8 hex digits each) and calibration_status; the calibrated
+    checksums (8 hex digits each) and calibration_status; the model and the
+    full DH table (``robot``, ``theta``, ``a``, ``d``, ``alpha``: the keys of
+    a calibration file, :mod:`ur3dq.calibration_file`); the calibrated
     FK's difference from the controller's pose; and how far the nominal FK
     lies from the calibrated FK at these joints (what the nominal model gets
     wrong here).
@@ -124,6 +126,7 @@ def calibration_comparison(joints, tcp_pose, tcp_offset, calibration):
 
     if calibration is None:
         return {"calibration": {"state": "not reported", "checksums": None, "calibration_status": None,
+                                "robot": None, "theta": None, "a": None, "d": None, "alpha": None,
                                 "fk_position_difference_mm": None, "fk_rotation_difference_deg": None,
                                 "nominal_vs_calibrated_mm": None, "nominal_vs_calibrated_deg": None}}
     q = np.asarray(joints, dtype=float).reshape(6)
@@ -131,9 +134,13 @@ def calibration_comparison(joints, tcp_pose, tcp_offset, calibration):
     own = DualQuaternion.from_coefficients(fk_batch_calibrated(q[None, :], calibration, tcp=offset)[0])
     nominal = forward_kinematics(q, robot=calibration.robot, tcp=offset)
     dp_nom, dr_nom = pose_error(nominal, own)
+    from ur3dq.calibration_file import calibration_dict
+
+    table = calibration_dict(calibration)          # robot, theta, a, d, alpha, checksums, calibration_status
     out = {"state": "nominal" if calibration.is_nominal else "calibrated",
-           "checksums": None if calibration.checksums is None else [f"{c:08x}" for c in calibration.checksums],
-           "calibration_status": calibration.status,
+           "checksums": table["checksums"], "calibration_status": table["calibration_status"],
+           "robot": table["robot"], "theta": table["theta"], "a": table["a"], "d": table["d"],
+           "alpha": table["alpha"],
            "fk_position_difference_mm": None, "fk_rotation_difference_deg": None,
            "nominal_vs_calibrated_mm": float(dp_nom) * 1000.0,
            "nominal_vs_calibrated_deg": math.degrees(float(dr_nom))}
@@ -142,6 +149,25 @@ def calibration_comparison(joints, tcp_pose, tcp_offset, calibration):
         out["fk_position_difference_mm"] = float(dp) * 1000.0
         out["fk_rotation_difference_deg"] = math.degrees(float(dr))
     return {"calibration": out}
+
+
+def save_calibration_file(path, calibration, host):
+    """Write the arm's calibration (``Link.calibration()``) to ``path``; the sentence that says what was saved.
+
+    Refuses (:class:`~ur3dq.errors.UR3DQError`, exit code 1) when the
+    controller sent no KinematicsInfo (``calibration`` None).
+    """
+    from ur3dq.calibration_file import model_words, write_calibration
+    from ur3dq.errors import UR3DQError
+
+    if calibration is None:
+        raise UR3DQError(f"The controller at {host} sent no KinematicsInfo, so there is no calibration to save; "
+                         f"{path} was not written.")
+    write_calibration(path, calibration)
+    saved = f"Saved the arm's calibration ({model_words(calibration)}) to {path}"
+    if calibration.is_nominal:
+        saved += ": the controller reports the nominal DH table"
+    return saved + "."
 
 
 def collect(link, robot=None):
@@ -303,8 +329,12 @@ def _table(data):
 @click.option("--require-ready", is_flag=True,
               help="Exit 4 when the robot cannot move now (stopped, powered off, not RUNNING, paused).")
 @click.option("--wide", is_flag=True, help=WIDE_HELP)
+@click.option("--save-calibration", "save_calibration", metavar="FILE", type=click.Path(dir_okay=False),
+              default=None,
+              help="Also write the arm's calibration (KinematicsInfo: the full DH table and its checksums) to "
+                   "FILE as JSON, for the --calibration FILE option of the offline commands.")
 @click.pass_context
-def status(ctx, as_json, require_ready, wide):
+def status(ctx, as_json, require_ready, wide, save_calibration):
     """Connect and show the robot's state, read-only.
 
     Shows the robot mode, safety mode, program state, the controller's
@@ -327,10 +357,15 @@ def status(ctx, as_json, require_ready, wide):
     mismatch is reported with exit code 0 (use --require-ready to get exit
     code 4 instead).  Nothing is sent that changes the robot's state.
 
+    --save-calibration FILE writes the arm's calibration as JSON (an
+    existing FILE is replaced only if it is a calibration file); it is
+    refused when the controller sends no KinematicsInfo.
+
     \b
     Examples:
       ur3dq --sim status
       ur3dq --host 192.168.1.10 status --json
+      ur3dq --host 192.168.1.10 status --save-calibration arm.json
     """
     from rich.console import Console
 
@@ -344,6 +379,7 @@ def status(ctx, as_json, require_ready, wide):
     robot = _explicit_robot(ctx)
     with connect_from_session(session, robot=robot, verify=False) as link:
         data = collect(link, robot)
+        calibration = link.calibration()
     if as_json:
         click.echo(json.dumps(data, indent=2))
     else:
@@ -351,6 +387,8 @@ def status(ctx, as_json, require_ready, wide):
     err = Console(stderr=True, highlight=False, soft_wrap=True)
     if data["dashboard_error"]:
         err.print(f"Note: {data['dashboard_error']}", markup=False)
+    if save_calibration is not None:
+        err.print(save_calibration_file(save_calibration, calibration, data["host"]), markup=False)
     if require_ready and not data["ready"]:
         raise RobotNotReady(f"The robot is not ready: {data['problem']} "
                             f"(robot mode {data['robot_mode']}, safety mode {data['safety_mode']}).",
