@@ -411,7 +411,7 @@ def model_words(model) -> str:
 
 
 def kinematics_json(model, calibration_file=None, note=None) -> dict:
-    """The ``kinematics`` object of the ``--json`` outputs (docs/json.md, ``fields: kinematics``).
+    """The ``kinematics`` object of the ``--json`` outputs (docs/json.md, "The kinematics object").
 
     ``model``: a CalibratedRobot, or a Robot / model name for the nominal
     model; ``calibration_file``: the ``--calibration`` file, if any;

@@ -513,7 +513,7 @@ def show(ctx, file, output, solutions_of, size, width, height, elev, azim, calib
     err = _stderr_console()
     err.print(model_note, markup=False)
     checks = report.poses if model is None else calibrated_checks(pf, report, model)
-    kinematics = kinematics_json(report.robot if model is None else model, calibration, note=model_note)
+    model_json = kinematics_json(report.robot if model is None else model, calibration, note=model_note)
     title_model = report.robot.name if model is None or model.is_nominal else f"{report.robot.name}, calibrated"
     skipped = [p for p in checks if not p.reachable]
     for p in skipped:
@@ -546,7 +546,7 @@ def show(ctx, file, output, solutions_of, size, width, height, elev, azim, calib
                 "kind": "solutions", "pose": pose.name,
                 "solutions": [dict(_arm_json(arm, "label", model, report.tcp), configuration=c, chosen=i == chosen)
                               for i, (arm, c) in enumerate(zip(picture.arms, confs))],
-                "skipped": [], "kinematics": kinematics}
+                "skipped": [], "kinematics": model_json}
         message = f"Wrote {picture.path}: {len(sols)} solutions of pose '{pose.name}'."
     else:
         drawn = [p for p in checks if p.reachable]
@@ -570,7 +570,7 @@ def show(ctx, file, output, solutions_of, size, width, height, elev, azim, calib
                 "poses": [dict(_arm_json(arm, "name", model, report.tcp), move=p.move, path_refused=p.path_refused,
                                path_problem=p.segment.problem if p.path_refused else None)
                           for arm, p in zip(picture.arms, drawn)],
-                "skipped": [p.name for p in skipped], "kinematics": kinematics}
+                "skipped": [p.name for p in skipped], "kinematics": model_json}
         message = f"Wrote {picture.path}: {len(drawn)} poses" + (f", {len(skipped)} left out" if skipped else "")
         refused = len(report.refused_paths)
         message += f", {refused} refused path{'s' if refused > 1 else ''}." if refused else "."
