@@ -221,8 +221,6 @@ def _from_json(path, text, wanted, robot_source):
         obj = json.loads(text)
     except json.JSONDecodeError as exc:
         raise UsageError(f"{path}:{exc.lineno}: not valid JSON ({exc.msg}).") from None
-    if not isinstance(obj, dict):
-        raise UsageError(f"{path}: expected a JSON object with theta, a, d, alpha, not a {type(obj).__name__}.")
     where = ""
     if "theta" not in obj and isinstance(obj.get("calibration"), dict):     # the output of `ur3dq status --json`
         top_robot = obj.get("robot")
@@ -301,6 +299,8 @@ def _conf_entries(path, text):
         line = raw.split("#", 1)[0].strip()
         if pending is not None:
             key, first, parts = pending
+            if "=" in line or (line.startswith("[") and line.endswith("]")):      # the next key: no ']' came
+                raise UsageError(f"{path}:{first}: the list of {key} is not closed with ']'.")
             parts.append(line)
             if "]" in line:
                 entries[key] = (" ".join(parts), first)
