@@ -487,8 +487,9 @@ def show(ctx, file, output, solutions_of, size, width, height, elev, azim, calib
     extension of -o.
 
     The joints are solved in the nominal model, or with --calibration FILE
-    in the arm's calibrated model (the arm is drawn with the nominal link
-    lengths: the millimetres do not show); stderr says which model, and
+    in the arm's calibrated model (the arm and the checked paths are drawn
+    with the nominal model: the millimetres do not show; --json gives the
+    calibrated joints and tool points); stderr says which model, and
     whether the file was recorded in it (its "# kinematics:" header): a
     file recorded in a calibrated model is otherwise solved nominally, and
     a file recorded in another model is re-solved in the given one.
