@@ -25,7 +25,7 @@ from ur3dq.calibration_file import (
     FORM_STATUS,
     calibration_dict,
     calibration_form,
-    kinematics_json,
+    kinematics_value,
     model_for,
     model_words,
     read_calibration,
@@ -300,14 +300,15 @@ def test_write_replaces_a_calibration_but_never_another_file(tmp_path):
 # the model in words, and model_for
 
 
-def test_model_words_and_kinematics_json():
+def test_model_words_and_kinematics_value():
     assert model_words(CAL) == "UR3, calibrated (checksums b3241580 b10112f1 290cac88 a8d3f155 a8b7e9eb a8dbbfa3)"
     assert model_words(nominal_calibration("UR5e")) == "UR5e, nominal"
     bare = calibrated_robot("UR3", CAL.theta, CAL.a, CAL.d, CAL.alpha)
     assert model_words(bare) == f"UR3, calibrated ({bare.identity}, no checksums)"
-    k = kinematics_json(CAL, "arm.json")
-    assert k == {"state": "calibrated", "robot": "UR3", "checksums": [f"{c:08x}" for c in CAL.checksums],
-                 "identity": CAL.identity, "calibration_file": "arm.json", "note": None}
+    assert kinematics_value(CAL) == "calibrated b3241580 b10112f1 290cac88 a8d3f155 a8b7e9eb a8dbbfa3"
+    assert kinematics_value(CAL) == posefile.kinematics_text(CAL.checksums)       # the header's words
+    assert kinematics_value(bare) == f"calibrated ({bare.identity})"
+    assert kinematics_value(None) == kinematics_value(nominal_calibration("UR3")) == "nominal"
 
 
 def _pose_file(kinematics, robot="UR3"):
@@ -319,35 +320,50 @@ def _pose_file(kinematics, robot="UR3"):
     return posefile.parse(text, path="taught.ur3dq")
 
 
-def test_model_for_without_calibration(tmp_path):
-    model, sentence = model_for(_pose_file(None))
-    assert model is None and sentence == "The poses of taught.ur3dq are computed in the nominal UR3 model, as recorded."
+def test_model_for_without_calibration():
+    assert model_for(_pose_file(None)) == (None, None)
     model, sentence = model_for(_pose_file(CAL.checksums))
     assert model is None
     assert sentence.startswith("taught.ur3dq was recorded in the calibrated model with checksums b3241580 ")
     assert "computed here in the nominal UR3 model" in sentence and "--calibration FILE" in sentence
+    assert "recorded joints are not replayed" in sentence
     assert sentence.count(". ") == 0 and sentence.endswith(".")
 
 
-def test_model_for_with_the_files_own_calibration_another_or_a_file(tmp_path):
+def test_model_for_with_the_files_own_calibration_or_another(tmp_path):
     cal_file = tmp_path / "arm.json"
     write_calibration(cal_file, CAL)
     recorded = _pose_file(CAL.checksums)
-    model, sentence = model_for(recorded, cal_file)
-    assert model == CAL and recorded_in_model(recorded, model)
-    assert sentence == (f"The poses of taught.ur3dq are computed in the model they were recorded in: "
-                        f"{model_words(CAL)}, from {cal_file}.")
+    assert model_for(recorded, cal_file) == (CAL, None)              # the file's own model: nothing to say
+    assert recorded_in_model(recorded, CAL)
     other = perturbed_calibration("UR3", seed=9, checksums=[1, 2, 3, 4, 5, 6])
     model, sentence = model_for(recorded, other)
     assert model is other and not recorded_in_model(recorded, other)
+    assert sentence.startswith("taught.ur3dq was recorded in the calibrated model with checksums b3241580 ")
     assert "its poses are re-solved in UR3, calibrated (checksums 00000001" in sentence
     assert "the recorded joints are not replayed" in sentence
-    # a nominal file given a calibration: re-solved too; a calibration without checksums never matches a header
-    model, sentence = model_for(_pose_file(None), cal_file)
-    assert model == CAL and "recorded in the nominal model; its poses are re-solved" in sentence
+    # a calibration without checksums never matches a header: re-solved
     bare = calibrated_robot("UR3", CAL.theta, CAL.a, CAL.d, CAL.alpha)
-    assert not recorded_in_model(recorded, bare) and recorded_in_model(_pose_file(None), nominal_calibration())
-    # another model than the file's: refused naming both
+    assert model_for(recorded, bare)[0] is bare and "re-solved" in model_for(recorded, bare)[1]
+    # a nominal table given as the calibration is the nominal model
+    model, sentence = model_for(recorded, nominal_calibration("UR3"))
+    assert model is None and "computed here in the nominal UR3 model" in sentence
+
+
+def test_a_nominal_file_stays_nominal_with_a_calibration_as_run_plans_it(tmp_path):
+    cal_file = tmp_path / "arm.json"
+    write_calibration(cal_file, CAL)
+    model, sentence = model_for(_pose_file(None), cal_file)
+    assert model is None
+    assert sentence.startswith("taught.ur3dq holds poses in the nominal model")
+    assert f"the calibration from {cal_file} is not used" in sentence and "replay as taught" in sentence
+    assert model_for(_pose_file(None), nominal_calibration("UR3")) == (None, None)
+    assert recorded_in_model(_pose_file(None), nominal_calibration()) and recorded_in_model(_pose_file(None), None)
+    assert not recorded_in_model(_pose_file(None), CAL)
+
+
+def test_model_for_refuses_a_calibration_of_another_model(tmp_path):
+    recorded = _pose_file(CAL.checksums)
     ur10 = tmp_path / "ur10.json"
     write_calibration(ur10, perturbed_calibration("UR10", seed=2))
     with pytest.raises(UsageError, match=r"ur10.json is the calibration of a UR10, not of the UR3 \(taught.ur3dq\)"):

@@ -75,12 +75,11 @@ def test_ik_with_the_calibration_reproduces_the_pose_where_the_nominal_ik_misses
     cal = cli("ik", *pose, "--calibration", cal_file, "--near", " ".join(map(str, Q)), "--json")
     assert cal.code == 0, cal.err
     data = cal.json()
-    assert data["kinematics"]["state"] == "calibrated" and data["kinematics"]["calibration_file"] == str(cal_file)
-    assert data["kinematics"]["checksums"][0] == "1a2b3c4d"
+    assert data["kinematics"] == "calibrated 1a2b3c4d 00000002 00000003 00000004 00000005 00000006"
     assert len(data["solutions"]) == 8
     worst_cal = max(max(gap(oracle(s["joints_rad"], table_of(CAL)), target)) for s in data["solutions"])
     nominal = cli("ik", *pose, "--near", " ".join(map(str, Q)), "--json").json()
-    assert nominal["kinematics"]["state"] == "nominal" and len(nominal["solutions"]) == 8
+    assert nominal["kinematics"] == "nominal" and len(nominal["solutions"]) == 8
     best_nominal = min(gap(oracle(s["joints_rad"], table_of(CAL)), target)[0] for s in nominal["solutions"])
     print(f"calibrated FK of the solutions − pose: calibrated ik {worst_cal:.1e}, nominal ik {best_nominal * 1e3:.3f} mm")
     assert worst_cal <= 1e-12
@@ -110,7 +109,7 @@ def test_fk_with_the_calibration_differs_from_nominal_by_the_independent_amount(
         assert np.linalg.norm(expected_shift) > 5e-4                 # a millimetre: the calibration matters here
         assert np.abs(shift - expected_shift).max() < 1e-12, (shift, expected_shift)
         assert max(gap(dq_to_matrix(np.array(cal["dual_quaternion"])), expected_cal)) < 1e-12
-        assert cal["kinematics"]["state"] == "calibrated" and nom["kinematics"]["state"] == "nominal"
+        assert cal["kinematics"].startswith("calibrated 1a2b3c4d ") and nom["kinematics"] == "nominal"
     table = cli("fk", *map(str, Q), "--calibration", cal_file)
     assert table.code == 0 and "UR3, calibrated (checksums 1a2b3c4d" in table.out, table.out
 
@@ -152,15 +151,19 @@ def test_show_says_which_model_and_solves_in_the_calibration(tmp_path, cal_file)
     # no --calibration: the nominal model, and one sentence saying the file is calibrated
     nominal = cli("show", path, "-o", tmp_path / "n.png", *size, "--json")
     assert nominal.code == 0, nominal.err
-    k = nominal.json()["kinematics"]
-    assert k["state"] == "nominal" and k["calibration_file"] is None
-    assert k["note"].startswith(f"{path} was recorded in the calibrated model with checksums 1a2b3c4d ")
-    assert "--calibration FILE" in k["note"] and k["note"] in nominal.err
+    data = nominal.json()
+    assert data["kinematics"] == "nominal"
+    note = data["kinematics_note"]
+    assert note.startswith(f"{path} was recorded in the calibrated model with checksums 1a2b3c4d ")
+    assert "--calibration FILE" in note
+    assert f"Kinematics: the nominal DH table of the UR3. {note}" in nominal.err
     # its own calibration: the recorded joints exactly, the tool point where the pose is
     own = cli("show", path, "-o", tmp_path / "c.png", *size, "--json", "--calibration", cal_file)
     assert own.code == 0, own.err
     data = own.json()
-    assert data["kinematics"]["state"] == "calibrated" and "model they were recorded in" in data["kinematics"]["note"]
+    assert data["kinematics"].startswith("calibrated 1a2b3c4d ") and data["kinematics_note"] is None
+    assert f"Kinematics: UR3, calibrated (checksums 1a2b3c4d 00000002 00000003 00000004 00000005 00000006) from " \
+           f"{cal_file}." in own.err
     for drawn, q in zip(data["poses"], joints):
         assert drawn["joints_rad"] == q
         expected = oracle(q, table_of(CAL))[:3, 3].astype(float)
@@ -171,7 +174,7 @@ def test_show_says_which_model_and_solves_in_the_calibration(tmp_path, cal_file)
     write_calibration(other_file, OTHER)
     other = cli("show", path, "-o", tmp_path / "o.png", *size, "--json", "--calibration", other_file)
     assert other.code == 0, other.err
-    note = other.json()["kinematics"]["note"]
+    note = other.json()["kinematics_note"]
     assert "re-solved in UR3, calibrated (checksums 00000007" in note and "not replayed" in note
     assert "re-solved" in other.err
     for drawn, q in zip(other.json()["poses"], joints):

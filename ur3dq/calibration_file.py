@@ -53,7 +53,7 @@ __all__ = [
     "FORM_STATUS",
     "FORM_CONF",
     "calibration_dict",
-    "kinematics_json",
+    "kinematics_value",
     "model_for",
     "model_words",
     "read_calibration",
@@ -410,28 +410,23 @@ def model_words(model) -> str:
     return f"{model.robot.name}, calibrated ({model.identity}, no checksums)"
 
 
-def kinematics_json(model, calibration_file=None, note=None) -> dict:
-    """The ``kinematics`` object of the ``--json`` outputs (docs/json.md, "The kinematics object").
+def kinematics_value(model) -> str:
+    """The ``kinematics`` value of the ``--json`` outputs: ``"nominal"`` or ``"calibrated C1 … C6"``.
 
-    ``model``: a CalibratedRobot, or a Robot / model name for the nominal
-    model; ``calibration_file``: the ``--calibration`` file, if any;
-    ``note``: the sentence of :func:`model_for`, if any.
+    The format of ``check``'s and ``run``'s ``kinematics`` (8 hex digits per
+    checksum; ``"calibrated (sha256:…)"`` for a table without checksums).
+    ``model``: a CalibratedRobot, or None / a Robot / a name for the
+    nominal model.
 
-    >>> kinematics_json("UR3")
-    {'state': 'nominal', 'robot': 'UR3', 'checksums': None, 'identity': 'nominal:UR3', 'calibration_file': None, 'note': None}
+    >>> from ur3dq.calibrated import perturbed_calibration
+    >>> kinematics_value(None), kinematics_value(perturbed_calibration("UR3", seed=1, checksums=[1, 2, 3, 4, 5, 6]))
+    ('nominal', 'calibrated 00000001 00000002 00000003 00000004 00000005 00000006')
     """
-    if not isinstance(model, CalibratedRobot):
-        from ur3dq.calibrated import nominal_calibration
-
-        model = nominal_calibration(model)
-    return {
-        "state": "nominal" if model.is_nominal else "calibrated",
-        "robot": model.robot.name,
-        "checksums": None if model.checksums is None else [f"{c:08x}" for c in model.checksums],
-        "identity": model.identity,
-        "calibration_file": None if calibration_file is None else os.fspath(calibration_file),
-        "note": note,
-    }
+    if not isinstance(model, CalibratedRobot) or model.is_nominal:
+        return "nominal"
+    if model.checksums is None:
+        return f"calibrated ({model.identity})"
+    return "calibrated " + " ".join(f"{c:08x}" for c in model.checksums)
 
 
 def _header_words(kinematics):
@@ -458,20 +453,25 @@ def recorded_in_model(pose_file, model) -> bool:
 
 
 def model_for(pose_file, calibration=None):
-    """The model a command computes a pose file in, and the sentence that says which and why.
+    """The model an offline command computes a pose file in, and the sentence to say when it is not the file's.
 
-    The decision that ``show``, ``check`` and ``run`` share:
+    The rules are those ``run`` follows on an arm with that calibration
+    (``runner.planning_model`` of the run/check work on issue 14), so that
+    ``show`` and ``check`` solve as ``run`` would:
 
-    * no ``calibration``, the file nominal (``# kinematics: nominal``, or no
-      header): the nominal model;
-    * no ``calibration``, the file recorded in a calibrated model: the
-      nominal model, and the sentence says so and that ``--calibration FILE``
-      (that arm's calibration) gives exact results;
-    * ``calibration`` given, the file recorded in it (the same checksums, or
-      both nominal): that model; the recorded joints are exact in it;
-    * ``calibration`` given, the file recorded in another model: that model,
-      and the sentence says the poses are re-solved in it (the TCP goes to
-      the same place; the recorded joints are not replayed).
+    ==========================  ==========================  =================================================
+    file recorded in            ``calibration``             computed in
+    ==========================  ==========================  =================================================
+    nominal, v1, no header      none or a nominal table     nominal (no sentence)
+    nominal, v1, no header      calibrated                  **nominal**: its poses are where the nominal model
+                                                            puts the recorded joints (a sentence says so)
+    calibrated C                the same checksums C        that calibration (no sentence; the recorded joints
+                                                            are exact in it)
+    calibrated C                other (or no) checksums     that calibration, re-solved so that the TCP goes to
+                                                            the recorded poses (a sentence: not replayed)
+    calibrated C                none or a nominal table     nominal, and a sentence: recorded in C, millimetres
+                                                            off here, ``--calibration FILE`` gives exact results
+    ==========================  ==========================  =================================================
 
     Parameters
     ----------
@@ -482,9 +482,11 @@ def model_for(pose_file, calibration=None):
 
     Returns
     -------
-    (CalibratedRobot or None, str)
+    (CalibratedRobot or None, str or None)
         The model (None: the nominal model, computed exactly as without
-        calibration support) and one sentence for stderr.
+        calibration support) and one sentence for stderr (and
+        ``kinematics_note`` in ``--json``), None where the file's model is
+        the one used.
 
     Examples
     --------
@@ -494,29 +496,35 @@ def model_for(pose_file, calibration=None):
     >>> model is None
     True
     >>> print(sentence)
-    a.ur3dq was recorded in the calibrated model with checksums 1a2b3c4d 1a2b3c4d 1a2b3c4d 1a2b3c4d 1a2b3c4d 1a2b3c4d; it is computed here in the nominal UR3 model, which can be millimetres off: give --calibration FILE with that arm's calibration for exact results.
+    a.ur3dq was recorded in the calibrated model with checksums 1a2b3c4d 1a2b3c4d 1a2b3c4d 1a2b3c4d 1a2b3c4d 1a2b3c4d; it is computed here in the nominal UR3 model, which can be millimetres off (the recorded joints are not replayed): give --calibration FILE with that arm's calibration for exact results.
     """
     path = getattr(pose_file, "path", "the pose file")
     header = getattr(pose_file, "kinematics", None)
-    recorded = _header_words(header)
     robot = pose_file.robot
-    if calibration is None:
-        if header in (None, "nominal"):
-            return None, f"The poses of {path} are computed in the nominal {robot.name} model, as recorded."
-        return None, (f"{path} was recorded in {recorded}; it is computed here in the nominal {robot.name} model, "
-                      f"which can be millimetres off: give --calibration FILE with that arm's calibration for "
-                      f"exact results.")
+    model, source = None, None
     if isinstance(calibration, CalibratedRobot):
         model, source = calibration, "the given calibration"
         if model.robot is not robot:
             raise UsageError(f"the calibration is of a {model.robot.name}, but {path} holds poses of a "
                              f"{robot.name}.")
-    else:
+    elif calibration is not None:
         model = read_calibration(calibration, robot=robot, robot_source=str(path))
         source = os.fspath(calibration)
-    words = model_words(model)
+    if model is not None and model.is_nominal:
+        model = None
+    if header in (None, "nominal"):
+        if model is None:
+            return None, None
+        return None, (f"{path} holds poses in the nominal model (its header names no calibration), so they are "
+                      f"computed in the nominal model as run would on that arm: the recorded joints replay as "
+                      f"taught, and the calibration from {source} is not used (re-record the poses on the arm to "
+                      f"store them in its calibrated model).")
+    recorded = _header_words(header)
+    if model is None:
+        return None, (f"{path} was recorded in {recorded}; it is computed here in the nominal {robot.name} model, "
+                      f"which can be millimetres off (the recorded joints are not replayed): give --calibration "
+                      f"FILE with that arm's calibration for exact results.")
     if recorded_in_model(pose_file, model):
-        return model, (f"The poses of {path} are computed in the model they were recorded in: {words}, "
-                       f"from {source}.")
-    return model, (f"{path} was recorded in {recorded}; its poses are re-solved in {words} from {source}, so the "
-                   f"TCP goes to the recorded poses (the recorded joints are not replayed).")
+        return model, None
+    return model, (f"{path} was recorded in {recorded}; its poses are re-solved in {model_words(model)} from "
+                   f"{source}, so the TCP goes to the recorded poses (the recorded joints are not replayed).")

@@ -124,7 +124,7 @@ def fk(ctx, joints, method, deg, tcp, calibration, as_json, plot_path):
       ur3dq fk 0 -1.5708 0 -1.5708 0 0
       ur3dq fk 0 -90 0 -90 0 0 --deg --calibration arm.json
     """
-    from ur3dq.calibration_file import kinematics_json
+    from ur3dq.calibration_file import kinematics_value
     from ur3dq.kinematics import forward_kinematics
     from ur3dq.posevector import format_pose_vector
     from ur3dq.units import check_magnitude
@@ -163,7 +163,7 @@ def fk(ctx, joints, method, deg, tcp, calibration, as_json, plot_path):
             "rotation_vector_rad": rv.tolist(),
             "pose_vector": t.tolist() + rv.tolist(),
             "pose_m_rad": t.tolist() + rv.tolist(),
-            "kinematics": kinematics_json(robot if model is None else model, calibration),
+            "kinematics": kinematics_value(model),
         }, indent=2))
         return
     from ur3dq.cli.tables import FitTable
@@ -253,7 +253,7 @@ def ik(ctx, coefficients, near, deg, tcp, calibration, as_json, wide):
     """
     import numpy as np
 
-    from ur3dq.calibration_file import kinematics_json
+    from ur3dq.calibration_file import kinematics_value
     from ur3dq.dualquat import DualQuaternion
     from ur3dq.kinematics import choose, configuration, fk_batch, pose_error, solve
 
@@ -326,7 +326,7 @@ def ik(ctx, coefficients, near, deg, tcp, calibration, as_json, wide):
             "chosen": chosen,
             "chosen_joints_rad": None if chosen_joints is None else chosen_joints.tolist(),
             "reason": res.reason,
-            "kinematics": kinematics_json(robot if model is None else model, calibration),
+            "kinematics": kinematics_value(model),
         }, indent=2))
     else:
         from ur3dq.cli.tables import FitTable

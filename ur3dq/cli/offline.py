@@ -486,13 +486,13 @@ def show(ctx, file, output, solutions_of, size, width, height, elev, azim, calib
     Unreachable poses are left out (exit code 3).  PNG, SVG or PDF, by the
     extension of -o.
 
-    The joints are solved in the nominal model, or with --calibration FILE
-    in the arm's calibrated model (the arm and the checked paths are drawn
-    with the nominal model: the millimetres do not show; --json gives the
-    calibrated joints and tool points); stderr says which model, and
-    whether the file was recorded in it (its "# kinematics:" header): a
-    file recorded in a calibrated model is otherwise solved nominally, and
-    a file recorded in another model is re-solved in the given one.
+    The model is chosen as run chooses it on an arm with --calibration
+    FILE's calibration (nominal without it), and stderr says which: a file
+    recorded in a calibrated model (its "# kinematics:" header) is solved
+    in that calibration, and re-solved in the given one when its checksums
+    differ; a nominal file stays nominal.  The arm and the checked paths
+    are drawn with the nominal model (the millimetres do not show); --json
+    gives the calibrated joints and tool points.
 
     \b
     Examples:
@@ -502,7 +502,7 @@ def show(ctx, file, output, solutions_of, size, width, height, elev, azim, calib
     import numpy as np
 
     from ur3dq import plot, posefile
-    from ur3dq.calibration_file import kinematics_json, model_for
+    from ur3dq.calibration_file import kinematics_value, model_for, model_words
     from ur3dq.check import check_poses
 
     picture_size = plot.parse_size(size, width, height)
@@ -512,9 +512,11 @@ def show(ctx, file, output, solutions_of, size, width, height, elev, azim, calib
     report = check_poses(pf, robot=_explicit_robot(ctx), max_joint_move=math.inf)
     model, model_note = model_for(pf, calibration)
     err = _stderr_console()
-    err.print(model_note, markup=False)
+    used = (f"Kinematics: the nominal DH table of the {report.robot.name}." if model is None else
+            f"Kinematics: {model_words(model)} from {calibration}.")
+    err.print(used if model_note is None else f"{used} {model_note}", markup=False)
     checks = report.poses if model is None else calibrated_checks(pf, report, model)
-    model_json = kinematics_json(report.robot if model is None else model, calibration, note=model_note)
+    model_json = {"kinematics": kinematics_value(model), "kinematics_note": model_note}
     title_model = report.robot.name if model is None or model.is_nominal else f"{report.robot.name}, calibrated"
     skipped = [p for p in checks if not p.reachable]
     for p in skipped:
@@ -547,7 +549,7 @@ def show(ctx, file, output, solutions_of, size, width, height, elev, azim, calib
                 "kind": "solutions", "pose": pose.name,
                 "solutions": [dict(_arm_json(arm, "label", model, report.tcp), configuration=c, chosen=i == chosen)
                               for i, (arm, c) in enumerate(zip(picture.arms, confs))],
-                "skipped": [], "kinematics": model_json}
+                "skipped": [], **model_json}
         message = f"Wrote {picture.path}: {len(sols)} solutions of pose '{pose.name}'."
     else:
         drawn = [p for p in checks if p.reachable]
@@ -571,7 +573,7 @@ def show(ctx, file, output, solutions_of, size, width, height, elev, azim, calib
                 "poses": [dict(_arm_json(arm, "name", model, report.tcp), move=p.move, path_refused=p.path_refused,
                                path_problem=p.segment.problem if p.path_refused else None)
                           for arm, p in zip(picture.arms, drawn)],
-                "skipped": [p.name for p in skipped], "kinematics": model_json}
+                "skipped": [p.name for p in skipped], **model_json}
         message = f"Wrote {picture.path}: {len(drawn)} poses" + (f", {len(skipped)} left out" if skipped else "")
         refused = len(report.refused_paths)
         message += f", {refused} refused path{'s' if refused > 1 else ''}." if refused else "."
