@@ -1,6 +1,6 @@
 """Calibration files: an arm's calibrated kinematics saved, read back, and the model an offline command uses.
 
-An offline command (``ik``, ``fk``, ``show``; ``check`` and ``run`` through
+An offline command (``ik``, ``fk``, ``show``; ``check`` through
 :func:`model_for`) computes in a calibrated model when given
 ``--calibration FILE``.  Three forms of FILE are read, told apart by their
 content (not by the name):
@@ -18,7 +18,7 @@ ur3dq's calibration JSON (what ``ur3dq status --save-calibration`` writes)
     for bit.
 the output of ``ur3dq status --json``
     its ``calibration`` object is used (it carries the same keys).
-the controller's ``calibration.conf`` (``/root/.urcontrol/calibration.conf``)
+the controller's ``calibration.conf`` (in its ``.urcontrol`` folder)
     INI-like text; its ``[mounting]`` section holds ``delta_theta``,
     ``delta_a``, ``delta_d``, ``delta_alpha`` (``[ v1, …, v6 ]``: deltas
     **added to the nominal table**, so the arm's model must be given:
@@ -53,6 +53,7 @@ __all__ = [
     "FORM_STATUS",
     "FORM_CONF",
     "calibration_dict",
+    "calibration_form",
     "kinematics_value",
     "model_for",
     "model_words",
