@@ -1,6 +1,7 @@
 """Regenerate the example pose files of this folder with the ur3dq library.
 
-    python poses/make_examples.py        # rewrites pick_and_place.ur3dq, wrist_singular.ur3dq
+    python poses/make_examples.py        # rewrites pick_and_place.ur3dq, wrist_singular.ur3dq,
+                                         # example_calibration.json
 
 pick_and_place.ur3dq (UR3, flange poses, metres/radians, pose file v2): from
 a ready position the tool (flange z pointing down) goes above a pick point,
@@ -14,6 +15,12 @@ record`` would store them.
 wrist_singular.ur3dq (UR3): joint vectors through a wrist singularity
 (θ5 = 0, wrist 1 and wrist 3 axes aligned); the pose at θ5 = 0 replays to
 exactly its recorded joints because θ6 is taken from them.
+
+example_calibration.json (UR3): a factory calibration of realistic size
+(``ur3dq.calibrated.perturbed_calibration(seed=1)``: sub-mm, sub-mrad joint
+frame errors, so joints 2–4 carry d values of tens of metres that cancel),
+with the checksums the mock computes for it, for ``ur3dq sim --calibration``
+and ``--calibration`` on the offline commands.
 """
 
 from __future__ import annotations
@@ -90,7 +97,21 @@ def make_wrist_singular(path: Path):
                        "Made by poses/make_examples.py; ur3dq run shows them as singular in its plan.")
 
 
+def make_calibration(path: Path):
+    import dataclasses
+
+    from ur3dq.calibrated import perturbed_calibration
+    from ur3dq.calibration_file import write_calibration
+    from ur3dq.mock.protocol import calibration_checksums
+
+    cal = perturbed_calibration("UR3", seed=1)
+    cal = dataclasses.replace(cal, checksums=tuple(calibration_checksums(cal.theta, cal.a, cal.d, cal.alpha)),
+                              status=2)
+    write_calibration(path, cal)
+
+
 if __name__ == "__main__":
+    make_calibration(HERE / "example_calibration.json")
     make_pick_and_place(HERE / "pick_and_place.ur3dq")
     make_wrist_singular(HERE / "wrist_singular.ur3dq")
     for name in ("pick_and_place.ur3dq", "wrist_singular.ur3dq"):

@@ -221,3 +221,29 @@ def test_status_refuses_to_save_when_the_arm_sends_no_kinematics_info(make_mock,
            f"not written." in r.err
     assert not path.exists()
     assert "not reported" in r.out                        # the status itself was still shown
+
+
+def test_check_solves_a_file_of_another_calibration_in_the_given_one(tmp_path):
+    """``check --calibration``: the poses of a file recorded on CAL, re-solved in OTHER (the oracle's FK)."""
+    taught = [Q, [0.3, -1.3, 1.2, -1.4, -1.3, 0.4]]
+    text = posefile.header_lines("UR3", version=2, kinematics=CAL.checksums)
+    for k, q in enumerate(taught):
+        text += posefile.format_pose_line(f"p{k}", pose_of(oracle(q, table_of(CAL))), joints=q)
+    path = tmp_path / "taught.ur3dq"
+    path.write_text(text)
+    cal_file = tmp_path / "other.json"
+    write_calibration(cal_file, OTHER)
+    r = cli("check", path, "--calibration", cal_file, "--json")
+    assert r.code == 0, r.err
+    data = json.loads(r.out)
+    assert data["kinematics"] == "calibrated 00000007 00000008 00000009 0000000a 0000000b 0000000c"
+    assert "re-solved" in data["kinematics_note"] and "Kinematics: UR3, calibrated (checksums 00000007" in r.err
+    for row, q in zip(data["poses"], taught):
+        joints = row["joints_rad"]
+        position, rotation = gap(oracle(joints, table_of(OTHER)), oracle(q, table_of(CAL)))
+        assert position < 1e-12 and rotation < 1e-12                 # OTHER's joints reach CAL's recorded TCP
+        assert gap(oracle(q, table_of(OTHER)), oracle(q, table_of(CAL)))[0] > 5e-4   # replaying would miss by mm
+    # the same file without --calibration: nominal, and a sentence that says what that costs
+    r = cli("check", path, "--json")
+    assert r.code == 0 and json.loads(r.out)["kinematics"] == "nominal"
+    assert "give --calibration FILE" in json.loads(r.out)["kinematics_note"]

@@ -60,7 +60,7 @@ def test_a_file_recorded_on_arm_a_brings_arm_b_to_the_recorded_tcp(make_mock, tm
     result = cli("--host", mock_b.host, "run", path, "--yes", *FAST)
     assert result.code == 0, result.err
     text = " ".join((result.out + result.err).split())
-    assert "Kinematics: this arm's calibration (calibrated" in text
+    assert "Kinematics: UR3, calibrated (checksums " in text and "from this arm's KinematicsInfo" in text
     assert "every pose is re-solved in this arm's model" in text and "recorded joints are not replayed" in text
     arrived = _controller_pose(mock_b)                      # B ends at the last pose: its own CartesianInfo
     miss_solved = pose_error(arrived, reported[-1])

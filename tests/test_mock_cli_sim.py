@@ -237,3 +237,34 @@ def test_mock_move_to_reports_joint_speeds_while_it_moves(make_mock):
     assert max(abs(v) for v in mock.sample().qd_actual) == 0
     with pytest.raises(ValueError):
         mock.move_to((0, 0, 0))
+
+
+def test_sim_serves_the_calibration_of_a_file():
+    from pathlib import Path
+
+    from ur3dq.calibration_file import read_calibration
+    from ur3dq.link import Link
+
+    example = Path(__file__).resolve().parent.parent / "poses" / "example_calibration.json"
+    expected = read_calibration(example)
+    host, proc = start_sim("--calibration", example, "--duration", "20")
+    try:
+        wait_listening(host).close()
+        with Link.connect(host, timeout=3.0) as link:
+            cal = link.calibration()
+        assert (cal.theta, cal.a, cal.d, cal.alpha, cal.checksums) == (
+            expected.theta, expected.a, expected.d, expected.alpha, expected.checksums)
+        assert not cal.is_nominal and cal.status == 2
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=5)
+
+
+def test_sim_refuses_a_calibration_of_another_model_than_robot(tmp_path):
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parent.parent / "poses" / "example_calibration.json"
+    from e2e_helpers import cli as run_main
+
+    r = run_main("--robot", "UR5", "sim", "--listen", next_address(), "--duration", "0", "--calibration", example)
+    assert r.code == 2 and "calibration of a UR3, not of the UR5 (--robot)" in r.err, r.err

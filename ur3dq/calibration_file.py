@@ -47,6 +47,7 @@ import os
 
 from ur3dq.calibrated import CalibratedRobot, calibrated_robot
 from ur3dq.errors import UsageError
+from ur3dq.posefile import kinematics_words
 
 __all__ = [
     "FORM_JSON",
@@ -430,13 +431,6 @@ def kinematics_value(model) -> str:
     return "calibrated " + " ".join(f"{c:08x}" for c in model.checksums)
 
 
-def _header_words(kinematics):
-    """A pose file's ``# kinematics:`` value in words."""
-    if kinematics in (None, "nominal"):
-        return "the nominal model"
-    return "the calibrated model with checksums " + " ".join(f"{int(c):08x}" for c in kinematics)
-
-
 def recorded_in_model(pose_file, model) -> bool:
     """True when ``pose_file`` was recorded in ``model`` (its header's checksums are the model's, or both nominal).
 
@@ -453,7 +447,26 @@ def recorded_in_model(pose_file, model) -> bool:
     return tuple(int(c) for c in header) == tuple(model.checksums)
 
 
-def model_for(pose_file, calibration=None):
+def planned_model(file_kinematics, calibration):
+    """The calibrated model a pose file is computed in, given an arm's ``calibration`` (None: the nominal model).
+
+    The one decision behind ``run``, ``check`` and ``show`` (the table of
+    :func:`model_for`): a file recorded in a calibrated model is computed in
+    the given calibration (whatever its checksums); a nominal, v1 or
+    header-less file, and any file without a calibrated table, in the
+    nominal model.
+
+    >>> from ur3dq.calibrated import perturbed_calibration, nominal_calibration
+    >>> cal = perturbed_calibration("UR3", seed=1, checksums=[1, 2, 3, 4, 5, 6])
+    >>> planned_model((9, 9, 9, 9, 9, 9), cal) is cal, planned_model(None, cal), planned_model((1,) * 6, nominal_calibration())
+    (True, None, None)
+    """
+    if calibration is None or calibration.is_nominal or file_kinematics in (None, "nominal"):
+        return None
+    return calibration
+
+
+def model_for(pose_file, calibration=None, source=None):
     """The model an offline command computes a pose file in, and the sentence to say when it is not the file's.
 
     The rules are those ``run`` follows on an arm with that calibration
@@ -480,6 +493,8 @@ def model_for(pose_file, calibration=None):
     calibration : str, os.PathLike or CalibratedRobot, optional
         ``--calibration FILE`` (read with the pose file's model; another
         model is refused) or a model already read.
+    source : str, optional
+        Where a model already read came from, for the sentence (its file).
 
     Returns
     -------
@@ -504,23 +519,23 @@ def model_for(pose_file, calibration=None):
     robot = pose_file.robot
     model, source = None, None
     if isinstance(calibration, CalibratedRobot):
-        model, source = calibration, "the given calibration"
+        model, source = calibration, source or "the given calibration"
         if model.robot is not robot:
             raise UsageError(f"the calibration is of a {model.robot.name}, but {path} holds poses of a "
                              f"{robot.name}.")
     elif calibration is not None:
         model = read_calibration(calibration, robot=robot, robot_source=str(path))
         source = os.fspath(calibration)
-    if model is not None and model.is_nominal:
-        model = None
+    given = None if model is None or model.is_nominal else model
+    model = planned_model(header, given)
     if header in (None, "nominal"):
-        if model is None:
+        if given is None:
             return None, None
         return None, (f"{path} holds poses in the nominal model (its header names no calibration), so they are "
                       f"computed in the nominal model as run would on that arm: the recorded joints replay as "
                       f"taught, and the calibration from {source} is not used (re-record the poses on the arm to "
                       f"store them in its calibrated model).")
-    recorded = _header_words(header)
+    recorded = kinematics_words(header)
     if model is None:
         return None, (f"{path} was recorded in {recorded}; it is computed here in the nominal {robot.name} model, "
                       f"which can be millimetres off (the recorded joints are not replayed): give --calibration "

@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ur3dq import kinematics, runner
+from ur3dq.calibration_file import model_for
 from ur3dq.dualquat import dq_to_pose_vector
 from ur3dq.errors import EXIT_OK, EXIT_UNREACHABLE, EXIT_USAGE, UnreachableError, UsageError
 from ur3dq.plan_model import _floats, action_dict
@@ -212,7 +213,7 @@ class CheckReport:
     poses: list = field(default_factory=list)
     #: The calibrated model the poses were solved in (a CalibratedRobot), None: the nominal model.
     model: object = None
-    #: One sentence where the file's model and the one asked for differ (runner.planning_model), else None.
+    #: One sentence where the file's model and the one used differ (calibration_file.model_for), else None.
     model_note: str | None = None
 
     @property
@@ -428,7 +429,7 @@ def _in_model(checks, poses, model, tcp, robot, speed, acc, max_joint_move):
 
 def check_poses(posefile_or_path, robot=None, speed=runner.DEFAULT_SPEED, acc=runner.DEFAULT_ACC,
                 max_joint_move=runner.DEFAULT_MAX_JOINT_MOVE, tcp=None, tcp_speed=None, tcp_acc=None,
-                calibration=None) -> CheckReport:
+                calibration=None, calibration_source=None) -> CheckReport:
     """Solve and plan every pose of a file without a robot.
 
     Parameters
@@ -451,6 +452,9 @@ def check_poses(posefile_or_path, robot=None, speed=runner.DEFAULT_SPEED, acc=ru
         solved in the model :func:`ur3dq.runner.planning_model` chooses, as
         ``run`` on that arm would (Cartesian paths are sampled in the nominal
         model; their joints differ from the calibrated ones by ~mrad).
+        :func:`ur3dq.calibration_file.model_for` says which model in
+        :attr:`CheckReport.model_note`; ``calibration_source`` (its file)
+        is named there.
 
     Returns
     -------
@@ -498,7 +502,7 @@ def check_poses(posefile_or_path, robot=None, speed=runner.DEFAULT_SPEED, acc=ru
     if calibration is not None and calibration.robot.name != planned_robot.name:
         raise UsageError(f"{path} was recorded for a {planned_robot.name}, but the calibration is a "
                          f"{calibration.robot.name}'s; its poses cannot be checked in another model.")
-    model, model_note = runner.planning_model(pf.kinematics, calibration)
+    model, model_note = model_for(pf, calibration, source=calibration_source)
     with runner._gc_paused():     # many small objects, no cycles
         poses = list(pf.poses)
         reasons, counts = _solve_each(poses, path, planned_robot, planned_tcp)

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ur3dq import kinematics
+from ur3dq.calibration_file import kinematics_value as model_text   # "nominal" / "calibrated C1 … C6" of a model
 from ur3dq.errors import ConnectionFailure, UsageError
 from ur3dq.tolerances import JOINT_TOLERANCE, POSITION_TOLERANCE, ROTATION_TOLERANCE, joint_tolerance
 
@@ -71,20 +72,6 @@ def _floats(values):
 def checksum_words(sums) -> str:
     """``"checksums 00000001 … 00000006"`` (8 hex digits each), or ``"checksums unknown"`` for None."""
     return "checksums unknown" if sums is None else "checksums " + " ".join(f"{c:08x}" for c in sums)
-
-
-def model_text(model) -> str:
-    """``"nominal"`` or ``"calibrated 5eaba860 … ffffffff"`` for a plan's model (None: nominal).
-
-    >>> from ur3dq.calibrated import perturbed_calibration
-    >>> model_text(None), model_text(perturbed_calibration("UR3", seed=1, checksums=[1, 2, 3, 4, 5, 6]))[:28]
-    ('nominal', 'calibrated 00000001 00000002')
-    """
-    if model is None or model.is_nominal:
-        return "nominal"
-    if model.checksums is None:
-        return f"calibrated ({model.identity})"
-    return "calibrated " + " ".join(f"{c:08x}" for c in model.checksums)
 
 
 def action_dict(action) -> dict:

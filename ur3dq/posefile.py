@@ -1572,8 +1572,8 @@ def _append(path, pose, name, joints, rob, tcp, slot) -> str:
                     f"{path} was recorded with tcp {' '.join(map(_num, index.tcp))}, not {' '.join(map(_num, t))}."
                 )
             if index.kinematics != kin:
-                raise UsageError(f"{path} holds poses in {_model_words(index.kinematics)}, not in "
-                                 f"{_model_words(kin)}; record into a new file.")
+                raise UsageError(f"{path} holds poses in {kinematics_words(index.kinematics)}, not in "
+                                 f"{kinematics_words(kin)}; record into a new file.")
             if name is None:
                 name = index.next_name()
             elif name in index.names:
@@ -1617,7 +1617,7 @@ def _new_file_header(rob, tcp, kinematics):
     return header_lines(rob, tcp, version=2, kinematics=kinematics)
 
 
-def _model_words(kinematics) -> str:
+def kinematics_words(kinematics) -> str:
     """'the nominal model' or 'the calibrated model with checksums …', for sentences."""
     if kinematics in (None, "nominal"):
         return "the nominal model"

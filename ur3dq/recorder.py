@@ -191,8 +191,8 @@ def use_calibration(target: RecordTarget, calibration) -> RecordTarget:
         file_kin = posefile.read(target.path).kinematics
         file_kin = None if file_kin in (None, "nominal") else file_kin
         if file_kin != sums:
-            raise UsageError(f"{target.path} holds poses in {posefile._model_words(file_kin)}, but this arm records "
-                             f"in {posefile._model_words(sums)}; record into a new file.")
+            raise UsageError(f"{target.path} holds poses in {posefile.kinematics_words(file_kin)}, but this arm records "
+                             f"in {posefile.kinematics_words(sums)}; record into a new file.")
     target.calibration = cal
     appender = target.appender
     if appender is None:

@@ -198,26 +198,28 @@ def planning_model(file_kinematics, calibration):
     >>> planning_model(None, cal)[0] is None, planning_model(None, None)
     (True, (None, None))
     """
-    from ur3dq.posefile import _model_words
+    from ur3dq.calibration_file import planned_model
+    from ur3dq.posefile import kinematics_words
 
     sums = None if file_kinematics in (None, "nominal") else tuple(int(c) for c in file_kinematics)
     own = None if calibration is None or calibration.is_nominal else calibration
     own_sums = None if own is None or own.checksums is None else tuple(own.checksums)
+    model = planned_model(file_kinematics, calibration)
     if own is None:
         if sums is None:
             return None, None
-        return None, (f"The file was recorded in {_model_words(sums)}, but this arm's model is the nominal one: "
+        return None, (f"The file was recorded in {kinematics_words(sums)}, but this arm's model is the nominal one: "
                       f"its poses are re-solved in the nominal model and the recorded joints are not replayed.")
     if sums is None:
-        return None, (f"This arm is calibrated ({checksum_words(own_sums)}), but the file's poses are in "
-                      f"the nominal model: they are planned in the nominal model, so recorded joints replay as "
-                      f"taught; poses without recorded joints may land millimetres off (re-record them to store "
-                      f"calibrated poses).")
+        return model, (f"This arm is calibrated ({checksum_words(own_sums)}), but the file's poses are in "
+                       f"the nominal model: they are planned in the nominal model, so recorded joints replay as "
+                       f"taught; poses without recorded joints may land millimetres off (re-record them to store "
+                       f"calibrated poses).")
     if sums == own_sums:
-        return own, None
-    return own, (f"The file was recorded in {_model_words(sums)}, this arm's calibration has "
-                 f"{checksum_words(own_sums)}: every pose is re-solved in this arm's model so that the TCP goes "
-                 f"to the same place, and the recorded joints are not replayed.")
+        return model, None
+    return model, (f"The file was recorded in {kinematics_words(sums)}, this arm's calibration has "
+                   f"{checksum_words(own_sums)}: every pose is re-solved in this arm's model so that the TCP goes "
+                   f"to the same place, and the recorded joints are not replayed.")
 
 
 def _solve_one(pose, path, robot, tcp, reference, recorded=None):

@@ -201,6 +201,15 @@ def _pairs(record):
 # check
 
 
+def kinematics_line(robot, model, source, note=None) -> str:
+    """``"Kinematics: the nominal DH table of the UR3."`` or the calibrated model and its file, then ``note``."""
+    from ur3dq.calibration_file import model_words
+
+    used = (f"Kinematics: the nominal DH table of the {robot.name}." if model is None else
+            f"Kinematics: {model_words(model)} from {source}.")
+    return used if note is None else f"{used} {note}"
+
+
 def _check_table(report):
     """The report as a :class:`~ur3dq.cli.tables.FitTable`: the least important columns go first when narrow."""
     from rich.markup import escape
@@ -287,10 +296,11 @@ def path_text(p, first):
                    "[default: 0.25, as run].")
 @click.option("--tcp-acc", type=float, default=None, metavar="M/S²",
               help="TCP acceleration of those moves without their own a=, m/s² [default: 1.2, as run].")
+@calibration_option
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
 @click.option("--wide", is_flag=True, help=WIDE_HELP)
 @click.pass_context
-def check(ctx, file, speed, acc, max_joint_move, tcp_speed, tcp_acc, as_json, wide):
+def check(ctx, file, speed, acc, max_joint_move, tcp_speed, tcp_acc, calibration, as_json, wide):
     """Validate and solve every pose of FILE offline; no robot is needed.
 
     Prints one row per pose: reachable or why not, the number of inverse
@@ -304,6 +314,10 @@ def check(ctx, file, speed, acc, max_joint_move, tcp_speed, tcp_acc, as_json, wi
     Solutions are chosen as run chooses them: nearest the joints recorded
     with the pose, else the previous pose's, else (first pose) the home
     position 0 -90 0 -90 0 0 deg.
+
+    With --calibration FILE the poses are solved as run solves them on an
+    arm with that calibration (see "Calibrated robots" in the README); a
+    line on stderr says which model was used.
 
     A file of more than 200 poses is shown as a summary: the first and the
     last 10 rows, and at most 20 of the out-of-reach and too-large notes;
@@ -328,17 +342,21 @@ def check(ctx, file, speed, acc, max_joint_move, tcp_speed, tcp_acc, as_json, wi
     """
     from rich.markup import escape
 
-    from ur3dq import runner
+    from ur3dq import posefile, runner
+    from ur3dq.calibration_file import read_calibration
     from ur3dq.check import check_poses
 
+    pf = posefile.read(file)
+    given = None if calibration is None else read_calibration(calibration, robot=pf.robot, robot_source=str(pf.path))
     report = check_poses(
-        file, robot=_explicit_robot(ctx),
+        pf, robot=_explicit_robot(ctx), calibration=given, calibration_source=calibration,
         speed=runner.DEFAULT_SPEED if speed is None else speed,
         acc=runner.DEFAULT_ACC if acc is None else acc,
         max_joint_move=runner.DEFAULT_MAX_JOINT_MOVE if max_joint_move is None else max_joint_move,
         tcp_speed=tcp_speed, tcp_acc=tcp_acc,
     )
     err = _stderr_console()
+    err.print(kinematics_line(report.robot, report.model, calibration, report.model_note), markup=False)
     if as_json:
         echo_pieces(iter_report_json(report))
     else:
@@ -393,57 +411,6 @@ def _arm_json(arm, key="name", model=None, tcp=None):
                       "flange": [float(x) for x in arm.screen[arm.FLANGE]],
                       "tool": [float(x) for x in arm.screen[arm.TOOL]]},
     }
-
-
-def calibrated_checks(pf, report, model):
-    """The report's poses with their joints re-solved in ``model`` (a calibrated model), on the same branches.
-
-    Each reachable pose's calibrated IK solution nearest the joints ``check``
-    chose nominally is taken (nearest the recorded joints, and then exactly
-    them, when the file was recorded in ``model``); a pose without one
-    becomes unreachable with the reason.  Paths and the other fields stay
-    the nominal check's.  Returns a new list of PoseCheck.
-    """
-    import dataclasses
-
-    import numpy as np
-
-    from ur3dq.calibrated import ik_batch_calibrated
-    from ur3dq.calibration_file import recorded_in_model
-    from ur3dq.errors import UnreachableError
-    from ur3dq.kinematics import choose
-
-    by_line = {p.line: p for p in pf.poses}
-    same = recorded_in_model(pf, model)
-    rows = [k for k, p in enumerate(report.poses) if p.reachable]
-    out = list(report.poses)
-    if not rows:
-        return out
-    refs = []
-    for k in rows:
-        recorded = by_line[report.poses[k].line].joints
-        refs.append(recorded if same and recorded is not None else report.poses[k].joints)
-    refs = np.asarray(refs, dtype=float)
-    poses = np.asarray([by_line[report.poses[k].line].coefficients for k in rows])
-    tcp = None if not np.any(report.tcp) else report.tcp
-    sols, valid, residual = ik_batch_calibrated(poses, model, tcp=tcp, reference=refs, residuals=True)
-    for i, k in enumerate(rows):
-        p = report.poses[k]
-        reason = None
-        if valid[i].any():
-            try:
-                q = choose(sols[i][valid[i]], refs[i], model.joint_limits)
-            except UnreachableError as exc:
-                reason = f"{exc.reason or 'outside the joint limits'} in the calibrated model"
-        else:
-            finite = residual[i][np.isfinite(residual[i])]
-            reason = ("the inverse kinematics on the calibrated model did not converge"
-                      + (f" (smallest residual {finite.min():.3g} m/rad)" if finite.size else ""))
-        if reason is None:
-            out[k] = dataclasses.replace(p, joints=q)
-        else:
-            out[k] = dataclasses.replace(p, reachable=False, reason=reason, joints=None, configuration=None)
-    return out
 
 
 @click.command(short_help=COMMANDS["show"][1])
@@ -502,20 +469,19 @@ def show(ctx, file, output, solutions_of, size, width, height, elev, azim, calib
     import numpy as np
 
     from ur3dq import plot, posefile
-    from ur3dq.calibration_file import kinematics_value, model_for, model_words
+    from ur3dq.calibration_file import kinematics_value, model_for, read_calibration
     from ur3dq.check import check_poses
 
     picture_size = plot.parse_size(size, width, height)
     plot.output_format(output)                      # -o s.jpg: refused before any work
     plot.require_matplotlib()                       # before any work: a clear install hint
     pf = posefile.read(file)
-    report = check_poses(pf, robot=_explicit_robot(ctx), max_joint_move=math.inf)
-    model, model_note = model_for(pf, calibration)
+    given = None if calibration is None else read_calibration(calibration, robot=pf.robot, robot_source=str(pf.path))
+    model, model_note = model_for(pf, given, source=calibration)
+    report = check_poses(pf, robot=_explicit_robot(ctx), max_joint_move=math.inf, calibration=given)
     err = _stderr_console()
-    used = (f"Kinematics: the nominal DH table of the {report.robot.name}." if model is None else
-            f"Kinematics: {model_words(model)} from {calibration}.")
-    err.print(used if model_note is None else f"{used} {model_note}", markup=False)
-    checks = report.poses if model is None else calibrated_checks(pf, report, model)
+    err.print(kinematics_line(report.robot, model, calibration, model_note), markup=False)
+    checks = report.poses
     model_json = {"kinematics": kinematics_value(model), "kinematics_note": model_note}
     title_model = report.robot.name if model is None or model.is_nominal else f"{report.robot.name}, calibrated"
     skipped = [p for p in checks if not p.reachable]

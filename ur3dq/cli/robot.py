@@ -499,14 +499,10 @@ def _blended(the_plan, radius, link):
 
 
 def plan_model_line(the_plan) -> str:
-    """``"Kinematics: nominal DH table."`` or the calibrated model the targets were solved in, and the plan's note."""
-    from ur3dq.runner import model_text
+    """The model the plan's targets were solved in (``Kinematics: …``), and the plan's note."""
+    from ur3dq.cli.offline import kinematics_line
 
-    if the_plan.model is None:
-        line = "Kinematics: the nominal DH table of the model."
-    else:
-        line = f"Kinematics: this arm's calibration ({model_text(the_plan.model)})."
-    return line if the_plan.model_note is None else f"{line} {the_plan.model_note}"
+    return kinematics_line(the_plan.robot, the_plan.model, "this arm's KinematicsInfo", the_plan.model_note)
 
 
 def _show_plan(console, the_plan, as_json, note=None, blended=None, show_program=False, wide=False):

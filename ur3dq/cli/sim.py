@@ -287,11 +287,15 @@ class EventPrinter:
 @click.option("--operator-program", is_flag=True,
               help="Load and play the operator's .urp program at start (movej back and forth in a loop, "
                    "as if started on the pendant); a URScript program received aborts it.")
+@click.option("--calibration", "calibration_path", type=click.Path(dir_okay=False), default=None, metavar="FILE",
+              help="Give the arm this factory calibration (a calibration file as `ur3dq status "
+                   "--save-calibration` writes it, e.g. poses/example_calibration.json): it reports it as "
+                   "KinematicsInfo and its TCP pose is the calibrated one.  Default: the nominal table.")
 @click.option("--duration", type=float, default=None, metavar="SECONDS",
               help="Stop after this many seconds (default: run until Ctrl-C).")
 @click.pass_context
 def sim(ctx, listen, joints, moves, inputs, firmware, local, faults, joint_noise, start_latency, simulation_mode,
-        reduced, paused_while_idle, operator_program, duration):
+        reduced, paused_while_idle, operator_program, calibration_path, duration):
     """Run the mock UR controller in the foreground.
 
     It speaks the real protocols on the real port numbers (30001 primary,
@@ -326,6 +330,13 @@ def sim(ctx, listen, joints, moves, inputs, firmware, local, faults, joint_noise
         raise UsageError("sim does not connect to a controller, it is one: give the address to listen on with "
                          "--listen ADDRESS, not --host.")
     robot = session.robot
+    calibration = None
+    if calibration_path is not None:
+        from ur3dq.calibration_file import read_calibration
+
+        calibration = read_calibration(calibration_path, robot=robot if session.robot_given else None,
+                                       robot_source="--robot")
+        robot = calibration.robot.name                # the file names its model; --robot must agree
     q = parse_joints(joints) if joints else None
     timed_moves = sorted((parse_move(m) for m in moves), key=lambda m: m[1])
     timed_inputs = [parse_input(i) for i in inputs]
@@ -346,7 +357,8 @@ def sim(ctx, listen, joints, moves, inputs, firmware, local, faults, joint_noise
         mock = MockController(host=listen, robot=robot, joints=q, firmware=firmware, power=power,
                               allow_remote=warning is not None, on_event=printer, joint_noise=joint_noise,
                               program_start_latency=start_latency, real_robot=not simulation_mode,
-                              paused_while_idle=paused_while_idle, remote_control=not local)
+                              paused_while_idle=paused_while_idle, remote_control=not local,
+                              calibration=calibration)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     try:
