@@ -71,6 +71,16 @@ def test_a_file_recorded_on_arm_a_brings_arm_b_to_the_recorded_tcp(make_mock, tm
     assert not np.allclose(mock_b.joints, TAUGHT[-1], atol=1e-4)
 
 
+def test_a_blended_run_on_arm_b_ends_at_the_recorded_tcp(make_mock, tmp_path):
+    path = tmp_path / "taught.ur3dq"
+    _, reported = _record_on_a(make_mock, path)
+    mock_b = make_mock(calibration=_table(CAL_B), joints=TAUGHT[0])
+    result = cli("--host", mock_b.host, "run", path, "--yes", "--blend", "0.02", *FAST)
+    assert result.code == 0, result.err
+    miss = pose_error(_controller_pose(mock_b), reported[-1])
+    assert miss[0] <= 1e-5 and miss[1] <= 1e-7, miss
+
+
 def test_every_pose_of_the_file_is_reached_in_bs_model(make_mock, tmp_path):
     path = tmp_path / "taught.ur3dq"
     _, reported = _record_on_a(make_mock, path)
