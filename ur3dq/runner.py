@@ -1116,8 +1116,9 @@ def _in_model(core, steps, model, speed, acc, max_joint_move):
                 raise UnreachableError(f"{_where(path, pose)} is out of reach: {reason}.", pose_name=pose.name,
                                        reason=reason)
             target = target[0]
-        if replays[k] and (segment is None or float(np.max(np.abs(np.asarray(pose.joints, dtype=float) - target))) <= 1e-6):
-            target = np.asarray(pose.joints, dtype=float).copy()      # recorded on this calibration: bit for bit
+        recorded = None if pose.joints is None else np.asarray(pose.joints, dtype=float)
+        if replays[k] and (segment is None or float(np.max(np.abs(recorded - target))) <= 1e-6):
+            target = recorded.copy()      # recorded on this calibration: bit for bit
             if segment is not None:
                 joints = segment.joints.copy()
                 joints[-1] = target
