@@ -5,12 +5,13 @@ Everything else about the package is in pyproject.toml.  The ``.pth`` runs
 own ``urx.Robot`` script works beside ur3dq on Python 3.10+; the module's
 docstring says what it changes (one name, for math3d only) and how to turn
 it off.  setuptools has no declarative way to put a file at the wheel's top
-level, hence this small command.
+level, hence this small command.  Also the optional C extension
+``_ur3dq_calik`` (src/_ur3dq_calik.c), the kernel of the calibrated IK.
 """
 
 import os
 
-from setuptools import setup
+from setuptools import Extension, setup
 from setuptools.command.build_py import build_py
 
 PTH = "ur3dq-math3d-compat.pth"
@@ -32,4 +33,10 @@ class build_py_with_pth(build_py):
         return super().get_outputs(include_bytecode) + [os.path.join(self.build_lib, PTH)]
 
 
-setup(cmdclass={"build_py": build_py_with_pth})
+# The compiled kernel of the calibrated IK (ur3dq.calibrated_kernel): a top-level module, so that it is
+# importable both from an installed package and beside a checkout.  Optional: without a compiler the
+# install still works and ur3dq.calibrated uses its numpy path.
+CALIK = Extension("_ur3dq_calik", sources=["src/_ur3dq_calik.c"], extra_compile_args=["-O3", "-std=c99"],
+                  libraries=["m"], optional=True)
+
+setup(cmdclass={"build_py": build_py_with_pth}, ext_modules=[CALIK])

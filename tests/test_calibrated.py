@@ -346,6 +346,8 @@ def test_fast_path_gives_the_robust_path_solutions_and_is_taken(name, cal_seed, 
     # poses made by the calibrated FK away from the singularities: the fast path (FAST_STEPS undamped
     # Gauss-Newton steps on all rows) must finish most branches, and give what the robust damped path
     # alone (FAST_STEPS = 0) gives: the same valid branches, the same joints to 1e-12
+    # (the numpy path's own fast path: the compiled kernel is compared with it in test_calibrated_kernel.py)
+    monkeypatch.setattr(cm.calibrated_kernel, "ENABLED", False)
     cal = physical(name, cal_seed)
     q = np.random.default_rng(3).uniform(-PI, PI, (200, 6))
     q = q[(np.abs(np.sin(q[:, 4])) > 0.1) & (np.abs(np.sin(q[:, 2])) > 0.2)][:40]

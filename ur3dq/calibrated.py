@@ -146,6 +146,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ur3dq import calibrated_kernel
 from ur3dq import kinematics as nk
 from ur3dq.dualquat import DualQuaternion, dq_multiply, quat_from_matrix, dq_from_rotation_translation
 from ur3dq.errors import UsageError
@@ -973,8 +974,28 @@ def ik_batch_calibrated(poses, model, tcp=None, reference=None, residuals=False,
     (8, True)
     """
     m = _as_model(model)
-    rob = m.robot
     c = nk._flange_poses(poses, tcp)
+    if m._chain is not None and _use_kernel():
+        # the compiled kernel (ur3dq.calibrated_kernel); the poses it hands off take the numpy path below
+        ref = None if reference is None else np.broadcast_to(np.asarray(reference, float), (c.shape[0], 6))
+
+        def numpy_path(rows, sub_stats):
+            return _ik_batch_numpy(c[rows], m, None if ref is None else ref[rows], True, sub_stats)
+
+        return calibrated_kernel.ik_batch(c, m, reference, residuals, stats, numpy_path)
+    return _ik_batch_numpy(c, m, reference, residuals, stats)
+
+
+def _use_kernel():
+    """The compiled kernel is used when it is importable and enabled, and the refinement is on
+    (FAST_STEPS and MAX_ITERATIONS above 0; with either at 0, as some tests set them, numpy decides)."""
+    return calibrated_kernel.enabled() and min(FAST_STEPS, MAX_ITERATIONS) > 0
+
+
+def _ik_batch_numpy(c, m, reference=None, residuals=False, stats=None):
+    """:func:`ik_batch_calibrated` of flange poses ``c (N, 8)`` in numpy: the reference path, and the path of
+    the poses the compiled kernel hands off (near special cases, branches it does not accept)."""
+    rob = m.robot
     N = c.shape[0]
     seeds, sval = nk.ik_batch(c, rob, reference=reference)
     if m._chain is None:
@@ -1130,20 +1151,27 @@ def solve_calibrated(pose, model, reference=None, tcp=None):
     if m._chain is None:
         return nk.solve(c, m.robot, reference=reference, tcp=tcp)
     ref = None if reference is None else nk._joints(reference, "reference")
-    sols, valid, res = ik_batch_calibrated(c[None, :], m, tcp=tcp, reference=ref, residuals=True)
+    # the compiled kernel straight on the one pose (None: it hands the pose to the numpy path)
+    kernel = calibrated_kernel.solve_one(c if tcp is None else nk._flange_coefficients(c, tcp), m) \
+        if _use_kernel() else None
+    if kernel is not None:
+        found, best = kernel
+        finite = [best] if math.isfinite(best) else []
+    else:
+        sols, valid, res = ik_batch_calibrated(c[None, :], m, tcp=tcp, reference=ref, residuals=True)
+        found, finite = sols[0][valid[0]], res[0][np.isfinite(res[0])].tolist()
     rows, seen = [], set()
-    for s in sols[0][valid[0]]:
+    for s in found:
         key = tuple(round(float(v), 11) for v in s)
         if key not in seen:
             seen.add(key)
             rows.append(s)
     if not rows:
-        finite = res[0][np.isfinite(res[0])]
-        if finite.size == 0:
+        if not finite:
             reason = nk.solve(c, m.robot, tcp=tcp).reason or "no branch of the nominal inverse kinematics seeds the pose"
         else:
             reason = (f"the inverse kinematics on the calibrated model did not converge "
-                      f"(smallest residual {finite.min():.3g} m/rad after refinement)")
+                      f"(smallest residual {min(finite):.3g} m/rad after refinement)")
         return nk.IKResult(np.zeros((0, 6)), np.zeros(0, dtype=bool), reason)
     sol = np.array(rows)
     if ref is not None:

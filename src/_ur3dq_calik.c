@@ -1,0 +1,613 @@
+/* _ur3dq_calik: the compiled kernel of ur3dq's calibrated inverse kinematics (issue 14).
+ *
+ * One job: for each flange pose (8 dual-quaternion coefficients) and each of the 8 branches of
+ * ur3dq.kinematics.ik_batch, the nominal closed-form seed (the regular case of _ik_core), the early
+ * unreachable verdict, the fallback seeds "scale" and "push" of ur3dq.calibrated._FALLBACKS, Newton
+ * steps on the calibrated product of exponentials (re-anchored axes, links and M of
+ * calibrated._Chain), and the acceptance of calibrated.py (FK reproduces the pose to ACCURACY, the
+ * configuration is the seed's: _branch_kept and _layout_ok).  Everything else (near-special
+ * poses, branches not accepted) is reported as HANDOFF and solved by the numpy path.
+ * ur3dq/calibrated_kernel.py is the Python side and documents the parameter vector.
+ *
+ * No numpy C API: contiguous float64 buffers in, caller-allocated buffers out.
+ */
+#define PY_SSIZE_T_CLEAN
+#define _GNU_SOURCE
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+/* the parameter vector (built by ur3dq/calibrated_kernel.py: keep both in step) */
+enum {
+    P_OMEGA = 0,       /* 18: joint axes at the zero pose, base frame */
+    P_LINK = 18,       /* 18: re-anchored links */
+    P_MROT = 36,       /* 4: zero-pose flange rotation */
+    P_D1 = 40, P_A2, P_A3, P_D4, P_D5, P_D6,    /* nominal geometry (m) */
+    P_S, P_D, P_S2, P_D2, P_E0, P_SK, P_A2K, P_A3S,
+    P_MARGIN,          /* m: within this of a nominal domain limit the pose is special (handoff) */
+    P_REACH,           /* m */
+    P_DELTA_P,         /* m: bound of |t_cal(q) - t_nom(q)| over all q */
+    P_DELTA_Q,         /* bound of the quaternion distance |r_cal(q) -+ r_nom(q)| over all q */
+    P_VERDICT,         /* safety factor of the early verdict */
+    P_STOP, P_ACCURACY, P_BAND,
+    P_MAX_STEPS,       /* Newton steps at most */
+    P_JAC_EVERY,       /* Jacobian refreshed every this many steps (1: Newton; more: chord) */
+    P_NEAR2,           /* (sin θ5 / 2)^2 below this: near the wrist singularity (handoff) */
+    P_NFALL,           /* number of fallbacks that follow */
+    P_FALL             /* pairs (kind 0 scale / 1 push, value) */
+};
+#define P_MIN (P_FALL)
+
+/* status of a branch */
+#define ST_VALID 0
+#define ST_NONE 1      /* no solution: no seed (unreachable by the verdict margin, or no finite pose) */
+#define ST_HANDOFF 2   /* the numpy path decides (the whole pose is handed off) */
+
+static const double PI_ = 3.14159265358979323846;
+static const double TWO_PI_ = 6.28318530717958647692;
+static const double H_ = 0.70710678118654752440;
+
+static inline double wrapa(double x) { return x - TWO_PI_ * nearbyint(x * (1.0 / TWO_PI_)); }
+
+static inline void rotv(const double r[4], double vx, double vy, double vz, double out[3])
+{
+    /* v + 2w(u×v) + 2u×(u×v) */
+    double cx = r[2] * vz - r[3] * vy, cy = r[3] * vx - r[1] * vz, cz = r[1] * vy - r[2] * vx;
+    double cx2 = r[2] * cz - r[3] * cy, cy2 = r[3] * cx - r[1] * cz, cz2 = r[1] * cy - r[2] * cx;
+    out[0] = vx + 2.0 * (r[0] * cx + cx2);
+    out[1] = vy + 2.0 * (r[0] * cy + cy2);
+    out[2] = vz + 2.0 * (r[0] * cz + cz2);
+}
+
+static inline void qmul(const double a[4], const double b[4], double o[4])
+{
+    double w = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3];
+    double x = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2];
+    double y = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1];
+    double z = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0];
+    o[0] = w; o[1] = x; o[2] = y; o[3] = z;
+}
+
+/* product of exponentials (calibrated._poe): flange rotation r, translation t; with J, the spatial
+ * Jacobian (rows position then rotation, J[row * 6 + joint]) */
+static void poe(const double *P, const double q[6], double r[4], double t[3], double *J)
+{
+    const double *om = P + P_OMEGA, *ln = P + P_LINK;
+    double ax[6][3], pt[6][3];
+    double s, c, u[3];
+    sincos(0.5 * q[0], &s, &c);
+    double rr[4] = {c, s * om[0], s * om[1], s * om[2]};
+    rotv(rr, ln[0], ln[1], ln[2], t);
+    ax[0][0] = om[0]; ax[0][1] = om[1]; ax[0][2] = om[2];
+    pt[0][0] = pt[0][1] = pt[0][2] = 0.0;
+    for (int i = 1; i < 6; i++) {
+        const double *w = om + 3 * i, *l = ln + 3 * i;
+        if (J) {
+            rotv(rr, w[0], w[1], w[2], ax[i]);
+            pt[i][0] = t[0]; pt[i][1] = t[1]; pt[i][2] = t[2];
+        }
+        sincos(0.5 * q[i], &s, &c);
+        double b[4] = {c, s * w[0], s * w[1], s * w[2]};
+        qmul(rr, b, rr);
+        if (l[0] != 0.0 || l[1] != 0.0 || l[2] != 0.0) {
+            rotv(rr, l[0], l[1], l[2], u);
+            t[0] += u[0]; t[1] += u[1]; t[2] += u[2];
+        }
+    }
+    qmul(rr, P + P_MROT, r);
+    if (J) {
+        for (int i = 0; i < 6; i++) {
+            double px = t[0] - pt[i][0], py = t[1] - pt[i][1], pz = t[2] - pt[i][2];
+            double wx = ax[i][0], wy = ax[i][1], wz = ax[i][2];
+            J[0 * 6 + i] = wy * pz - wz * py;
+            J[1 * 6 + i] = wz * px - wx * pz;
+            J[2 * 6 + i] = wx * py - wy * px;
+            J[3 * 6 + i] = wx;
+            J[4 * 6 + i] = wy;
+            J[5 * 6 + i] = wz;
+        }
+    }
+}
+
+/* calibrated._error: the 6-vector error (position, rotation vector of rt ⊗ r*) and its size */
+static double pose_err(const double rt[4], const double tt[3], const double r[4], const double t[3], double e[6])
+{
+    double aw = rt[0], ax = rt[1], ay = rt[2], az = rt[3];
+    double bw = r[0], bx = r[1], by = r[2], bz = r[3];
+    double ew = aw * bw + ax * bx + ay * by + az * bz;
+    double ex = -aw * bx + ax * bw - ay * bz + az * by;
+    double ey = -aw * by + ax * bz + ay * bw - az * bx;
+    double ez = -aw * bz - ax * by + ay * bx + az * bw;
+    double sgn = ew < 0.0 ? -1.0 : 1.0;
+    double vn = sqrt(ex * ex + ey * ey + ez * ez);
+    double ang = 2.0 * atan2(vn, fabs(ew));
+    double scale = (vn > 1e-300 ? ang / vn : 2.0) * sgn;
+    e[0] = tt[0] - t[0];
+    e[1] = tt[1] - t[1];
+    e[2] = tt[2] - t[2];
+    e[3] = scale * ex;
+    e[4] = scale * ey;
+    e[5] = scale * ez;
+    double dp = sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]);
+    double sz = dp > ang ? dp : ang;
+    return sz == sz ? sz : INFINITY;
+}
+
+/* LU with partial pivoting of a 6×6 (row-major, in place); 0 when singular */
+static int lu6(double *A, int piv[6])
+{
+    for (int k = 0; k < 6; k++) {
+        int p = k;
+        double m = fabs(A[k * 6 + k]);
+        for (int i = k + 1; i < 6; i++) {
+            double v = fabs(A[i * 6 + k]);
+            if (v > m) { m = v; p = i; }
+        }
+        if (!(m > 1e-300)) return 0;
+        piv[k] = p;
+        if (p != k)
+            for (int j = 0; j < 6; j++) { double tmp = A[k * 6 + j]; A[k * 6 + j] = A[p * 6 + j]; A[p * 6 + j] = tmp; }
+        double inv = 1.0 / A[k * 6 + k];
+        for (int i = k + 1; i < 6; i++) {
+            double f = A[i * 6 + k] * inv;
+            A[i * 6 + k] = f;
+            for (int j = k + 1; j < 6; j++) A[i * 6 + j] -= f * A[k * 6 + j];
+        }
+    }
+    return 1;
+}
+
+static void lu6_solve(const double *A, const int piv[6], double b[6])
+{
+    for (int k = 0; k < 6; k++) {
+        if (piv[k] != k) { double tmp = b[k]; b[k] = b[piv[k]]; b[piv[k]] = tmp; }
+    }
+    for (int i = 1; i < 6; i++)
+        for (int k = 0; k < i; k++) b[i] -= A[i * 6 + k] * b[k];
+    for (int i = 5; i >= 0; i--) {
+        for (int k = i + 1; k < 6; k++) b[i] -= A[i * 6 + k] * b[k];
+        b[i] /= A[i * 6 + i];
+    }
+}
+
+/* ---- the nominal closed form, regular case (kinematics._ik_core) ---- */
+
+typedef struct {
+    int status[8];      /* ST_VALID: seed in q; ST_NONE: nominally unreachable (viol); ST_HANDOFF: special */
+    double q[8][6];
+    double viol[8];     /* metres beyond the nominal domain (far, near or cylinder) */
+    double sin5[2];     /* |sin θ5| of each θ1 root */
+    double sw[2];       /* |sw|: horizontal distance of the wrist point in the arm plane */
+    int cylinder;       /* the wrist point is inside the shoulder cylinder (every branch ST_NONE) */
+} nominal_t;
+
+static void nominal_ik(const double *P, const double r[4], const double t[3], nominal_t *out)
+{
+    const double d1 = P[P_D1], a3 = P[P_A3], d4 = P[P_D4], d5 = P[P_D5], d6x2 = 2.0 * P[P_D6];
+    const double S2 = P[P_S2], D2 = P[P_D2], e0 = P[P_E0], sk = P[P_SK], A2 = P[P_A2K], a3s = P[P_A3S];
+    const double S = P[P_S], D = P[P_D], m = P[P_MARGIN];
+    const double rw = r[0], rx = r[1], ry = r[2], rz = r[3];
+    double xx = rx * rx, yy = ry * ry, zz = rz * rz, xy = rx * ry, xz = rx * rz, yz = ry * rz;
+    double wx = rw * rx, wy = rw * ry, wz = rw * rz;
+    double h02 = xz + wy, h12 = yz - wx, h22 = 0.5 - xx - yy;
+    double p5x = t[0] - d6x2 * h02, p5y = t[1] - d6x2 * h12, p5z = t[2] - d6x2 * h22;
+    double rho2 = p5x * p5x + p5y * p5y, rho = sqrt(rho2);
+    out->sin5[0] = out->sin5[1] = 0.0;
+    out->sw[0] = out->sw[1] = 0.0;
+    out->cylinder = 0;
+    if (!(rho - d4 > m)) {
+        int st = rho < d4 - m ? ST_NONE : ST_HANDOFF;
+        out->cylinder = st == ST_NONE;
+        for (int b = 0; b < 8; b++) { out->status[b] = st; out->viol[b] = d4 - rho; }
+        return;
+    }
+    double w = sqrt((rho - d4) * (rho + d4));
+    double vz = p5z - d1, ir = 1.0 / rho2, px = p5x * ir, py = p5y * ir, pxd = px * d4, pyd = py * d4;
+    double h00 = 0.5 - yy - zz, h01 = xy - wz, h10 = xy + wz, h11 = 0.5 - xx - zz, h20 = xz - wy, h21 = yz + wx;
+    for (int i1 = 0; i1 < 2; i1++) {
+        double sw = i1 ? -w : w;
+        double c1 = px * sw - pyd, s1 = py * sw + pxd;
+        double t1 = atan2(s1, c1);
+        double ax = c1 * h02 + s1 * h12;
+        double hyp2 = ax * ax + h22 * h22;
+        out->sw[i1] = w;
+        if (!(hyp2 >= P[P_NEAR2])) {
+            for (int k = 0; k < 4; k++) out->status[4 * i1 + k] = ST_HANDOFF;
+            continue;
+        }
+        double hyp = sqrt(hyp2);
+        out->sin5[i1] = 2.0 * hyp;
+        double t234 = atan2(-h22, -ax);
+        double c5 = s1 * h02 - c1 * h12;
+        double t5 = atan2(hyp, c5);
+        double e1 = c1 * h01 + s1 * h11, e2 = c1 * h00 + s1 * h10, t6;
+        if (c5 >= 0.0) t6 = atan2(h20 - e1, h21 + e2) - t234;
+        else t6 = t234 - atan2(-h20 - e1, h21 - e2);
+        if (t6 >= PI_) t6 -= TWO_PI_;
+        else if (t6 < -PI_) t6 += TWO_PI_;
+        double k = d5 / hyp, ds = k * h22, dc = k * ax;
+        for (int i5 = 0; i5 < 2; i5++) {
+            int base = 4 * i1 + 2 * i5;
+            if (i5) {
+                ds = -ds; dc = -dc;
+                t234 = t234 >= 0.0 ? t234 - PI_ : t234 + PI_;
+                t6 = t6 >= 0.0 ? t6 - PI_ : t6 + PI_;
+                t5 = -t5;
+            }
+            double x4 = sw + ds, z4 = vz - dc, L2 = x4 * x4 + z4 * z4;
+            double lo = D + m, hi = S - m;
+            if (!(L2 > lo * lo && L2 < hi * hi)) {
+                double L = sqrt(L2);
+                int st = ST_HANDOFF;
+                double v = 0.0;
+                if (L > S + m) { st = ST_NONE; v = L - S; }
+                else if (L < D - m) { st = ST_NONE; v = D - L; }
+                out->status[base] = out->status[base + 1] = st;
+                out->viol[base] = out->viol[base + 1] = v;
+                continue;
+            }
+            double X = L2 - e0, Y = sqrt((S2 - L2) * (L2 - D2));
+            double t3 = atan2(Y, sk * X);
+            double xb = A2 + a3s * X, yb = a3 * Y;
+            double zx = z4 * xb, xy4 = x4 * yb, xx4 = x4 * xb, zy = z4 * yb;
+            double t2a = atan2(zx - xy4, xx4 + zy), t2b = atan2(zx + xy4, xx4 - zy);
+            double *qa = out->q[base], *qb = out->q[base + 1];
+            qa[0] = t1; qa[1] = t2a; qa[2] = t3; qa[3] = wrapa(t234 - t2a - t3); qa[4] = t5; qa[5] = t6;
+            qb[0] = t1; qb[1] = t2b; qb[2] = -t3; qb[3] = wrapa(t234 - t2b + t3); qb[4] = t5; qb[5] = t6;
+            out->status[base] = out->status[base + 1] = ST_VALID;
+        }
+    }
+}
+
+/* ---- configuration labels (calibrated._labels, _branch_kept, _layout_ok) ---- */
+
+static void labels(const double *P, const double q[6], double l[3])
+{
+    double t2 = q[1], t3 = q[2], t4 = q[3];
+    l[0] = wrapa(t3);
+    l[1] = wrapa(q[4]);
+    l[2] = P[P_A2] * cos(t2) + P[P_A3] * cos(t2 + t3) + P[P_D5] * sin(t2 + t3 + t4);
+}
+
+static int branch_kept(const double *P, const double seed[6], const double res[6])
+{
+    double ls[3], lr[3], band = P[P_BAND];
+    double bands[3] = {band, band, band * P[P_REACH]};
+    labels(P, seed, ls);
+    labels(P, res, lr);
+    for (int k = 0; k < 3; k++) {
+        int same = (ls[k] >= 0.0) == (lr[k] >= 0.0);
+        int near = fabs(ls[k]) <= bands[k] || fabs(lr[k]) <= bands[k];
+        if (k == 1) near = near || (PI_ - fabs(ls[1]) <= band) || (PI_ - fabs(lr[1]) <= band);
+        if (!(same || near)) return 0;
+    }
+    return 1;
+}
+
+static int layout_ok(const double *P, const double q[6], int b)
+{
+    double band = P[P_BAND], t3 = q[2], t5 = q[4];
+    int i5 = (b >> 1) & 1, i3 = b & 1;
+    int ok5 = ((t5 < 0.0) == (i5 == 1)) || fabs(t5) <= band || PI_ - fabs(t5) <= band;
+    int ok3 = ((t3 < 0.0) == (i3 == 1)) || fabs(t3) <= band;
+    return ok5 && ok3;
+}
+
+/* ---- the refinement of one branch ---- */
+
+/* Newton from seed q0 towards (rt, tt).  Returns 1 and the wrapped joints in q with their final error
+ * in *res when accepted (the acceptance of calibrated.py), else 0. */
+static int refine(const double *P, const double rt[4], const double tt[3], const double q0[6], int b,
+                  double q[6], double *res)
+{
+    double r[4], t[3], e[6], J[36], LU[36];
+    int piv[6], have_lu = 0;
+    int max_steps = (int)P[P_MAX_STEPS], every = (int)P[P_JAC_EVERY];
+    double stop = P[P_STOP];
+    if (every < 1) every = 1;
+    memcpy(q, q0, 6 * sizeof(double));
+    poe(P, q, r, t, J);
+    double size = pose_err(rt, tt, r, t, e);
+    int it;
+    for (it = 0; it < max_steps && size > stop; it++) {
+        if (it % every == 0) {
+            memcpy(LU, J, sizeof LU);
+            have_lu = lu6(LU, piv);
+        }
+        if (!have_lu) return 0;
+        lu6_solve(LU, piv, e);
+        for (int k = 0; k < 6; k++) q[k] += e[k];
+        int need_j = (it + 1) % every == 0;
+        poe(P, q, r, t, need_j ? J : NULL);
+        double sn = pose_err(rt, tt, r, t, e);
+        if (!(sn < INFINITY) || (it >= 2 && sn > size)) return 0;  /* diverging: the robust path decides */
+        size = sn;
+    }
+    if (!(size <= stop)) return 0;
+    for (int k = 0; k < 6; k++) q[k] = wrapa(q[k]);
+    /* the final check, as at the end of ik_batch_calibrated: FK of the returned (wrapped) joints */
+    poe(P, q, r, t, NULL);
+    double fin = pose_err(rt, tt, r, t, e);
+    if (!(fin <= P[P_ACCURACY])) return 0;
+    if (!branch_kept(P, q0, q) || !layout_ok(P, q, b)) return 0;
+    *res = fin;
+    return 1;
+}
+
+/* the margin (m) by which a nominally unreachable branch of θ1 root i1 must miss the nominal domain
+ * to be unreachable on the calibrated model (see calibrated_kernel.py); INFINITY: no verdict */
+static double verdict_margin(const double *P, const nominal_t *nom, int i1)
+{
+    double dp = P[P_DELTA_P], dq = P[P_DELTA_Q], d4 = P[P_D4];
+    double d5v = dp + 2.0 * dq * P[P_D6];                  /* the wrist point moves by at most this */
+    double sw = nom->sw[i1];
+    if (!(sw > 4.0 * d5v)) return INFINITY;
+    double rho = sqrt(sw * sw + d4 * d4);
+    double dsw = d5v * rho / sw;                            /* sw = sqrt(rho^2 - d4^2) */
+    double dth1 = d5v * (sw + d4) / (rho * sw);             /* θ1 = atan2(p5y, p5x) + asin(d4 / rho) */
+    double eps = dth1 + 2.0 * dq;                           /* a × z6, |a × z6| = |sin θ5| */
+    double s5 = nom->sin5[i1];
+    if (!(s5 > 4.0 * eps)) return INFINITY;
+    double du5 = 2.0 * eps / (s5 - eps);                    /* the wrist-2 axis direction */
+    double dl = dsw + d5v + P[P_D5] * du5;                  /* L = |(sw, vz) + d5 (in-plane axis 5)| */
+    return P[P_VERDICT] * dl;
+}
+
+/* counts: seeded branches refined, accepted, declared unreachable, seeded by a fallback; poses handed off
+ * because special, inside the cylinder margin, without a fallback seed, with a branch not accepted */
+typedef struct { long rows, fast, verdict, fallback, h_special, h_cylinder, h_noseed, h_refine, h_refine_fallback; } stats_t;
+
+/* One pose: writes sols (8×6), status (8), res (8).  Returns 1 when some branch is handed off. */
+static int solve_pose(const double *P, const double c[8], double *sols, signed char *status, double *res,
+                      stats_t *stats)
+{
+    double n2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + c[3] * c[3];
+    int fin = 1;
+    for (int k = 0; k < 8; k++) fin &= isfinite(c[k]) != 0;
+    for (int b = 0; b < 8; b++) {
+        status[b] = ST_NONE;
+        res[b] = INFINITY;
+        for (int k = 0; k < 6; k++) sols[b * 6 + k] = NAN;
+    }
+    if (!fin || !(n2 > 0.0)) return 0;  /* as the numpy path: no seed, no solution */
+    double inv = 1.0 / sqrt(n2);
+    double rt[4] = {c[0] * inv, c[1] * inv, c[2] * inv, c[3] * inv};
+    double dw = c[4] * inv, dx = c[5] * inv, dy = c[6] * inv, dz = c[7] * inv;
+    double rw = rt[0], rx = rt[1], ry = rt[2], rz = rt[3];
+    double tt[3] = {2.0 * (-dw * rx + dx * rw - dy * rz + dz * ry),
+                    2.0 * (-dw * ry + dx * rz + dy * rw - dz * rx),
+                    2.0 * (-dw * rz - dx * ry + dy * rx + dz * rw)};
+    if (!(isfinite(tt[0]) && isfinite(tt[1]) && isfinite(tt[2]))) return 0;
+    nominal_t nom;
+    nominal_ik(P, rt, tt, &nom);
+    int handoff = 0;
+    for (int b = 0; b < 8; b++)
+        if (nom.status[b] == ST_HANDOFF) handoff = 1;
+    if (handoff) {
+        for (int b = 0; b < 8; b++) status[b] = ST_HANDOFF;
+        stats->h_special++;
+        return 1;
+    }
+    if (nom.cylinder) {
+        /* inside the shoulder cylinder: unreachable when by more than the wrist point can move */
+        double d5v = P[P_DELTA_P] + 2.0 * P[P_DELTA_Q] * P[P_D6];
+        if (nom.viol[0] > P[P_VERDICT] * d5v) {
+            stats->verdict += 8;
+            return 0;
+        }
+        for (int b = 0; b < 8; b++) status[b] = ST_HANDOFF;
+        stats->h_cylinder++;
+        return 1;
+    }
+    int nfall = (int)P[P_NFALL];
+    nominal_t fnom[16];
+    int fdone[16] = {0};
+    if (nfall > 16) nfall = 16;
+    for (int b = 0; b < 8 && !handoff; b++) {
+        const double *seed = NULL;
+        if (nom.status[b] == ST_VALID) {
+            seed = nom.q[b];
+        } else {
+            int i1 = b >> 2;
+            if (nom.viol[b] > verdict_margin(P, &nom, i1)) {
+                stats->verdict++;
+                continue;  /* ST_NONE, residual inf: unreachable on the calibrated model */
+            }
+            /* within the margin: the fallback seeds, in calibrated._FALLBACKS order */
+            for (int f = 0; f < nfall && !seed && !handoff; f++) {
+                if (!fdone[f]) {
+                    double kind = P[P_FALL + 2 * f], value = P[P_FALL + 2 * f + 1], t2[3];
+                    if (kind == 0.0) {
+                        t2[0] = value * tt[0];
+                        t2[1] = value * tt[1];
+                        t2[2] = P[P_D1] + value * (tt[2] - P[P_D1]);
+                    } else {
+                        /* pushed away from the base axis along the nominal wrist point */
+                        double qw = H_ * (rw + rx), qx = H_ * (rx - rw), qy = H_ * (ry - rz), qz = H_ * (ry + rz);
+                        double qq[4] = {qw, qx, qy, qz}, wv[3];
+                        rotv(qq, 0.0, 1.0, 0.0, wv);
+                        double px = tt[0] + P[P_D6] * wv[0], py = tt[1] + P[P_D6] * wv[1];
+                        double rh = hypot(px, py);
+                        if (!(rh > 0.0)) rh = 1.0;
+                        t2[0] = tt[0] + value * px / rh;
+                        t2[1] = tt[1] + value * py / rh;
+                        t2[2] = tt[2];
+                    }
+                    nominal_ik(P, rt, t2, &fnom[f]);
+                    fdone[f] = 1;
+                }
+                int st = fnom[f].status[b];
+                if (st == ST_VALID) seed = fnom[f].q[b];
+                else if (st == ST_HANDOFF) { handoff = 1; stats->h_special++; }
+            }
+            if (handoff) break;
+            if (!seed) { handoff = 1; stats->h_noseed++; break; }  /* the numpy path has more fallbacks (snap) */
+            stats->fallback++;
+        }
+        if (handoff) break;
+        stats->rows++;
+        double q[6], rs;
+        if (refine(P, rt, tt, seed, b, q, &rs)) {
+            stats->fast++;
+            status[b] = ST_VALID;
+            res[b] = rs;
+            memcpy(sols + 6 * b, q, sizeof q);
+        } else {
+            handoff = 1;
+            stats->h_refine++;
+            if (nom.status[b] != ST_VALID) stats->h_refine_fallback++;
+        }
+    }
+    if (handoff) {
+        for (int b = 0; b < 8; b++) status[b] = ST_HANDOFF;
+        return 1;
+    }
+    return 0;
+}
+
+/* ---- Python interface ---- */
+
+static int get_buffer(PyObject *obj, Py_buffer *view, int writable, Py_ssize_t items, const char *name)
+{
+    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
+        return -1;
+    if (items >= 0 && view->len != items * view->itemsize) {
+        PyErr_Format(PyExc_ValueError, "%s: expected %zd items, got %zd bytes", name, items, view->len);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    return 0;
+}
+
+static int check_format(Py_buffer *view, const char *fmt, const char *name)
+{
+    const char *f = view->format ? view->format : "B";
+    if (f[0] == '@' || f[0] == '=' || f[0] == '<') f++;
+    if (strcmp(f, fmt) != 0) {
+        PyErr_Format(PyExc_TypeError, "%s: expected format '%s', got '%s'", name, fmt, f);
+        return -1;
+    }
+    return 0;
+}
+
+PyDoc_STRVAR(solve_doc,
+"solve(params, poses, sols, status, res) -> (handoff, counts)\n\n"
+"params: float64 parameter vector (ur3dq.calibrated_kernel); poses: float64 (N*8);\n"
+"sols: writable float64 (N*8*6); status: writable int8 (N*8), 0 valid, 1 none, 2 handoff;\n"
+"res: writable float64 (N*8).  Returns the number of poses handed off and the counts (rows, fast,\n"
+"verdict, fallback, handoff special, cylinder, noseed, refine, refine of a fallback seed).");
+
+static PyObject *calik_solve(PyObject *self, PyObject *args)
+{
+    PyObject *po, *co, *so, *sto, *ro;
+    if (!PyArg_ParseTuple(args, "OOOOO", &po, &co, &so, &sto, &ro)) return NULL;
+    Py_buffer pv, cv, sv, stv, rv;
+    if (get_buffer(po, &pv, 0, -1, "params") < 0) return NULL;
+    if (check_format(&pv, "d", "params") < 0 || pv.len / 8 < P_MIN) {
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "params: too short");
+        PyBuffer_Release(&pv);
+        return NULL;
+    }
+    const double *P = (const double *)pv.buf;
+    if ((Py_ssize_t)(P_FALL + 2 * (Py_ssize_t)P[P_NFALL]) * 8 > pv.len) {
+        PyErr_SetString(PyExc_ValueError, "params: fallback table truncated");
+        PyBuffer_Release(&pv);
+        return NULL;
+    }
+    if (get_buffer(co, &cv, 0, -1, "poses") < 0) { PyBuffer_Release(&pv); return NULL; }
+    if (check_format(&cv, "d", "poses") < 0 || cv.len % 64 != 0) {
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "poses: expected a multiple of 8 float64");
+        PyBuffer_Release(&pv); PyBuffer_Release(&cv);
+        return NULL;
+    }
+    Py_ssize_t n = cv.len / 64;
+    if (get_buffer(so, &sv, 1, n * 48, "sols") < 0) { PyBuffer_Release(&pv); PyBuffer_Release(&cv); return NULL; }
+    if (get_buffer(sto, &stv, 1, n * 8, "status") < 0) {
+        PyBuffer_Release(&pv); PyBuffer_Release(&cv); PyBuffer_Release(&sv); return NULL;
+    }
+    if (get_buffer(ro, &rv, 1, n * 8, "res") < 0) {
+        PyBuffer_Release(&pv); PyBuffer_Release(&cv); PyBuffer_Release(&sv); PyBuffer_Release(&stv); return NULL;
+    }
+    if (check_format(&sv, "d", "sols") < 0 || check_format(&stv, "b", "status") < 0 || check_format(&rv, "d", "res") < 0) {
+        PyBuffer_Release(&pv); PyBuffer_Release(&cv); PyBuffer_Release(&sv); PyBuffer_Release(&stv); PyBuffer_Release(&rv);
+        return NULL;
+    }
+    const double *c = (const double *)cv.buf;
+    double *sols = (double *)sv.buf, *res = (double *)rv.buf;
+    signed char *status = (signed char *)stv.buf;
+    stats_t st = {0};
+    Py_ssize_t handed = 0;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < n; i++)
+        handed += solve_pose(P, c + 8 * i, sols + 48 * i, status + 8 * i, res + 8 * i, &st);
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&pv); PyBuffer_Release(&cv); PyBuffer_Release(&sv); PyBuffer_Release(&stv); PyBuffer_Release(&rv);
+    return Py_BuildValue("n(lllllllll)", handed, st.rows, st.fast, st.verdict, st.fallback, st.h_special,
+                         st.h_cylinder, st.h_noseed, st.h_refine, st.h_refine_fallback);
+}
+
+PyDoc_STRVAR(solve_one_doc,
+"solve_one(params, pose) -> None or (solutions, smallest_residual)\n\n"
+"One flange pose (a float64 buffer of 8).  None: the numpy path decides.  Else a tuple of the\n"
+"valid branches' joint tuples in branch order and the smallest finite residual (inf if none).");
+
+static PyObject *calik_solve_one(PyObject *self, PyObject *args)
+{
+    PyObject *po, *co;
+    if (!PyArg_ParseTuple(args, "OO", &po, &co)) return NULL;
+    Py_buffer pv, cv;
+    if (get_buffer(po, &pv, 0, -1, "params") < 0) return NULL;
+    if (check_format(&pv, "d", "params") < 0 || pv.len / 8 < P_MIN
+        || (Py_ssize_t)(P_FALL + 2 * (Py_ssize_t)((const double *)pv.buf)[P_NFALL]) * 8 > pv.len) {
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "params: too short");
+        PyBuffer_Release(&pv);
+        return NULL;
+    }
+    if (get_buffer(co, &cv, 0, 8, "pose") < 0) { PyBuffer_Release(&pv); return NULL; }
+    if (check_format(&cv, "d", "pose") < 0) { PyBuffer_Release(&pv); PyBuffer_Release(&cv); return NULL; }
+    double sols[48], res[8];
+    signed char status[8];
+    stats_t st = {0};
+    int handed = solve_pose((const double *)pv.buf, (const double *)cv.buf, sols, status, res, &st);
+    PyBuffer_Release(&pv);
+    PyBuffer_Release(&cv);
+    if (handed) Py_RETURN_NONE;
+    int k = 0;
+    double best = INFINITY;
+    for (int b = 0; b < 8; b++) {
+        if (status[b] == ST_VALID) k++;
+        if (res[b] < best) best = res[b];
+    }
+    PyObject *tup = PyTuple_New(k);
+    if (!tup) return NULL;
+    int j = 0;
+    for (int b = 0; b < 8; b++) {
+        if (status[b] != ST_VALID) continue;
+        PyObject *row = Py_BuildValue("(dddddd)", sols[6 * b], sols[6 * b + 1], sols[6 * b + 2], sols[6 * b + 3],
+                                      sols[6 * b + 4], sols[6 * b + 5]);
+        if (!row) { Py_DECREF(tup); return NULL; }
+        PyTuple_SET_ITEM(tup, j++, row);
+    }
+    return Py_BuildValue("(Nd)", tup, best);
+}
+
+static PyMethodDef methods[] = {
+    {"solve", calik_solve, METH_VARARGS, solve_doc},
+    {"solve_one", calik_solve_one, METH_VARARGS, solve_one_doc},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_ur3dq_calik",
+    "The compiled kernel of ur3dq's calibrated inverse kinematics (see ur3dq.calibrated_kernel).", -1, methods,
+};
+
+PyMODINIT_FUNC PyInit__ur3dq_calik(void)
+{
+    PyObject *m = PyModule_Create(&module);
+    if (m && (PyModule_AddIntConstant(m, "PARAMS_MIN", P_MIN) < 0 || PyModule_AddIntConstant(m, "ABI", 1) < 0)) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

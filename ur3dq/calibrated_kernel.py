@@ -1,0 +1,216 @@
+"""The compiled kernel of the calibrated inverse kinematics (issue 14): its Python side.
+
+:mod:`ur3dq.calibrated` solves a pose on a calibrated model by seeding each
+of the 8 branches with the nominal closed form and refining it on the
+calibrated chain.  In numpy that costs milliseconds per pose (per-call
+overhead) and ~6 µs per branch in large batches.  The top-level C extension
+``_ur3dq_calik`` (``src/_ur3dq_calik.c``, built by ``setup.py``; optional:
+without a compiler the numpy path is used) does, per pose and branch:
+
+1. the nominal closed-form seed (the regular case of
+   :func:`ur3dq.kinematics._ik_core`); a pose within
+   ``REGULAR_MARGIN · reach`` of a nominal domain limit (shoulder cylinder,
+   stretched or folded elbow) or with ``(½ sin θ5)² < (2·NEAR_SINGULAR)²``
+   is **handed off**: the numpy path solves the whole pose;
+2. the **early unreachable verdict** (below) for a branch the nominal model
+   cannot reach; inside the verdict's margin, the ``"scale"`` and ``"push"``
+   fallback seeds of :data:`ur3dq.calibrated._FALLBACKS` in their order (the
+   first that the nominal model can reach is the seed, as in numpy; when
+   none is, the pose is handed off: numpy has the ``"snap"`` seeds too);
+3. Newton steps (the analytic spatial Jacobian, LU of the 6×6, at most
+   :data:`KERNEL_STEPS`, stopping at :data:`~ur3dq.calibrated.STOP`);
+4. the acceptance of :func:`ur3dq.calibrated.ik_batch_calibrated`: the
+   wrapped joints reproduce the pose to :data:`~ur3dq.calibrated.ACCURACY`
+   (FK evaluated again on them, as its final check) and keep the seed's
+   configuration (``_branch_kept``, ``_layout_ok``).  A branch that is not
+   accepted hands its pose off.
+
+A pose handed off is solved by the numpy path unchanged (its robust damped
+path, singular restarts and final checks), so every result keeps that
+path's guarantees; a pose the kernel finishes has every branch either
+accepted or declared unreachable.
+
+The early verdict (the bound)
+-----------------------------
+Let ``Y = FK_nom(q)`` and ``X = FK_cal(q)`` for any joints ``q``.  Both
+chains are products of exponentials of the same form (the nominal table
+re-anchored exactly as the calibrated one, :class:`ur3dq.calibrated._Chain`):
+``t(q) = Σ_i R_{1..i}(q) o_i`` and ``r(q) = q_1 ⊗ … ⊗ q_6 ⊗ M`` with
+``q_k = (cos ½q_k, sin ½q_k ω_k)``.  Since ``|q_k − q_k'| ≤ |ω_k − ω_k'|``
+and products of unit quaternions add their distances, the rotation up to
+joint ``i`` differs by at most ``e_i = Σ_{k ≤ i} |Δω_k|`` (quaternion
+distance) and the flange rotation by ``δq = e_6 + |ΔM|``; a rotation at
+quaternion distance ``ε`` moves a vector ``v`` by at most ``2ε|v|``.  Hence,
+for **every** ``q``::
+
+    |t_X − t_Y| ≤ δp = Σ_i (|Δo_i| + 2 e_i |o_i|),   |r_X ∓ r_Y| ≤ δq.
+
+(:func:`deviation_bound`; UR3 ``perturbed_calibration(seed=1)``: δp ≈ 11 mm,
+δq ≈ 4.6e-3.)  If ``X`` is reached by the calibrated model on a branch,
+``Y`` is reached by the nominal one on it, so the nominal domain quantities
+of ``X`` are within these bounds of values inside the domain: the wrist
+point moves by ``δ5 = δp + 2 δq d6``; θ1 by ``δθ1 ≤ 2 δ5 / |s_w|`` (``s_w``
+the wrist point's distance in the arm plane; the exact first-order factor
+is ``≤ √2``); the shoulder axis by ``δθ1`` and the flange axis by
+``2 δq``, so the wrist-2 axis ``∝ a × z6`` (length ``|sin θ5|``) turns by
+at most ``2ε / (|sin θ5| − ε)``, ``ε = δθ1 + 2 δq``; and the elbow distance
+``L`` (shoulder to wrist-1 point) by ``δL ≤ δ5 + d5 · 2ε / (|sin θ5| − ε) +
+reach · δθ1``.  A branch whose nominal ``L`` misses ``[|a2| − |a3|, |a2| +
+|a3|]`` by more than :data:`VERDICT_FACTOR` × δL (or a pose whose wrist
+point is inside the shoulder cylinder by more than that × δ5) has no
+calibrated solution: it is declared unreachable at once (residual ``inf``,
+reason from the nominal model), without fallback seeds or damped
+iterations.  The factor 2 covers the second-order terms of this
+linearisation, which is only used where ``|s_w| > 4 δ5`` and
+``|sin θ5| > 4 ε`` (elsewhere: no verdict, the fallback seeds).
+
+Tuning (measured, see the module docstring of :mod:`ur3dq.calibrated`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+try:  # the optional C extension (setup.py builds it where a compiler exists)
+    import _ur3dq_calik as _calik
+except ImportError:  # pragma: no cover - exercised only on installs without the build
+    _calik = None
+
+__all__ = ["ENABLED", "KERNEL_STEPS", "VERDICT_FACTOR", "available", "deviation_bound", "enabled"]
+
+#: Newton steps per branch at most (the kernel stops at STOP; from the nominal seeds 3–4 usually suffice).
+KERNEL_STEPS = 8
+
+#: The Jacobian is refreshed every this many steps (1: Newton; more: a chord method).
+JACOBIAN_EVERY = 1
+
+#: Safety factor of the early unreachable verdict over the first-order bound δL (see the module docstring).
+VERDICT_FACTOR = 2.0
+
+#: Set to False to solve with the numpy path alone (the reference; tests compare the two).
+ENABLED = True
+
+_ABI = 1
+
+
+def available():
+    """True when the compiled kernel ``_ur3dq_calik`` is importable (and of this version)."""
+    return _calik is not None and getattr(_calik, "ABI", None) == _ABI
+
+
+def enabled():
+    """True when :mod:`ur3dq.calibrated` uses the kernel: :func:`available` and :data:`ENABLED`."""
+    return ENABLED and available()
+
+
+def deviation_bound(model):
+    """Bounds ``(δp m, δq)`` of the calibrated chain's deviation from the nominal one over all joints.
+
+    ``|t_cal(q) − t_nom(q)| ≤ δp`` and the flange rotations are within
+    quaternion distance ``δq`` (angle ``≤ 4 asin(δq / 2)``) for every ``q``;
+    see the module docstring.
+
+    >>> from ur3dq.calibrated import perturbed_calibration, fk_batch_calibrated
+    >>> from ur3dq.kinematics import fk_batch, pose_error
+    >>> cal = perturbed_calibration("UR3", seed=1)
+    >>> dp, dq = deviation_bound(cal)
+    >>> q = np.random.default_rng(0).uniform(-np.pi, np.pi, (2000, 6))
+    >>> ep, ea = pose_error(fk_batch_calibrated(q, cal), fk_batch(q, "UR3"))
+    >>> bool(ep.max() <= dp), bool(ea.max() <= 4 * math.asin(dq / 2)), bool(dp < 0.02)
+    (True, True, True)
+    """
+    from ur3dq.calibrated import _Chain
+
+    rob = model.robot
+    cal = model._chain
+    nom = _Chain((0.0,) * 6, rob.a, rob.d, rob.alpha)
+    dom = np.linalg.norm(cal.omega - nom.omega, axis=1)
+    e = np.cumsum(dom)
+    dp = float(np.sum(np.linalg.norm(cal.link - nom.link, axis=1) + 2.0 * e * np.linalg.norm(nom.link, axis=1)))
+    m_cal, m_nom = np.asarray(cal.m_rot), np.asarray(nom.m_rot)
+    dm = min(np.linalg.norm(m_cal - m_nom), np.linalg.norm(m_cal + m_nom))
+    return dp, float(e[-1] + dm)
+
+
+def _constants():
+    from ur3dq import calibrated as cm
+
+    falls = []
+    for kind, value in cm._FALLBACKS:
+        if kind not in ("scale", "push"):
+            break  # the kernel stops at the first kind it does not have: the pose goes to numpy
+        falls.append((0.0 if kind == "scale" else 1.0, float(value)))
+    return (cm.STOP, cm.ACCURACY, cm.BRANCH_BAND, KERNEL_STEPS, JACOBIAN_EVERY, VERDICT_FACTOR, tuple(falls))
+
+
+def _build(model, key):
+    from ur3dq import kinematics as nk
+
+    rob = model.robot
+    ch = model._chain
+    g = nk._geometry(rob)
+    d1, a2, a3, d4, d5, d6x2, S2, D2, e0, sk, A2, a3s = g.fast[:12]
+    stop, accuracy, band, steps, every, factor, falls = key
+    dp, dq = deviation_bound(model)
+    head = list(ch.omega.reshape(-1)) + list(ch.link.reshape(-1)) + list(ch.m_rot)
+    head += [d1, a2, a3, d4, d5, rob.d6, g.S, g.D, S2, D2, e0, sk, A2, a3s,
+             nk.REGULAR_MARGIN * rob.reach, rob.reach, dp, dq, factor, stop, accuracy, band, float(steps),
+             float(every), (2.0 * nk.NEAR_SINGULAR) ** 2, float(len(falls))]
+    for kind, value in falls:
+        head += [kind, value]
+    p = np.array(head, dtype=float)
+    assert p.size >= _calik.PARAMS_MIN
+    return p
+
+
+def params(model):
+    """The kernel's parameter vector of a calibrated model (float64, cached on the model)."""
+    key = _constants()
+    cached = model.__dict__.get("_calik_params")
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    p = _build(model, key)
+    object.__setattr__(model, "_calik_params", (key, p))
+    return p
+
+
+def ik_batch(c, model, reference, residuals, stats, numpy_path):
+    """:func:`ur3dq.calibrated.ik_batch_calibrated` of flange poses ``c (N, 8)`` through the kernel.
+
+    ``numpy_path(rows)`` solves the poses ``c[rows]`` handed off (returns
+    solutions, valid, residual and fills its own stats dict when given one).
+    """
+    c = np.ascontiguousarray(c, dtype=float)
+    N = c.shape[0]
+    sols = np.empty((N, 8, 6))
+    status = np.empty((N, 8), dtype=np.int8)
+    res = np.empty((N, 8))
+    handed, counts = _calik.solve(params(model), c, sols, status, res)
+    rows, fast, verdict, fallback = counts[:4]
+    valid = status == 0
+    slow = 0
+    if handed:
+        hp = np.nonzero(status[:, 0] == 2)[0]
+        sub = {} if stats is not None else None
+        s2, v2, r2 = numpy_path(hp, sub)
+        sols[hp], valid[hp], res[hp] = s2, v2, r2
+        if sub:
+            rows += sub.get("rows", 0)
+            fast += sub.get("fast", 0)
+            slow = sub.get("slow", 0)
+    if stats is not None:
+        stats.update(rows=int(rows), fast=int(fast), slow=int(slow), kernel=True, verdict=int(verdict),
+                     fallback=int(fallback), handoff=int(handed),
+                     handoff_reasons=dict(zip(("special", "cylinder", "no_seed", "refine", "refine_fallback"), counts[4:])))
+    if residuals:
+        return sols, valid, res
+    return sols, valid
+
+
+def solve_one(c, model):
+    """One flange pose (array (8,)): ``None`` (hand off) or (tuple of the valid branches' joint tuples, smallest residual)."""
+    if type(c) is not np.ndarray or c.dtype != np.float64 or not c.flags.c_contiguous:
+        c = np.ascontiguousarray(c, dtype=float)
+    return _calik.solve_one(params(model), c)
