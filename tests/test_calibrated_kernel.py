@@ -1,0 +1,200 @@
+"""The compiled kernel of the calibrated IK (``_ur3dq_calik`` via ``ur3dq.calibrated_kernel``, issue 14).
+
+The reference is the numpy path of ``ur3dq.calibrated`` (``_ik_batch_numpy``:
+nominal seeds, fallback seeds, fast and robust refinement, singular
+restarts), run on the same poses.  Poses are made by the calibrated FK at
+random joints, so every generating branch has a solution.
+
+The numpy path can report a branch of the other θ1 root as valid with the
+joints of a solved branch (its wrist-flip retry checks the signs of θ3, θ5
+and v_x, not θ1's root): the same solution twice.  The kernel does not, so
+the comparison is between the *distinct* solutions of each pose.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ur3dq import calibrated as cm
+from ur3dq import calibrated_kernel as ck
+from ur3dq.calibrated import (
+    calibrated_robot,
+    fk_batch_calibrated,
+    ik_batch_calibrated,
+    perturbed_calibration,
+    solve_calibrated,
+)
+from ur3dq.dualquat import DualQuaternion
+from ur3dq.errors import UsageError
+from ur3dq.kinematics import fk_batch, pose_error
+from ur3dq.robots import ROBOTS, get_robot
+
+PI = math.pi
+
+
+@lru_cache(maxsize=None)
+def physical(name, seed):
+    return perturbed_calibration(name, seed=seed)
+
+
+def real_set():
+    """calibration.md §2.3's UR10 delta set 0 (d2…d4 of metres), as in test_calibrated.REAL_SETS."""
+    r = get_robot("UR10")
+    return calibrated_robot(r, theta=[0, -0.017, -0.037, 0.054, 0, 0], a=np.add(r.a, [0, 0.00005, 0.0019, 0.0003, 0, 0]),
+                            d=np.add(r.d, [0.00066, 1.44, 0.85, -2.30, 0, 0]),
+                            alpha=np.add(r.alpha, [0.0002, -0.0073, -0.0135, 0, 0, 0]))
+
+
+def test_the_kernel_is_built_and_used():
+    # fails when the extension did not build (setup.py marks it optional so that an install without a
+    # compiler works; CI has gcc and must build it)
+    import _ur3dq_calik
+
+    assert ck.available() and ck.enabled() and cm._use_kernel()
+    assert _ur3dq_calik.ABI == ck._ABI
+    cal = physical("UR3", 1)
+    stats = {}
+    ik_batch_calibrated(fk_batch_calibrated(np.array([[0.5, -1.2, 1.1, -0.7, 0.9, 0.3]]), cal), cal, stats=stats)
+    assert stats["kernel"] is True and stats["fast"] >= 1
+
+
+def _distinct(sols_row, valid_row):
+    out = []
+    for s in sols_row[valid_row]:
+        if not any(np.abs((s - o + PI) % (2 * PI) - PI).max() < 1e-9 for o in out):
+            out.append(s)
+    return out
+
+
+def _compare(cal, q):
+    """Kernel (ik_batch_calibrated) against the numpy path on poses made by the calibrated FK at q."""
+    poses = fk_batch_calibrated(q, cal)
+    stats = {}
+    sols, valid, res = ik_batch_calibrated(poses, cal, residuals=True, stats=stats)
+    ref_sols, ref_valid, _ = cm._ik_batch_numpy(poses, cal, None, True)
+    # every returned branch reproduces the pose to 1e-12 and has the branch layout
+    vp, vb = np.nonzero(valid)
+    dp, da = pose_error(fk_batch_calibrated(sols[vp, vb], cal), poses[vp])
+    assert max(dp.max(initial=0.0), da.max(initial=0.0)) <= 1e-12
+    assert np.all(cm._layout_ok(sols[vp, vb], vb))
+    assert np.all(np.isnan(sols[~valid])) and np.all(res[valid] <= 1e-12)
+    # where both solve a branch they give the same joints (the same seed, refined to 1e-13)
+    both = valid & ref_valid
+    diff = np.abs((sols[both] - ref_sols[both] + PI) % (2 * PI) - PI)
+    assert diff.max(initial=0.0) <= 1e-9
+    # the kernel finds a branch only where the numpy path does
+    assert not np.any(valid & ~ref_valid), np.nonzero(valid & ~ref_valid)
+    # and every distinct solution of the numpy path is found
+    for i in np.nonzero((ref_valid & ~valid).any(axis=1))[0]:
+        mine, theirs = _distinct(sols[i], valid[i]), _distinct(ref_sols[i], ref_valid[i])
+        assert len(mine) == len(theirs), (i, q[i], np.nonzero(ref_valid[i] & ~valid[i]))
+    # the generating joints are among the solutions away from the singularities
+    regular = (np.abs(np.sin(q[:, 4])) > 0.05) & (np.abs(np.sin(q[:, 2])) > 0.2)
+    for i in np.nonzero(regular)[0]:
+        assert np.abs((sols[i][valid[i]] - q[i] + PI) % (2 * PI) - PI).max(axis=1).min() < 1e-6
+    return stats
+
+
+@pytest.mark.parametrize("name, cal_seed", [("UR3", 1), ("UR10", 1), ("UR5e", 3), ("UR16e", 0)])
+def test_kernel_gives_the_numpy_path_solutions(name, cal_seed):
+    q = np.random.default_rng(5).uniform(-PI, PI, (40, 6))
+    stats = _compare(physical(name, cal_seed), q)
+    # the kernel decided most poses itself, and the early verdict was used
+    assert stats["handoff"] < 0.5 * len(q) and stats["verdict"] > 0, stats
+
+
+def test_kernel_on_a_real_delta_set():
+    # metres of d2..d4 and a flange centimetres from nominal: a large deviation bound, few verdicts
+    _compare(real_set(), np.random.default_rng(9).uniform(-PI, PI, (25, 6)))
+
+
+@settings(max_examples=6, deadline=None)
+@given(st.sampled_from(list(ROBOTS)), st.integers(0, 5), st.integers(0, 2**32 - 1))
+def test_kernel_gives_the_numpy_path_solutions_random(name, cal_seed, seed):
+    _compare(physical(name, cal_seed), np.random.default_rng(seed).uniform(-PI, PI, (8, 6)))
+
+
+@pytest.mark.parametrize("cal", [physical("UR3", 1), physical("UR10e", 4), real_set()], ids=["UR3", "UR10e", "real"])
+def test_deviation_bound_holds(cal):
+    # the bound behind the early verdict: calibrated FK within (δp, δq) of the nominal FK at any joints
+    dp, dq = ck.deviation_bound(cal)
+    q = np.random.default_rng(2).uniform(-2 * PI, 2 * PI, (3000, 6))
+    ep, ea = pose_error(fk_batch_calibrated(q, cal), fk_batch(q, cal.robot))
+    assert ep.max() <= dp and ea.max() <= 4 * math.asin(dq / 2)
+    # and it is not vacuous: within a factor 4 of what the samples show
+    assert dp <= 4 * ep.max()
+
+
+def test_early_verdict_drops_no_solution_the_numpy_path_finds():
+    # the branches the kernel declares unreachable at once (status 1) have no distinct numpy solution,
+    # and far-out branches are declared so (no fallback seeds for them)
+    import _ur3dq_calik
+
+    for name, seed in (("UR3", 1), ("UR5", 2), ("UR10e", 5)):
+        cal = physical(name, seed)
+        q = np.random.default_rng(seed).uniform(-PI, PI, (50, 6))
+        poses = fk_batch_calibrated(q, cal)
+        n = len(poses)
+        sols, status, res = np.empty((n, 8, 6)), np.empty((n, 8), dtype=np.int8), np.empty((n, 8))
+        handed, counts = _ur3dq_calik.solve(ck.params(cal), poses, sols, status, res)
+        assert counts[2] > 0  # some verdicts
+        ref_sols, ref_valid, _ = cm._ik_batch_numpy(poses, cal, None, True)
+        for i, b in zip(*np.nonzero((status == 1) & ref_valid)):
+            others = ref_sols[i][ref_valid[i] & (np.arange(8) != b)]
+            assert np.any(np.abs((others - ref_sols[i, b] + PI) % (2 * PI) - PI).max(axis=1) < 1e-9), (name, i, b)
+        assert np.all(np.isinf(res[status == 1]))
+
+
+def test_single_pose_kernel_agrees_with_the_numpy_path(monkeypatch):
+    cal = physical("UR5", 3)
+    q = np.random.default_rng(4).uniform(-PI, PI, (10, 6))
+    poses = fk_batch_calibrated(q, cal)
+    got = [solve_calibrated(DualQuaternion.from_coefficients(p, check=False), cal, reference=r) for p, r in zip(poses, q)]
+    assert ck.solve_one(poses[0], cal) is None or len(ck.solve_one(poses[0], cal)[0]) >= 1
+    monkeypatch.setattr(ck, "ENABLED", False)
+    want = [solve_calibrated(p, cal, reference=r) for p, r in zip(poses, q)]
+    for g, w in zip(got, want):
+        assert len(g) == len(w) and (g.reason is None) == (w.reason is None)
+        if len(g):
+            assert np.abs(g.solutions - w.solutions).max() < 1e-9  # the same order (by distance to the reference)
+
+
+def test_unreachable_single_poses_give_the_nominal_reason():
+    cal = physical("UR3", 1)
+    far = DualQuaternion.from_pose_vector([1.0, 0, 0.3, 0, 0, 0])
+    assert ck.solve_one(far.coefficients, cal) == ((), math.inf)  # decided by the verdict, no refinement
+    assert solve_calibrated(far, cal).reason.startswith("beyond reach by")
+    inside = DualQuaternion.from_pose_vector([0.02, 0.0, 0.3, PI / 2, 0, 0])
+    res = solve_calibrated(inside, cal)
+    assert len(res) == 0 and "cylinder" in res.reason
+
+
+def test_odd_inputs_give_clean_results_or_errors():
+    cal = physical("UR3", 1)
+    good = fk_batch_calibrated(np.array([[0.5, -1.2, 1.1, -0.7, 0.9, 0.3]]), cal)[0]
+    poses = np.array([good, [np.nan] * 8, [0.0] * 8, np.r_[good[:4], np.inf, good[5:]], good * 3.0])
+    sols, valid, res = ik_batch_calibrated(poses, cal, residuals=True)
+    assert valid[0].all() and not valid[1:4].any() and np.all(np.isinf(res[1:4]))
+    assert valid[4].all()  # a scaled dual quaternion is normalised, as by the numpy path
+    with pytest.raises(UsageError):
+        ik_batch_calibrated(np.zeros((3, 7)), cal)
+    with pytest.raises(UsageError):
+        solve_calibrated([np.nan] * 8, cal)
+    import _ur3dq_calik
+
+    p = ck.params(cal)
+    out = np.empty(48)
+    with pytest.raises(ValueError):
+        _ur3dq_calik.solve(p, np.zeros(8), out, np.empty(7, dtype=np.int8), np.empty(8))
+    with pytest.raises(TypeError):
+        _ur3dq_calik.solve_one(p, np.zeros(8, dtype=np.float32))
+    with pytest.raises(ValueError):
+        _ur3dq_calik.solve_one(p[:10], good)
+    with pytest.raises(ValueError):
+        _ur3dq_calik.solve_one(p, good[:7].copy())
