@@ -70,12 +70,11 @@ static inline void qmul(const double a[4], const double b[4], double o[4])
 
 /* product of exponentials (calibrated._poe): flange rotation r, translation t; with J, the spatial
  * Jacobian (rows position then rotation, J[row * 6 + joint]) */
-static void poe(const double *P, const double q[6], double r[4], double t[3], double *J)
+static void poe_cs(const double *P, const double hc[6], const double hs[6], double r[4], double t[3], double *J)
 {
     const double *om = P + P_OMEGA, *ln = P + P_LINK;
     double ax[6][3], pt[6][3];
-    double s, c, u[3];
-    sincos(0.5 * q[0], &s, &c);
+    double s = hs[0], c = hc[0], u[3];
     double rr[4] = {c, s * om[0], s * om[1], s * om[2]};
     rotv(rr, ln[0], ln[1], ln[2], t);
     ax[0][0] = om[0]; ax[0][1] = om[1]; ax[0][2] = om[2];
@@ -86,7 +85,8 @@ static void poe(const double *P, const double q[6], double r[4], double t[3], do
             rotv(rr, w[0], w[1], w[2], ax[i]);
             pt[i][0] = t[0]; pt[i][1] = t[1]; pt[i][2] = t[2];
         }
-        sincos(0.5 * q[i], &s, &c);
+        s = hs[i];
+        c = hc[i];
         double b[4] = {c, s * w[0], s * w[1], s * w[2]};
         qmul(rr, b, rr);
         if (l[0] != 0.0 || l[1] != 0.0 || l[2] != 0.0) {
@@ -109,6 +109,38 @@ static void poe(const double *P, const double q[6], double r[4], double t[3], do
     }
 }
 
+/* the half-angle cosines and sines of q */
+static inline void halves(const double q[6], double hc[6], double hs[6])
+{
+    for (int i = 0; i < 6; i++) sincos(0.5 * q[i], &hs[i], &hc[i]);
+}
+
+/* the half angles turned on by dq/2 (angle addition; a short Taylor series for the small steps of Newton) */
+static inline void halves_step(const double dq[6], double hc[6], double hs[6])
+{
+    for (int i = 0; i < 6; i++) {
+        double x = 0.5 * dq[i], sx, cx;
+        if (fabs(x) < 0.03) {
+            double x2 = x * x;
+            /* errors below x^9 / 9! and x^10 / 10!: < 1e-19 */
+            sx = x * (1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0))));
+            cx = 1.0 - x2 / 2.0 * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0 * (1.0 - x2 / 56.0)));
+        } else {
+            sincos(x, &sx, &cx);
+        }
+        double c = hc[i], s = hs[i];
+        hc[i] = c * cx - s * sx;
+        hs[i] = s * cx + c * sx;
+    }
+}
+
+static void poe(const double *P, const double q[6], double r[4], double t[3], double *J)
+{
+    double hc[6], hs[6];
+    halves(q, hc, hs);
+    poe_cs(P, hc, hs, r, t, J);
+}
+
 /* calibrated._error: the 6-vector error (position, rotation vector of rt ⊗ r*) and its size */
 static double pose_err(const double rt[4], const double tt[3], const double r[4], const double t[3], double e[6])
 {
@@ -120,7 +152,14 @@ static double pose_err(const double rt[4], const double tt[3], const double r[4]
     double ez = -aw * bz - ax * by + ay * bx + az * bw;
     double sgn = ew < 0.0 ? -1.0 : 1.0;
     double vn = sqrt(ex * ex + ey * ey + ez * ez);
-    double ang = 2.0 * atan2(vn, fabs(ew));
+    double aw_ = fabs(ew), ang;
+    if (vn < 1e-4 * aw_) {
+        /* 2 atan(x) by its series: the error x^7 / 7 is below 1e-29 */
+        double x = vn / aw_, x2 = x * x;
+        ang = 2.0 * x * (1.0 - x2 * (1.0 / 3.0 - x2 * 0.2));
+    } else {
+        ang = 2.0 * atan2(vn, aw_);
+    }
     double scale = (vn > 1e-300 ? ang / vn : 2.0) * sgn;
     e[0] = tt[0] - t[0];
     e[1] = tt[1] - t[1];
@@ -305,8 +344,10 @@ static int refine(const double *P, const double rt[4], const double tt[3], const
     int max_steps = (int)P[P_MAX_STEPS], every = (int)P[P_JAC_EVERY];
     double stop = P[P_STOP];
     if (every < 1) every = 1;
+    double hc[6], hs[6];
     memcpy(q, q0, 6 * sizeof(double));
-    poe(P, q, r, t, J);
+    halves(q, hc, hs);
+    poe_cs(P, hc, hs, r, t, J);
     double size = pose_err(rt, tt, r, t, e);
     int it;
     for (it = 0; it < max_steps && size > stop; it++) {
@@ -317,8 +358,9 @@ static int refine(const double *P, const double rt[4], const double tt[3], const
         if (!have_lu) return 0;
         lu6_solve(LU, piv, e);
         for (int k = 0; k < 6; k++) q[k] += e[k];
+        halves_step(e, hc, hs);
         int need_j = (it + 1) % every == 0;
-        poe(P, q, r, t, need_j ? J : NULL);
+        poe_cs(P, hc, hs, r, t, need_j ? J : NULL);
         double sn = pose_err(rt, tt, r, t, e);
         if (!(sn < INFINITY) || (it >= 2 && sn > size)) return 0;  /* diverging: the robust path decides */
         size = sn;
@@ -547,9 +589,10 @@ static PyObject *calik_solve(PyObject *self, PyObject *args)
 }
 
 PyDoc_STRVAR(solve_one_doc,
-"solve_one(params, pose) -> None or (solutions, smallest_residual)\n\n"
-"One flange pose (a float64 buffer of 8).  None: the numpy path decides.  Else a tuple of the\n"
-"valid branches' joint tuples in branch order and the smallest finite residual (inf if none).");
+"solve_one(params, pose) -> None or (flat, any_singular, smallest_residual)\n\n"
+"One flange pose (a float64 buffer of 8).  None: the numpy path decides.  Else the distinct valid\n"
+"branches' joints in branch order as one flat list of 6k floats, whether any has |sin θ5| < 1e-6,\n"
+"and the smallest residual (inf if no branch was refined).");
 
 static PyObject *calik_solve_one(PyObject *self, PyObject *args)
 {
@@ -572,23 +615,32 @@ static PyObject *calik_solve_one(PyObject *self, PyObject *args)
     PyBuffer_Release(&pv);
     PyBuffer_Release(&cv);
     if (handed) Py_RETURN_NONE;
-    int k = 0;
+    /* the distinct valid branches (joints within DISTINCT rad of an earlier one are the same solution) */
+    const double DISTINCT = 1e-11;
+    int keep[8], k = 0, singular = 0;
     double best = INFINITY;
     for (int b = 0; b < 8; b++) {
-        if (status[b] == ST_VALID) k++;
         if (res[b] < best) best = res[b];
-    }
-    PyObject *tup = PyTuple_New(k);
-    if (!tup) return NULL;
-    int j = 0;
-    for (int b = 0; b < 8; b++) {
         if (status[b] != ST_VALID) continue;
-        PyObject *row = Py_BuildValue("(dddddd)", sols[6 * b], sols[6 * b + 1], sols[6 * b + 2], sols[6 * b + 3],
-                                      sols[6 * b + 4], sols[6 * b + 5]);
-        if (!row) { Py_DECREF(tup); return NULL; }
-        PyTuple_SET_ITEM(tup, j++, row);
+        int dup = 0;
+        for (int j = 0; j < k && !dup; j++) {
+            int same = 1;
+            for (int i = 0; i < 6 && same; i++) same = fabs(wrapa(sols[6 * b + i] - sols[6 * keep[j] + i])) <= DISTINCT;
+            dup = same;
+        }
+        if (dup) continue;
+        keep[k++] = b;
+        if (fabs(sin(sols[6 * b + 4])) < 1e-6) singular = 1;
     }
-    return Py_BuildValue("(Nd)", tup, best);
+    PyObject *flat = PyList_New(6 * k);
+    if (!flat) return NULL;
+    for (int j = 0; j < k; j++)
+        for (int i = 0; i < 6; i++) {
+            PyObject *v = PyFloat_FromDouble(sols[6 * keep[j] + i]);
+            if (!v) { Py_DECREF(flat); return NULL; }
+            PyList_SET_ITEM(flat, 6 * j + i, v);
+        }
+    return Py_BuildValue("(Nid)", flat, singular, best);
 }
 
 static PyMethodDef methods[] = {

@@ -156,7 +156,9 @@ def test_single_pose_kernel_agrees_with_the_numpy_path(monkeypatch):
     q = np.random.default_rng(4).uniform(-PI, PI, (10, 6))
     poses = fk_batch_calibrated(q, cal)
     got = [solve_calibrated(DualQuaternion.from_coefficients(p, check=False), cal, reference=r) for p, r in zip(poses, q)]
-    assert ck.solve_one(poses[0], cal) is None or len(ck.solve_one(poses[0], cal)[0]) >= 1
+    decided = [ck.solve_one(p, cal) for p in poses]
+    assert sum(d is not None for d in decided) >= len(poses) // 2
+    assert all(d is None or len(d[0]) >= 6 for d in decided)
     monkeypatch.setattr(ck, "ENABLED", False)
     want = [solve_calibrated(p, cal, reference=r) for p, r in zip(poses, q)]
     for g, w in zip(got, want):
@@ -168,7 +170,7 @@ def test_single_pose_kernel_agrees_with_the_numpy_path(monkeypatch):
 def test_unreachable_single_poses_give_the_nominal_reason():
     cal = physical("UR3", 1)
     far = DualQuaternion.from_pose_vector([1.0, 0, 0.3, 0, 0, 0])
-    assert ck.solve_one(far.coefficients, cal) == ((), math.inf)  # decided by the verdict, no refinement
+    assert ck.solve_one(far.coefficients, cal) == ([], 0, math.inf)  # decided by the verdict, no refinement
     assert solve_calibrated(far, cal).reason.startswith("beyond reach by")
     inside = DualQuaternion.from_pose_vector([0.02, 0.0, 0.3, PI / 2, 0, 0])
     res = solve_calibrated(inside, cal)

@@ -1155,29 +1155,32 @@ def solve_calibrated(pose, model, reference=None, tcp=None):
     kernel = calibrated_kernel.solve_one(c if tcp is None else nk._flange_coefficients(c, tcp), m) \
         if _use_kernel() else None
     if kernel is not None:
-        found, best = kernel
+        flat, any_singular, best = kernel  # distinct solutions (within 1e-11 rad), branch order
+        sol = nk._as_solutions(flat) if flat else None
         finite = [best] if math.isfinite(best) else []
     else:
         sols, valid, res = ik_batch_calibrated(c[None, :], m, tcp=tcp, reference=ref, residuals=True)
-        found, finite = sols[0][valid[0]], res[0][np.isfinite(res[0])].tolist()
-    rows, seen = [], set()
-    for s in found:
-        key = tuple(round(float(v), 11) for v in s)
-        if key not in seen:
-            seen.add(key)
-            rows.append(s)
-    if not rows:
+        finite = res[0][np.isfinite(res[0])].tolist()
+        rows, seen = [], set()
+        for s in sols[0][valid[0]]:
+            key = tuple(round(float(v), 11) for v in s)
+            if key not in seen:
+                seen.add(key)
+                rows.append(s)
+        sol = np.array(rows) if rows else None
+        any_singular = True
+    if sol is None:
         if not finite:
             reason = nk.solve(c, m.robot, tcp=tcp).reason or "no branch of the nominal inverse kinematics seeds the pose"
         else:
             reason = (f"the inverse kinematics on the calibrated model did not converge "
                       f"(smallest residual {min(finite):.3g} m/rad after refinement)")
         return nk.IKResult(np.zeros((0, 6)), np.zeros(0, dtype=bool), reason)
-    sol = np.array(rows)
     if ref is not None:
         sol = nk._shift_near(sol, ref, m.joint_limits)
         sol = sol[np.argsort(np.linalg.norm(sol - ref, axis=1), kind="stable")]
-    return nk.IKResult(sol, np.abs(np.sin(sol[:, 4])) < 1e-6, None)
+    singular = np.abs(np.sin(sol[:, 4])) < 1e-6 if any_singular else np.zeros(sol.shape[0], dtype=bool)
+    return nk.IKResult(sol, singular, None)
 
 
 def inverse_kinematics_calibrated(pose, model, near=None, tcp=None):

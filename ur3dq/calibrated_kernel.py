@@ -134,15 +134,25 @@ def deviation_bound(model):
     return dp, float(e[-1] + dm)
 
 
-def _constants():
-    from ur3dq import calibrated as cm
+_cm = None
 
+
+def _constants():
+    global _cm
+    if _cm is None:
+        from ur3dq import calibrated
+
+        _cm = calibrated
+    return (_cm.STOP, _cm.ACCURACY, _cm.BRANCH_BAND, KERNEL_STEPS, JACOBIAN_EVERY, VERDICT_FACTOR, _cm._FALLBACKS)
+
+
+def _fallback_table(fallbacks):
     falls = []
-    for kind, value in cm._FALLBACKS:
+    for kind, value in fallbacks:
         if kind not in ("scale", "push"):
             break  # the kernel stops at the first kind it does not have: the pose goes to numpy
         falls.append((0.0 if kind == "scale" else 1.0, float(value)))
-    return (cm.STOP, cm.ACCURACY, cm.BRANCH_BAND, KERNEL_STEPS, JACOBIAN_EVERY, VERDICT_FACTOR, tuple(falls))
+    return falls
 
 
 def _build(model, key):
@@ -152,7 +162,8 @@ def _build(model, key):
     ch = model._chain
     g = nk._geometry(rob)
     d1, a2, a3, d4, d5, d6x2, S2, D2, e0, sk, A2, a3s = g.fast[:12]
-    stop, accuracy, band, steps, every, factor, falls = key
+    stop, accuracy, band, steps, every, factor, fallbacks = key
+    falls = _fallback_table(fallbacks)
     dp, dq = deviation_bound(model)
     head = list(ch.omega.reshape(-1)) + list(ch.link.reshape(-1)) + list(ch.m_rot)
     head += [d1, a2, a3, d4, d5, rob.d6, g.S, g.D, S2, D2, e0, sk, A2, a3s,
@@ -210,7 +221,9 @@ def ik_batch(c, model, reference, residuals, stats, numpy_path):
 
 
 def solve_one(c, model):
-    """One flange pose (array (8,)): ``None`` (hand off) or (tuple of the valid branches' joint tuples, smallest residual)."""
+    """One flange pose (array (8,)): ``None`` (the numpy path decides) or ``(flat, any_singular, residual)``:
+    the distinct valid branches' joints (a flat list of 6k floats, branch order), whether any has
+    ``|sin θ5| < 1e-6``, and the smallest residual (``inf`` when every branch was declared unreachable)."""
     if type(c) is not np.ndarray or c.dtype != np.float64 or not c.flags.c_contiguous:
         c = np.ascontiguousarray(c, dtype=float)
     return _calik.solve_one(params(model), c)
