@@ -19,9 +19,17 @@ Rows:
   calibrated FK, ``fk_batch_calibrated``; its error column is measured
   with the calibrated FK.  Targets (issue 14): single-pose ≤ 40 µs,
   ``ik_batch_calibrated`` ≥ 200,000 poses/s.
+  With the compiled kernel (``_ur3dq_calik``, ``ur3dq.calibrated_kernel``)
+  importable, these calls use it and hand the poses it does not decide to
+  the numpy path; the lines below the table give the per-pose median of
+  the single-pose IK, the raw kernel's throughput and why poses were
+  handed off.
+* ``ur3dq calibrated, numpy path``: the same with the kernel off
+  (``calibrated_kernel.ENABLED = False``, the numpy fast and robust paths,
+  the reference); ``--no-numpy-row`` skips it.
 * ``ur3dq calibrated, robust path only``: the same row with the fast path off
   (``FAST_STEPS = 0``: every seeded branch refined by the damped path, the
-  code before the fast path); ``--no-robust-row`` skips it.
+  code before the fast path; the kernel is off too); ``--no-robust-row`` skips it.
 
 Columns: median time of one single-pose IK (µs), IK and FK throughput
 (poses/s, median of repeats), the worst FK(IK) error over the random poses
@@ -48,6 +56,7 @@ from pyquaternion import Quaternion
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from ur3dq import calibrated  # noqa: E402
+from ur3dq import calibrated_kernel  # noqa: E402
 from ur3dq.calibrated import (  # noqa: E402
     fk_batch_calibrated,
     ik_batch_calibrated,
@@ -172,6 +181,8 @@ def main(argv=None):
     ap.add_argument("--no-baselines", action="store_true", help="only the ur3dq rows (nominal and calibrated)")
     ap.add_argument("--no-robust-row", action="store_true",
                     help="skip the calibrated row without the fast path (FAST_STEPS = 0, the robust damped path only)")
+    ap.add_argument("--no-numpy-row", action="store_true",
+                    help="skip the calibrated row without the compiled kernel (the numpy path alone)")
     args = ap.parse_args(argv)
     robot = get_robot(args.robot)
     rng = np.random.default_rng(args.seed)
@@ -220,6 +231,40 @@ def main(argv=None):
     cal_rows = (cal_single_us, len(qc) / t_cal_ik)
     cal_stats = {}
     ik_batch_calibrated(cal_poses, cal, stats=cal_stats)
+    # per-pose times of the single-pose IK (their median, beside the mean of the table), the raw kernel
+    per_pose = []
+    for p in cal_singles:
+        t0 = time.perf_counter()
+        inverse_kinematics_calibrated(p, cal)
+        per_pose.append((time.perf_counter() - t0) * 1e6)
+    kernel_info = None
+    if calibrated_kernel.enabled():
+        import _ur3dq_calik
+
+        kp = calibrated_kernel.params(cal)
+        n_c = len(cal_poses)
+        ks, kst, kr = np.empty((n_c, 8, 6)), np.empty((n_c, 8), dtype=np.int8), np.empty((n_c, 8))
+        t_k = median_time(lambda: _ur3dq_calik.solve(kp, cal_poses, ks, kst, kr), repeat=3)
+        decided = [calibrated_kernel.solve_one(p.coefficients, cal) is not None for p in cal_singles]
+        kernel_info = (n_c / t_k, int((kst[:, 0] == 2).sum()), n_c,
+                       statistics.median([t for t, d in zip(per_pose, decided) if d] or [math.nan]), sum(decided))
+    cal_rows = cal_rows + (statistics.median(per_pose), kernel_info)
+    if calibrated_kernel.enabled() and not args.no_numpy_row:
+        # the numpy path alone (the reference, and the path of the poses the kernel hands off)
+        calibrated_kernel.ENABLED = False
+        try:
+            np_single_us = loop_us(lambda: [inverse_kinematics_calibrated(p, cal) for p in cal_singles], len(cal_singles), repeat=3)
+            t_np_ik = median_time(lambda: ik_batch_calibrated(cal_poses, cal), repeat=3)
+            nsols, nvalid = ik_batch_calibrated(cal_poses, cal)
+            nidx = np.nonzero(nvalid)
+            ngot = dq_to_matrix(fk_batch_calibrated(nsols[nidx], cal))
+            nwant = cal_mats[nidx[0]]
+            np_err = float(max(np.abs(ngot[:, :3, 3] - nwant[:, :3, 3]).max(), np.abs(ngot[:, :3, :3] - nwant[:, :3, :3]).max()))
+            np_unreach = {k: int((~ik_batch_calibrated(fk_batch_calibrated(v, cal), cal)[1].any(axis=1)).sum())
+                          for k, v in (("shoulder", shoulder_q), ("wrist", wrist_q))}
+        finally:
+            calibrated_kernel.ENABLED = True
+        rows.append(("ur3dq calibrated, numpy path", np_single_us, len(qc) / t_np_ik, args.n / t_cal_fk, np_err, np_unreach))
     if not args.no_robust_row:
         # the same without the fast path (every seeded branch through the robust damped path): "before"
         saved = calibrated.FAST_STEPS
@@ -327,9 +372,20 @@ def _print(args, robot, rows, shoulder_q, wrist_q, m, ua_single, single_us, t_ik
           f"{cal_rows[0] / nominal_single:.1f} x nominal)")
     print(f"  calibrated ik_batch: {cal_rows[1]:,.0f} poses/s ({cal_rows[1] / 2e5:.2f} x target, "
           f"{cal_rows[1] / (args.n / t_ik):.3f} x nominal)")
-    st = cal_rows[2]
-    print(f"  calibrated fast path (FAST_STEPS = {calibrated.FAST_STEPS}): {st['fast']:,} of {st['rows']:,} seeded branches "
-          f"finished, {st['slow']:,} ({st['slow'] / max(st['rows'], 1):.1%}) through the robust path")
+    median_single, kernel_info, st = cal_rows[2], cal_rows[3], cal_rows[4]
+    print(f"  calibrated single-pose IK, median over the {args.single_cal} poses: {median_single:.1f} us "
+          f"({median_single / 40:.2f} x target)")
+    if kernel_info is not None:
+        k_ps, k_handed, k_n, k_single, k_decided = kernel_info
+        print(f"  compiled kernel: {k_decided} of {args.single_cal} single poses decided by it (median {k_single:.1f} us); "
+              f"raw batch kernel {k_ps:,.0f} poses/s, {k_handed:,} of {k_n:,} poses ({k_handed / k_n:.1%}) handed to numpy")
+        print(f"  kernel: {st['fast']:,} of {st['rows']:,} seeded branches accepted, {st['verdict']:,} declared unreachable "
+              f"early, {st['fallback']:,} fallback seeds; hand-offs by reason {st['handoff_reasons']}; "
+              f"{st['slow']:,} branches through the numpy robust path")
+    else:
+        print(f"  calibrated fast path (FAST_STEPS = {calibrated.FAST_STEPS}): {st['fast']:,} of {st['rows']:,} seeded "
+              f"branches finished, {st['slow']:,} ({st['slow'] / max(st['rows'], 1):.1%}) through the robust path "
+              "(no compiled kernel)")
 
 
 if __name__ == "__main__":
