@@ -45,26 +45,32 @@ for **every** ``q``::
 
     |t_X − t_Y| ≤ δp = Σ_i (|Δo_i| + 2 e_i |o_i|),   |r_X ∓ r_Y| ≤ δq.
 
-(:func:`deviation_bound`; UR3 ``perturbed_calibration(seed=1)``: δp ≈ 11 mm,
-δq ≈ 4.6e-3.)  If ``X`` is reached by the calibrated model on a branch,
-``Y`` is reached by the nominal one on it, so the nominal domain quantities
-of ``X`` are within these bounds of values inside the domain: the wrist
-point moves by ``δ5 = δp + 2 δq d6``; θ1 by ``δθ1 ≤ 2 δ5 / |s_w|`` (``s_w``
-the wrist point's distance in the arm plane; the exact first-order factor
-is ``≤ √2``); the shoulder axis by ``δθ1`` and the flange axis by
-``2 δq``, so the wrist-2 axis ``∝ a × z6`` (length ``|sin θ5|``) turns by
-at most ``2ε / (|sin θ5| − ε)``, ``ε = δθ1 + 2 δq``; and the elbow distance
-``L`` (shoulder to wrist-1 point) by ``δL ≤ δ5 + d5 · 2ε / (|sin θ5| − ε) +
-reach · δθ1``.  A branch whose nominal ``L`` misses ``[|a2| − |a3|, |a2| +
-|a3|]`` by more than :data:`VERDICT_FACTOR` × δL (or a pose whose wrist
-point is inside the shoulder cylinder by more than that × δ5) has no
-calibrated solution: it is declared unreachable at once (residual ``inf``,
-reason from the nominal model), without fallback seeds or damped
-iterations.  The factor 2 covers the second-order terms of this
-linearisation, which is only used where ``|s_w| > 4 δ5`` and
-``|sin θ5| > 4 ε`` (elsewhere: no verdict, the fallback seeds).
+(:func:`deviation_bound`; UR3 ``perturbed_calibration(seed=1)``: δp = 4.9 mm,
+δq = 2.8e-3, where 100,000 random joint vectors show at most 2.6 mm and
+2.4 mrad.)  If ``X`` is reached by the calibrated model on a branch, ``Y``
+is reached by the nominal one on it, so the nominal domain quantities of
+``X`` are within these bounds of values inside the domain: the wrist point
+``p5`` moves by ``δ5 = δp + 2 δq d6``; its distance ``ρ`` from the base
+axis by ``δ5`` and ``s_w = √(ρ² − d4²)`` (its distance in the arm plane)
+by ``δ5 ρ / s_w``; θ1 ``= atan2(p5y, p5x) + asin(d4 / ρ)`` by ``δθ1 = δ5
+(s_w + d4) / (ρ s_w)``; the shoulder axis ``a`` by ``δθ1`` and the flange
+axis ``z6`` by ``2 δq``, so the wrist-2 axis ``∝ a × z6`` (length
+``|sin θ5|``) turns by at most ``2ε / (|sin θ5| − ε)``, ``ε = δθ1 + 2 δq``;
+and the elbow distance ``L`` (shoulder to wrist-1 point, ``|(s_w, z) + d5 ·
+(the wrist-2 axis in the arm plane)|``) by::
 
-Tuning (measured, see the module docstring of :mod:`ur3dq.calibrated`).
+    δL ≤ δ5 ρ / s_w + δ5 + d5 · 2ε / (|sin θ5| − ε).
+
+A branch whose nominal ``L`` misses ``[|a2| − |a3|, |a2| + |a3|]`` by more
+than :data:`VERDICT_FACTOR` × δL (or a pose whose wrist point is inside the
+shoulder cylinder by more than that × δ5) has no calibrated solution: it is
+declared unreachable at once (residual ``inf``, the nominal model's reason),
+without fallback seeds or damped iterations.  The bound is first order in
+the deviation; it is used only where ``s_w > 4 δ5`` and ``|sin θ5| > 4 ε``
+(elsewhere: no verdict, the fallback seeds), where the neglected higher
+orders are at most about a third of it, and the factor 2 covers them.  Typical margins:
+~40 mm on a UR3 (most unreachable branches miss the nominal domain by
+centimetres to tenths of a metre).
 """
 
 from __future__ import annotations
@@ -83,7 +89,10 @@ __all__ = ["ENABLED", "KERNEL_STEPS", "VERDICT_FACTOR", "available", "deviation_
 #: Newton steps per branch at most (the kernel stops at STOP; from the nominal seeds 3–4 usually suffice).
 KERNEL_STEPS = 8
 
-#: The Jacobian is refreshed every this many steps (1: Newton; more: a chord method).
+#: The Jacobian is refreshed every this many steps (1: Newton; more: a chord method).  Measured on UR3,
+#: perturbed_calibration(seed=1), 3000 random FK-made poses, 8 steps: Newton 22.5 µs per pose and 650 poses
+#: handed off; Jacobian every 2 / 3 steps 21.2 / 26.7 µs, 683 / 713; once per branch (10 steps) 23.0 µs, 1093
+#: (the chord's linear convergence needs more steps than the limit on the rows near singularities).
 JACOBIAN_EVERY = 1
 
 #: Safety factor of the early unreachable verdict over the first-order bound δL (see the module docstring).
