@@ -380,7 +380,7 @@ static int refine(const double *P, const double rt[4], const double tt[3], const
  * to be unreachable on the calibrated model (see calibrated_kernel.py); INFINITY: no verdict */
 static double verdict_margin(const double *P, const nominal_t *nom, int i1)
 {
-    double dp = P[P_DELTA_P], dq = P[P_DELTA_Q], d4 = P[P_D4];
+    double dp = P[P_DELTA_P], dq = P[P_DELTA_Q], d4 = P[P_D4], d5 = P[P_D5];
     double d5v = dp + 2.0 * dq * P[P_D6];                  /* the wrist point moves by at most this */
     double sw = nom->sw[i1];
     if (!(sw > 4.0 * d5v)) return INFINITY;
@@ -390,8 +390,8 @@ static double verdict_margin(const double *P, const nominal_t *nom, int i1)
     double eps = dth1 + 2.0 * dq;                           /* a × z6, |a × z6| = |sin θ5| */
     double s5 = nom->sin5[i1];
     if (!(s5 > 4.0 * eps)) return INFINITY;
-    double du5 = 2.0 * eps / (s5 - eps);                    /* the wrist-2 axis direction */
-    double dl = dsw + d5v + P[P_D5] * du5;                  /* L = |(sw, vz) + d5 (in-plane axis 5)| */
+    double du5 = asin(eps / s5) + dth1;                     /* the wrist-2 axis, in the turning arm plane */
+    double dl = dsw + d5v + d5 * du5;                       /* L = |(sw, vz) + d5 (in-plane axis 5)| */
     return P[P_VERDICT] * dl;
 }
 

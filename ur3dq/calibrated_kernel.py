@@ -54,12 +54,13 @@ is reached by the nominal one on it, so the nominal domain quantities of
 axis by ``δ5`` and ``s_w = √(ρ² − d4²)`` (its distance in the arm plane)
 by ``δ5 ρ / s_w``; θ1 ``= atan2(p5y, p5x) + asin(d4 / ρ)`` by ``δθ1 = δ5
 (s_w + d4) / (ρ s_w)``; the shoulder axis ``a`` by ``δθ1`` and the flange
-axis ``z6`` by ``2 δq``, so the wrist-2 axis ``∝ a × z6`` (length
-``|sin θ5|``) turns by at most ``2ε / (|sin θ5| − ε)``, ``ε = δθ1 + 2 δq``;
-and the elbow distance ``L`` (shoulder to wrist-1 point, ``|(s_w, z) + d5 ·
-(the wrist-2 axis in the arm plane)|``) by::
+axis ``z6`` by ``2 δq``, so ``a × z6`` (length ``|sin θ5|``) moves by at
+most ``ε = δθ1 + 2 δq`` and the wrist-2 axis, its direction, turns by at
+most ``asin(ε / |sin θ5|)``, and by ``δθ1`` more in the turning arm plane;
+hence the elbow distance ``L`` (shoulder to wrist-1 point, ``|(s_w, z) + d5
+· (the wrist-2 axis in the arm plane)|``) moves by::
 
-    δL ≤ δ5 ρ / s_w + δ5 + d5 · 2ε / (|sin θ5| − ε).
+    δL ≤ δ5 ρ / s_w + δ5 + d5 · (asin(ε / |sin θ5|) + δθ1).
 
 A branch whose nominal ``L`` misses ``[|a2| − |a3|, |a2| + |a3|]`` by more
 than :data:`VERDICT_FACTOR` × δL (or a pose whose wrist point is inside the
@@ -69,7 +70,7 @@ without fallback seeds or damped iterations.  The bound is first order in
 the deviation; it is used only where ``s_w > 4 δ5`` and ``|sin θ5| > 4 ε``
 (elsewhere: no verdict, the fallback seeds), where the neglected higher
 orders are at most about a third of it, and the factor 2 covers them.  Typical margins:
-~40 mm on a UR3 (most unreachable branches miss the nominal domain by
+~30 mm on a UR3 (most unreachable branches miss the nominal domain by
 centimetres to tenths of a metre).
 """
 
