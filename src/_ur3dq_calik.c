@@ -395,7 +395,8 @@ static double verdict_margin(const double *P, const nominal_t *nom, int i1)
     return P[P_VERDICT] * dl;
 }
 
-/* counts: seeded branches refined, accepted, declared unreachable, seeded by a fallback; poses handed off
+/* counts of the poses decided here: seeded branches refined, accepted, declared unreachable, seeded by a
+ * fallback; and poses handed off
  * because special, inside the cylinder margin, without a fallback seed, with a branch not accepted */
 typedef struct { long rows, fast, verdict, fallback, h_special, h_cylinder, h_noseed, h_refine, h_refine_fallback; } stats_t;
 
@@ -441,6 +442,7 @@ static int solve_pose(const double *P, const double c[8], double *sols, signed c
         stats->h_cylinder++;
         return 1;
     }
+    long n_rows = 0, n_fast = 0, n_verdict = 0, n_fallback = 0;  /* counted only when the pose is decided here */
     int nfall = (int)P[P_NFALL];
     nominal_t fnom[16];
     int fdone[16] = {0};
@@ -452,7 +454,7 @@ static int solve_pose(const double *P, const double c[8], double *sols, signed c
         } else {
             int i1 = b >> 2;
             if (nom.viol[b] > verdict_margin(P, &nom, i1)) {
-                stats->verdict++;
+                n_verdict++;
                 continue;  /* ST_NONE, residual inf: unreachable on the calibrated model */
             }
             /* within the margin: the fallback seeds, in calibrated._FALLBACKS order */
@@ -484,13 +486,13 @@ static int solve_pose(const double *P, const double c[8], double *sols, signed c
             }
             if (handoff) break;
             if (!seed) { handoff = 1; stats->h_noseed++; break; }  /* the numpy path has more fallbacks (snap) */
-            stats->fallback++;
+            n_fallback++;
         }
         if (handoff) break;
-        stats->rows++;
+        n_rows++;
         double q[6], rs;
         if (refine(P, rt, tt, seed, b, q, &rs)) {
-            stats->fast++;
+            n_fast++;
             status[b] = ST_VALID;
             res[b] = rs;
             memcpy(sols + 6 * b, q, sizeof q);
@@ -504,6 +506,10 @@ static int solve_pose(const double *P, const double c[8], double *sols, signed c
         for (int b = 0; b < 8; b++) status[b] = ST_HANDOFF;
         return 1;
     }
+    stats->rows += n_rows;
+    stats->fast += n_fast;
+    stats->verdict += n_verdict;
+    stats->fallback += n_fallback;
     return 0;
 }
 

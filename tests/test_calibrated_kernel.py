@@ -136,6 +136,7 @@ def test_early_verdict_drops_no_solution_the_numpy_path_finds():
     # and far-out branches are declared so (no fallback seeds for them)
     import _ur3dq_calik
 
+    verdicts = 0
     for name, seed in (("UR3", 1), ("UR5", 2), ("UR10e", 5)):
         cal = physical(name, seed)
         q = np.random.default_rng(seed).uniform(-PI, PI, (50, 6))
@@ -143,12 +144,14 @@ def test_early_verdict_drops_no_solution_the_numpy_path_finds():
         n = len(poses)
         sols, status, res = np.empty((n, 8, 6)), np.empty((n, 8), dtype=np.int8), np.empty((n, 8))
         handed, counts = _ur3dq_calik.solve(ck.params(cal), poses, sols, status, res)
-        assert counts[2] > 0  # some verdicts
+        verdicts += counts[2]
+        assert counts[2] == np.sum(status == 1)  # (no pose here is beyond the cylinder verdict)
         ref_sols, ref_valid, _ = cm._ik_batch_numpy(poses, cal, None, True)
         for i, b in zip(*np.nonzero((status == 1) & ref_valid)):
             others = ref_sols[i][ref_valid[i] & (np.arange(8) != b)]
             assert np.any(np.abs((others - ref_sols[i, b] + PI) % (2 * PI) - PI).max(axis=1) < 1e-9), (name, i, b)
         assert np.all(np.isinf(res[status == 1]))
+    assert verdicts > 0
 
 
 def test_single_pose_kernel_agrees_with_the_numpy_path(monkeypatch):

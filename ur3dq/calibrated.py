@@ -92,7 +92,12 @@ offset ``v_x``, see :func:`ur3dq.kinematics.configuration`), except where
 the seed or the result lies within :data:`BRANCH_BAND` of the singularity
 that separates the two labels.  Otherwise the branch is invalid, and the
 residual is returned (``ik_batch_calibrated``) or named in the reason
-(``solve_calibrated``).
+(``solve_calibrated``).  The compiled kernel (:mod:`ur3dq.calibrated_kernel`)
+does the same per pose (Newton instead of the fixed FAST_STEPS, with the
+same stop and acceptance) and declares a branch unreachable at once when
+the nominal seed misses the nominal domain by more than the calibration can
+move the arm (a bound derived from the chain, stated there); any pose with
+a branch it does not decide goes to this numpy path whole.
 
 Status and known gaps (measured; see ``benchmarks/bench_kinematics.py --no-baselines``)
 ---------------------------------------------------------------------------------------
@@ -107,35 +112,41 @@ Status and known gaps (measured; see ``benchmarks/bench_kinematics.py --no-basel
   singularity a branch can hold several exact solutions far apart in θ4/θ6
   (the calibrated axes 4 and 6 are nearly, not exactly, collinear); the one
   returned need not be the generating joints.
-* **Not yet met**: speed.  Measured on the shared 2-core machine (load ~2–3),
-  20,000 random poses made by the calibrated FK, ``perturbed_calibration(seed=1)``,
-  fast path vs ``FAST_STEPS = 0`` (the robust path alone, as before the fast
-  path) in one run (``bench_kinematics.py --no-baselines --n 20000 --n-cal 20000
-  --single-cal 100 --robot UR3|UR10``): ``ik_batch_calibrated`` UR3 3,440 vs
-  2,937 poses/s, UR10 4,616 vs 2,397; single pose (mean over 100 poses) UR3 31
-  vs 28 ms, UR10 20 vs 23 ms (a separate A/B against the previous commit:
-  medians 10 vs 8 ms, 8 vs 7 ms; the fast path costs ~5 ms of numpy calls
-  per pose and saves little when a branch still needs the robust path).  Targets: 200,000 poses/s and 40 µs.
-  The fast path finishes 82 % (UR3) / 88 % (UR10) of the seeded branches
-  (~97–99 % of the nominally seeded ones); of the 18 % / 12 % left, ~80 %
-  end without a solution (nearly all fallback-seeded branches the
-  calibrated model cannot reach) and they, with the robust path's tens of
-  damped iterations, dominate: cProfile of UR3, 20,000 poses: robust path 52 %, nominal seeding
-  with the 9 fallback passes 25 %, fast path 18 % (~6 µs per row for the
-  4 steps in numpy, so numpy caps the batch near 25,000 poses/s even if no
-  row needed the robust path).  Dropping the fallback seeds altogether (an
-  upper bound for an early verdict; it loses the solutions of 672 of the
-  20,000 UR3 poses) gave 5,009 instead of 2,964 poses/s, 2.6 % robust-path
-  rows.  What would close the gap: (1) an early unreachable
-  verdict (the nominal domain check with a calibration-sized margin, so
-  that far-out branches get neither fallback seeds nor damped iterations);
-  (2) a compiled kernel for seed + steps + verdict per row (a small C
-  extension built by ``setup.py`` with gcc, no new runtime dependency; a C
-  prototype of the 4 steps measured ~3.9 µs per row on the loaded machine
-  against ~6 µs in numpy for large batches, and ~90 µs against ~5 ms for
-  one pose, where numpy's per-call overhead is the cost: the nominal
-  ``ik_batch`` of one pose alone takes ~0.5 ms).  The single-pose target
-  needs (2); the batch target needs (1) and (2).
+* Speed: **the compiled kernel** (:mod:`ur3dq.calibrated_kernel`, the top-level C
+  extension ``_ur3dq_calik`` built by ``setup.py``) does nominal seed, early
+  unreachable verdict, scale/push fallback seeds, Newton steps and the
+  acceptance per pose and hands the poses it does not decide to the numpy path
+  above (unchanged; without the extension everything takes it).  Measured on
+  the shared 2-core machine (load ~2–4: the nominal ``ik_batch`` ran at
+  160,000–410,000 poses/s in the same runs against its 1e6 target, and runs
+  differ by up to 3×), 20,000 random poses made by the calibrated FK,
+  ``perturbed_calibration(seed=1)``, 300 single poses.  Kernel vs the numpy
+  path alone in one run (``bench_kinematics.py --no-baselines --no-robust-row
+  --robot UR3|UR10|UR5e``): ``ik_batch_calibrated`` UR3 2,432 vs 1,607
+  poses/s, UR10 2,194 vs 1,342, UR5e 2,473 vs 1,582; single pose, mean 32 / 38
+  / 34 ms vs 70 / 55 / 65 ms.  With the final verdict bound (``--no-numpy-row``,
+  a later run): UR3 4,428 poses/s, UR10 7,298; single pose, median over the
+  poses, UR3 52.9 µs, UR10 54.8 µs (35.8 µs in the first run), UR5e 62.8 µs
+  (first run); the poses the kernel decides alone: median 49 / 52 µs.  Every
+  returned branch reproduces the pose to ≤ 1.7e-13.  **Not met**: the batch
+  target (200,000 poses/s: 1–4 % of it) and the single-pose target (40 µs:
+  the median is 1.3–1.6× off, the mean ~500× off).  The cause is the
+  hand-off: the raw kernel runs at 28,000–58,000 poses/s, but it hands 12–23 %
+  of the poses to numpy (UR3: 21.5 %; of 20,000 poses 2,060 have a branch
+  inside the verdict margin that no scale/push seed reaches, 1,623 a
+  fallback-seeded branch that Newton does not finish, 437 a wrist point just
+  inside the shoulder cylinder), and the numpy path spends ~2 ms per such pose
+  in batch and ~0.1–0.2 s alone (its robust damped iterations on branches
+  that end without a solution): ~95 % of the time.  What would close it:
+  (1) the robust path (damped steps with the stall test, snap and family
+  restarts, the flipped-wrist retry) in the kernel too, once the
+  singular-pose fix of those functions is settled, so that no pose leaves
+  the kernel; (2) then the kernel itself (~1 µs per Newton step on this
+  machine: FK + Jacobian + 6×6 LU; ~40 µs per pose): several rows at once in
+  SIMD form, and a sharper verdict (the margin is ~30 mm on a UR3; a bound
+  of the deviation near the branch's joints rather than over all joints, or
+  a UR-shaped reference model fitted to the calibration instead of the
+  nominal one) so that fewer branches need fallback seeds.
 """
 
 from __future__ import annotations
@@ -952,7 +963,12 @@ def ik_batch_calibrated(poses, model, tcp=None, reference=None, residuals=False,
         Filled with diagnostic counts: ``"rows"`` (seeded branches refined),
         ``"fast"`` (finished by the fast path: :data:`FAST_STEPS` undamped
         Gauss–Newton steps), ``"slow"`` (refined again from their seeds by
-        the robust damped path).
+        the robust damped path).  With the compiled kernel also
+        ``"kernel"`` (True), ``"verdict"`` (branches declared unreachable
+        early), ``"fallback"`` (branches seeded by a fallback in the
+        kernel), ``"handoff"`` (poses handed to the numpy path) and
+        ``"handoff_reasons"``; ``"rows"`` and ``"fast"`` then count the
+        kernel's rows of the poses it decided plus the numpy path's.
 
     Returns
     -------
