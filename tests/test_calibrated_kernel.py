@@ -203,3 +203,24 @@ def test_odd_inputs_give_clean_results_or_errors():
         _ur3dq_calik.solve_one(p[:10], good)
     with pytest.raises(ValueError):
         _ur3dq_calik.solve_one(p, good[:7].copy())
+
+
+@pytest.mark.parametrize("name, cal_seed", [("UR3", 1), ("UR10", 2)])
+def test_kernel_and_numpy_agree_on_arbitrary_poses(name, cal_seed):
+    # random rotations and translations up to the reach: most poses are unreachable or partly reachable,
+    # so the early verdict decides many branches; the distinct solutions must still be the numpy path's
+    from ur3dq.dualquat import dq_from_rotation_translation
+
+    cal = physical(name, cal_seed)
+    rng = np.random.default_rng(cal_seed)
+    r = rng.normal(size=(80, 4))
+    r /= np.linalg.norm(r, axis=1)[:, None]
+    t = rng.uniform(-1, 1, (80, 3)) * cal.robot.reach + [0.0, 0.0, cal.robot.d1]
+    poses = dq_from_rotation_translation(r, t)
+    stats = {}
+    sols, valid = ik_batch_calibrated(poses, cal, stats=stats)
+    ref_sols, ref_valid, _ = cm._ik_batch_numpy(poses, cal, None, True)
+    assert stats["verdict"] > 80 and ref_valid.any(axis=1).sum() > 10
+    assert not np.any(valid & ~ref_valid)
+    for i in range(len(poses)):
+        assert len(_distinct(sols[i], valid[i])) == len(_distinct(ref_sols[i], ref_valid[i])), i
