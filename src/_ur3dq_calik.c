@@ -68,7 +68,8 @@ static inline void qmul(const double a[4], const double b[4], double o[4])
     o[0] = w; o[1] = x; o[2] = y; o[3] = z;
 }
 
-/* product of exponentials (calibrated._poe): flange rotation r, translation t; with J, the spatial
+/* product of exponentials (calibrated._poe) from the half-angle cosines hc and sines hs of the joints:
+ * flange rotation r, translation t; with J, the spatial
  * Jacobian (rows position then rotation, J[row * 6 + joint]) */
 static void poe_cs(const double *P, const double hc[6], const double hs[6], double r[4], double t[3], double *J)
 {
@@ -132,13 +133,6 @@ static inline void halves_step(const double dq[6], double hc[6], double hs[6])
         hc[i] = c * cx - s * sx;
         hs[i] = s * cx + c * sx;
     }
-}
-
-static void poe(const double *P, const double q[6], double r[4], double t[3], double *J)
-{
-    double hc[6], hs[6];
-    halves(q, hc, hs);
-    poe_cs(P, hc, hs, r, t, J);
 }
 
 /* calibrated._error: the 6-vector error (position, rotation vector of rt ⊗ r*) and its size */
@@ -300,20 +294,23 @@ static void nominal_ik(const double *P, const double r[4], const double t[3], no
 
 /* ---- configuration labels (calibrated._labels, _branch_kept, _layout_ok) ---- */
 
-static void labels(const double *P, const double q[6], double l[3])
+/* the labels from the half-angle cosines and sines of q (no trigonometry: double-angle and sum formulas) */
+static void labels(const double *P, const double q[6], const double hc[6], const double hs[6], double l[3])
 {
-    double t2 = q[1], t3 = q[2], t4 = q[3];
-    l[0] = wrapa(t3);
+    l[0] = wrapa(q[2]);
     l[1] = wrapa(q[4]);
-    l[2] = P[P_A2] * cos(t2) + P[P_A3] * cos(t2 + t3) + P[P_D5] * sin(t2 + t3 + t4);
+    double c2 = hc[1] * hc[1] - hs[1] * hs[1], s2 = 2.0 * hc[1] * hs[1];
+    double c3 = hc[2] * hc[2] - hs[2] * hs[2], s3 = 2.0 * hc[2] * hs[2];
+    double c4 = hc[3] * hc[3] - hs[3] * hs[3], s4 = 2.0 * hc[3] * hs[3];
+    double c23 = c2 * c3 - s2 * s3, s23 = s2 * c3 + c2 * s3;
+    double s234 = s23 * c4 + c23 * s4;
+    l[2] = P[P_A2] * c2 + P[P_A3] * c23 + P[P_D5] * s234;
 }
 
-static int branch_kept(const double *P, const double seed[6], const double res[6])
+static int branch_kept(const double *P, const double ls[3], const double lr[3])
 {
-    double ls[3], lr[3], band = P[P_BAND];
+    double band = P[P_BAND];
     double bands[3] = {band, band, band * P[P_REACH]};
-    labels(P, seed, ls);
-    labels(P, res, lr);
     for (int k = 0; k < 3; k++) {
         int same = (ls[k] >= 0.0) == (lr[k] >= 0.0);
         int near = fabs(ls[k]) <= bands[k] || fabs(lr[k]) <= bands[k];
@@ -344,9 +341,10 @@ static int refine(const double *P, const double rt[4], const double tt[3], const
     int max_steps = (int)P[P_MAX_STEPS], every = (int)P[P_JAC_EVERY];
     double stop = P[P_STOP];
     if (every < 1) every = 1;
-    double hc[6], hs[6];
+    double hc[6], hs[6], ls[3], lr[3];
     memcpy(q, q0, 6 * sizeof(double));
     halves(q, hc, hs);
+    labels(P, q0, hc, hs, ls);
     poe_cs(P, hc, hs, r, t, J);
     double size = pose_err(rt, tt, r, t, e);
     int it;
@@ -368,10 +366,12 @@ static int refine(const double *P, const double rt[4], const double tt[3], const
     if (!(size <= stop)) return 0;
     for (int k = 0; k < 6; k++) q[k] = wrapa(q[k]);
     /* the final check, as at the end of ik_batch_calibrated: FK of the returned (wrapped) joints */
-    poe(P, q, r, t, NULL);
+    halves(q, hc, hs);
+    poe_cs(P, hc, hs, r, t, NULL);
     double fin = pose_err(rt, tt, r, t, e);
     if (!(fin <= P[P_ACCURACY])) return 0;
-    if (!branch_kept(P, q0, q) || !layout_ok(P, q, b)) return 0;
+    labels(P, q, hc, hs, lr);
+    if (!branch_kept(P, ls, lr) || !layout_ok(P, q, b)) return 0;
     *res = fin;
     return 1;
 }
