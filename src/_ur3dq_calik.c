@@ -336,7 +336,7 @@ static int layout_ok(const double *P, const double q[6], int b)
 static int refine(const double *P, const double rt[4], const double tt[3], const double q0[6], int b,
                   double q[6], double *res)
 {
-    double r[4], t[3], e[6], J[36], LU[36];
+    double r[4], t[3], e[6], J[36];  /* J is factored in place: it holds the LU of the latest Jacobian */
     int piv[6], have_lu = 0;
     int max_steps = (int)P[P_MAX_STEPS], every = (int)P[P_JAC_EVERY];
     double stop = P[P_STOP];
@@ -349,12 +349,9 @@ static int refine(const double *P, const double rt[4], const double tt[3], const
     double size = pose_err(rt, tt, r, t, e);
     int it;
     for (it = 0; it < max_steps && size > stop; it++) {
-        if (it % every == 0) {
-            memcpy(LU, J, sizeof LU);
-            have_lu = lu6(LU, piv);
-        }
+        if (it % every == 0) have_lu = lu6(J, piv);
         if (!have_lu) return 0;
-        lu6_solve(LU, piv, e);
+        lu6_solve(J, piv, e);
         for (int k = 0; k < 6; k++) q[k] += e[k];
         halves_step(e, hc, hs);
         int need_j = (it + 1) % every == 0;
