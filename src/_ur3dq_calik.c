@@ -429,9 +429,10 @@ static int solve_pose(const double *P, const double c[8], double *sols, signed c
         return 1;
     }
     if (nom.cylinder) {
-        /* inside the shoulder cylinder: unreachable when by more than the wrist point can move */
+        /* inside the shoulder cylinder: unreachable when by more than the wrist point can move (exact: the
+         * distance from the base axis is 1-Lipschitz in the wrist point, no linearisation, no factor) */
         double d5v = P[P_DELTA_P] + 2.0 * P[P_DELTA_Q] * P[P_D6];
-        if (nom.viol[0] > P[P_VERDICT] * d5v) {
+        if (nom.viol[0] > d5v) {
             stats->verdict += 8;
             return 0;
         }

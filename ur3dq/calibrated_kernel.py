@@ -64,7 +64,8 @@ hence the elbow distance ``L`` (shoulder to wrist-1 point, ``|(s_w, z) + d5
 
 A branch whose nominal ``L`` misses ``[|a2| − |a3|, |a2| + |a3|]`` by more
 than :data:`VERDICT_FACTOR` × δL (or a pose whose wrist point is inside the
-shoulder cylinder by more than that × δ5) has no calibrated solution: it is
+shoulder cylinder by more than δ5: ``ρ`` is 1-Lipschitz in ``p5``, and every
+nominal pose has ``ρ ≥ d4``; no factor is needed) has no calibrated solution: it is
 declared unreachable at once (residual ``inf``, the nominal model's reason),
 without fallback seeds or damped iterations.  The bound is first order in
 the deviation; it is used only where ``s_w > 4 δ5`` and ``|sin θ5| > 4 ε``
