@@ -118,26 +118,27 @@ Status and known gaps (measured; see ``benchmarks/bench_kinematics.py --no-basel
   acceptance per pose and hands the poses it does not decide to the numpy path
   above (unchanged; without the extension everything takes it).  Measured on
   the shared 2-core machine (load ~2–4: the nominal ``ik_batch`` ran at
-  160,000–410,000 poses/s in the same runs against its 1e6 target, and runs
-  differ by up to 3×), 20,000 random poses made by the calibrated FK,
-  ``perturbed_calibration(seed=1)``, 300 single poses.  Kernel vs the numpy
+  250,000–450,000 poses/s in the same runs against its 1e6 target, and runs
+  differ by up to 2×), 20,000 random poses made by the calibrated FK,
+  ``perturbed_calibration(seed=1)``, 300 single poses, kernel vs the numpy
   path alone in one run (``bench_kinematics.py --no-baselines --no-robust-row
-  --robot UR3|UR10|UR5e``): ``ik_batch_calibrated`` UR3 2,432 vs 1,607
-  poses/s, UR10 2,194 vs 1,342, UR5e 2,473 vs 1,582; single pose, mean 32 / 38
-  / 34 ms vs 70 / 55 / 65 ms.  With the final verdict bound (``--no-numpy-row``,
-  a later run): UR3 4,428 poses/s, UR10 7,298; single pose, median over the
-  poses, UR3 52.9 µs, UR10 54.8 µs (35.8 µs in the first run), UR5e 62.8 µs
-  (first run); the poses the kernel decides alone: median 49 / 52 µs.  Every
-  returned branch reproduces the pose to ≤ 1.7e-13.  **Not met**: the batch
-  target (200,000 poses/s: 1–4 % of it) and the single-pose target (40 µs:
-  the median is 1.3–1.6× off, the mean ~500× off).  The cause is the
-  hand-off: the raw kernel runs at 28,000–58,000 poses/s, but it hands 12–23 %
-  of the poses to numpy (UR3: 21.5 %; of 20,000 poses 2,060 have a branch
-  inside the verdict margin that no scale/push seed reaches, 1,623 a
-  fallback-seeded branch that Newton does not finish, 437 a wrist point just
-  inside the shoulder cylinder), and the numpy path spends ~2 ms per such pose
-  in batch and ~0.1–0.2 s alone (its robust damped iterations on branches
-  that end without a solution): ~95 % of the time.  What would close it:
+  --robot UR3|UR10``; UR5e with ``--no-numpy-row``): ``ik_batch_calibrated``
+  UR3 2,753 vs 1,609 poses/s, UR10 4,600 vs 2,259, UR5e 6,571; single pose,
+  median over the poses, UR3 57.3 µs, UR10 57.3 µs, UR5e 34.0 µs (the poses
+  the kernel decides: 51.1 / 55.6 / 32.8 µs; an earlier UR10 run 35.8 µs);
+  single pose, mean: 32 / 15 / 20 ms vs 62 / 52 ms.  Every returned branch
+  reproduces the pose to ≤ 1.7e-13.  **Not met**: the batch target (200,000
+  poses/s: 1–3 % of it) and the single-pose target (40 µs: met as a median
+  on UR5e, 1.4× off on UR3 / UR10 in this run; the mean is ~400–800× off).
+  The cause is the hand-off: the raw kernel runs at 36,000–59,000 poses/s,
+  but it hands 12–22 % of the poses to numpy (UR3: 21.5 %; of 20,000 poses
+  2,060 have a branch inside the verdict margin that no scale/push seed
+  reaches, 1,623 a fallback-seeded branch that Newton does not finish (more
+  steps do not help: 8, 16, 40 steps hand off 618, 613, 613 of 3,000), 437 a
+  wrist point within δ5 ≈ 5 mm inside the shoulder cylinder, where the
+  calibrated arm still reaches), and the numpy path spends ~2 ms per such
+  pose in batch and ~0.1 s alone (its robust damped iterations, mostly on
+  branches that end without a solution): ~95 % of the time.  What would close it:
   (1) the robust path (damped steps with the stall test, snap and family
   restarts, the flipped-wrist retry) in the kernel too, once the
   singular-pose fix of those functions is settled, so that no pose leaves
