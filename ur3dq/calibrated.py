@@ -206,10 +206,28 @@ BRANCH_BAND = 1e-2
 #: Members of the nominal singular wrist family tried for a failed near-wrist-singular branch.
 _FAMILY_SAMPLES = 24
 
+#: Undamped Gauss–Newton steps (non-monotone, best kept) that finish a failed branch (:func:`_polish`).
+_POLISH_STEPS = 8
+
+#: Valley tracing of a branch still failing (:func:`_traced`): held-joint steps per turn, LM
+#: iterations on the other five joints per step, root-bracketing iterations, and the largest
+#: error (m, rad) of a failed branch, and of the points along its valley, that is traced.
+_TRACE_STEPS = 40
+_TRACE_INNER = 4
+_TRACE_ROOT = 30
+_TRACE_RESIDUAL = 1e-2
+
+#: |sin θ5| below which the traced joint is θ6 (the parameter of the nominal singular wrist family).
+_WRIST_NEAR = 0.1
+
 #: Fallback seeds, in this order: the translation scaled about the shoulder centre (elbow stretched or
-#: folded), or pushed away from the base axis by so many metres (shoulder cylinder).
+#: folded), or pushed away from the base axis by so many metres (shoulder cylinder), or the nominal wrist
+#: snapped to its singularity on θ1 branch 0 or 1; then compositions ("a+b", (value a, value b)), a first:
+#: a pose both at the shoulder cylinder and at full reach, or near-singular wrist at full reach.
 _FALLBACKS = (("scale", 0.99), ("scale", 1.01), ("push", 0.002), ("push", 0.005), ("scale", 0.97),
-              ("scale", 1.03), ("push", 0.02), ("snap", 0), ("snap", 1))
+              ("scale", 1.03), ("push", 0.02), ("snap", 0), ("snap", 1),
+              ("push+scale", (0.005, 0.995)), ("push+scale", (0.005, 0.98)),
+              ("scale+snap", (0.995, 0)), ("scale+snap", (0.995, 1)))
 
 
 # ---------------------------------------------------------------------------
@@ -850,6 +868,172 @@ def _refine(q0, rt, tt, chain):
     return q, size
 
 
+def _polish(q0, rt, tt, chain, steps):
+    """Undamped Gauss–Newton steps that may raise the error on the way; the best iterate is kept.
+
+    At a pose near a fold (the calibrated shoulder or elbow singularity lies within µrad of the
+    solution) the first full step often raises the error before the next ones converge; the
+    damped, monotone :func:`_refine` rejects it and crawls (measured: 1.2e-9 → 7.9e-9 → 1.2e-9
+    → 5.9e-11 → 1.7e-13 → 4e-16).  Returns the best ``q (n, 6)`` and its error size.
+    """
+    q = q0.copy()
+    r, t, axes, pts = _poe(q, chain, jacobian=True)
+    e, size = _error(rt, tt, r, t)
+    best_q, best = q.copy(), size.copy()
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        for _ in range(steps):
+            J = _jacobian(t, axes, pts)
+            ok = np.all(np.isfinite(J), axis=(1, 2)) & np.all(np.isfinite(e), axis=1)
+            step = np.zeros_like(q)
+            # the least-squares step by the pseudo-inverse (stacked SVD): exact on rank-deficient rows
+            step[ok] = np.einsum("nij,nj->ni", np.linalg.pinv(J[ok]), e[ok])
+            q = q + step
+            r, t, axes, pts = _poe(q, chain, jacobian=True)
+            e, size = _error(rt, tt, r, t)
+            size = np.where(np.isfinite(size), size, np.inf)
+            better = size < best
+            best_q[better], best[better] = q[better], size[better]
+    return best_q, best
+
+
+def _held_lm(q0, rt, tt, chain, held, iterations):
+    """Levenberg–Marquardt on five joints, joint ``held (n,)`` of each row kept at its value.
+
+    Returns ``q (n, 6)``, the error (n, 6) and its size, and the left null vector ``u (n, 6)`` of
+    the five-column Jacobian: at the least-squares point the error is ``s·u``, and ``s = u·e``,
+    a signed function of the held joint, is zero exactly where the pose is reached.
+    """
+    n = q0.shape[0]
+    rows = np.arange(n)
+    q = q0.copy()
+    r, t, axes, pts = _poe(q, chain, jacobian=True)
+    e, size = _error(rt, tt, r, t)
+    J = _jacobian(t, axes, pts)
+    lam = np.full(n, 1e-10)
+    e2 = np.einsum("ni,ni->n", e, e)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        for _ in range(iterations):
+            Jh = J.copy()
+            Jh[rows, :, held] = 0.0
+            Jt = np.swapaxes(Jh, 1, 2)
+            A = Jt @ Jh
+            A[rows, held, held] += 1.0
+            A[:, np.arange(6), np.arange(6)] += lam[:, None]
+            b = np.einsum("nij,nj->ni", Jt, e)
+            try:
+                step = np.linalg.solve(A, b[:, :, None])[:, :, 0]
+            except np.linalg.LinAlgError:
+                step = np.array([np.linalg.lstsq(Ai, bi, rcond=None)[0] for Ai, bi in zip(A, b)])
+            qn = q + np.where(np.isfinite(step), step, 0.0)
+            rn, tn, axn, ptn = _poe(qn, chain, jacobian=True)
+            en, sn = _error(rt, tt, rn, tn)
+            en2 = np.einsum("ni,ni->n", en, en)
+            better = en2 <= e2
+            q[better], e[better], size[better], e2[better] = qn[better], en[better], sn[better], en2[better]
+            J[better] = _jacobian(tuple(x[better] for x in tn), axn[:, :, better], ptn[:, :, better])
+            lam = np.where(better, np.maximum(lam * _MU_DOWN, 1e-12), lam * 10.0)
+        Jh = J.copy()
+        Jh[rows, :, held] = 0.0
+        u = np.linalg.svd(Jh)[0][:, :, -1]
+    return q, e, size, u
+
+
+def _weak_joint(q, chain):
+    """The joint a row's valley is traced along: θ6 near the wrist singularity (the parameter of the
+    nominal singular family), else the joint with the largest share of the weakest right singular
+    vector of the Jacobian at ``q (n, 6)``."""
+    r, t, axes, pts = _poe(q, chain, jacobian=True)
+    with np.errstate(invalid="ignore"):
+        vmin = np.linalg.svd(_jacobian(t, axes, pts))[2][:, -1, :]
+    held = np.argmax(np.where(np.isfinite(vmin), np.abs(vmin), 0.0), axis=1)
+    return np.where(np.abs(np.sin(q[:, 4])) < _WRIST_NEAR, 5, held)
+
+
+def _traced(q0, rt, tt, chain):
+    """Exact solutions along the near-singular valley through stalled rows ``q0 (n, 6)``.
+
+    Near a singularity the pose pins all joints but one combination (at the wrist: θ4 − θ6 and
+    the 4R self-motion of the nominal family; at the shoulder: θ1 with the arm) only weakly,
+    and the damped steps crawl along that valley or stop in a local minimum of the error.  Here
+    the weak joint (:func:`_weak_joint`) is held and stepped by 2π / :data:`_TRACE_STEPS` in both
+    directions over half a turn each, the other five joints solved at every step (well
+    conditioned, warm-started from the previous step: the valley is followed); the signed
+    residual ``s`` (:func:`_held_lm`, the null vector oriented continuously) changes sign across
+    an exact solution, which is then bracketed on the held joint (Illinois regula falsi) and
+    finished on all six joints; local minima of ``|s|`` (two roots closer than a step) are
+    finished directly.  Returns candidate joints ``(m, 6)``, the row each came from ``(m,)``
+    and their error sizes ``(m,)``.
+    """
+    n0 = q0.shape[0]
+    held = np.tile(_weak_joint(q0, chain), 2)
+    rt2, tt2 = tuple(np.tile(x, 2) for x in rt), tuple(np.tile(x, 2) for x in tt)
+    q, e, size, u = _held_lm(np.tile(q0, (2, 1)), rt2, tt2, chain, held, 3 * _TRACE_INNER)
+    n = 2 * n0
+    rows = np.arange(n)
+    h = np.repeat([TWO_PI / _TRACE_STEPS, -TWO_PI / _TRACE_STEPS], n0)
+    qs, ss, zs = [q], [np.einsum("ni,ni->n", u, e)], [size]
+    for _ in range(_TRACE_STEPS // 2):
+        qn = q.copy()
+        qn[rows, held] += h
+        q, e, size, un = _held_lm(qn, rt2, tt2, chain, held, _TRACE_INNER)
+        u = np.where((np.einsum("ni,ni->n", un, u) < 0.0)[:, None], -un, un)
+        qs.append(q)
+        ss.append(np.einsum("ni,ni->n", u, e))
+        zs.append(size)
+    qs, ss, zs = np.array(qs), np.array(ss), np.array(zs)  # (k, n, ...)
+    near = zs < _TRACE_RESIDUAL
+    # local minima of |s| inside the trace: finished directly
+    a_s = np.abs(ss)
+    km, im = np.nonzero((a_s[1:-1] <= a_s[:-2]) & (a_s[1:-1] <= a_s[2:]) & near[1:-1])
+    cand = [qs[km + 1, im]]
+    src = [im]
+    # sign changes: bracketed on the held joint
+    kk, ii = np.nonzero((np.sign(ss[:-1]) != np.sign(ss[1:])) & near[:-1] & near[1:])
+    if kk.size:
+        a, b, sa, sb = qs[kk, ii], qs[kk + 1, ii], ss[kk, ii], ss[kk + 1, ii]
+        hj = held[ii]
+        m = np.arange(kk.size)
+        rti, tti = tuple(x[ii] for x in rt2), tuple(x[ii] for x in tt2)
+        _, ea, _, ua = _held_lm(a, rti, tti, chain, hj, 0)
+        ua = np.where((np.einsum("ni,ni->n", ua, ea) * sa < 0.0)[:, None], -ua, ua)
+        side = np.zeros(kk.size, dtype=int)
+        qm = a.copy()
+        act = m
+        with np.errstate(invalid="ignore", divide="ignore"):
+            for _ in range(_TRACE_ROOT):
+                A_, B_, SA, SB, H = a[act], b[act], sa[act], sb[act], hj[act]
+                k = np.arange(act.size)
+                ta, tb = A_[k, H], B_[k, H]
+                tm = ta - SA * (tb - ta) / (SB - SA)
+                inside = np.isfinite(tm) & ((tm - ta) * (tm - tb) <= 0.0)
+                tm = np.where(inside, tm, 0.5 * (ta + tb))
+                qa = np.where((np.abs(SA) <= np.abs(SB))[:, None], A_, B_)
+                qa[k, H] = tm
+                sub = (tuple(x[act] for x in rti), tuple(x[act] for x in tti))
+                qa, em, zm, um = _held_lm(qa, sub[0], sub[1], chain, H, _TRACE_INNER)
+                flip = np.einsum("ni,ni->n", um, ua[act]) < 0.0
+                sm = np.where(flip, -1.0, 1.0) * np.einsum("ni,ni->n", um, em)
+                left = np.sign(sm) == np.sign(SA)
+                # Illinois: halve the value kept on the side that did not move twice in a row
+                SB = np.where(left & (side[act] == 1), 0.5 * SB, SB)
+                SA = np.where(~left & (side[act] == -1), 0.5 * SA, SA)
+                side[act] = np.where(left, 1, -1)
+                a[act], sa[act] = np.where(left[:, None], qa, A_), np.where(left, sm, SA)
+                b[act], sb[act] = np.where(left[:, None], B_, qa), np.where(left, SB, sm)
+                qm[act] = qa
+                act = act[(zm > STOP) & (np.abs(tb - ta) > 1e-15)]
+                if act.size == 0:
+                    break
+        cand.append(qm)
+        src.append(ii)
+    cq, ci = np.concatenate(cand), np.concatenate(src) % n0
+    if ci.size == 0:
+        return cq, ci, np.zeros(0)
+    rtc, ttc = tuple(x[ci] for x in rt), tuple(x[ci] for x in tt)
+    cq, cz = _polish(cq, rtc, ttc, chain, _POLISH_STEPS)
+    return cq, ci, cz
+
+
 def _labels(q, rob):
     """Configuration quantities (θ3, θ5 wrapped; v_x of the nominal arm), shape (n, 3)."""
     t2, t3, t4 = q[:, 1], q[:, 2], q[:, 3]
@@ -922,6 +1106,10 @@ def _snapped_poses(c, rob, i1, iterations=6):
 
 
 def _fallback_poses(c, rob, kind, value):
+    if "+" in kind:
+        for k, v in zip(kind.split("+"), value):
+            c = _fallback_poses(c, rob, k, v)
+        return c
     if kind == "snap":
         return _snapped_poses(c, rob, value)
     return _scaled_poses(c, rob, value) if kind == "scale" else _pushed_poses(c, rob, value)
@@ -1090,6 +1278,41 @@ def ik_batch_calibrated(poses, model, tcp=None, reference=None, residuals=False,
         sols[fp[ok2], fb[ok2]] = q2[ok2]
         valid[fp[ok2], fb[ok2]] = True
         res[fp, fb] = np.minimum(res[fp, fb], size2)
+    # What still fails near a singularity has stalled in the valley of the weakly determined joint
+    # combination: finish it by non-monotone Gauss-Newton steps, then trace the valley (_traced).
+    # A result counts only on its own branch: the seed's configuration and the layout.
+    # (an exact result of another configuration means the branch is missing, not stalled)
+    fp, fb = np.nonzero(~valid & (res <= _TRACE_RESIDUAL) & ((res > ACCURACY) | ~valid.any(axis=1)[:, None]))
+    if fp.size:
+        row_of = np.full((N, 8), -1)
+        row_of[pi_, bi_] = np.arange(pi_.size)
+        rows_f = row_of[fp, fb]
+        rt4, tt4 = _target_cols(c[fp])
+        qp, sp = _polish(q[rows_f], rt4, tt4, m._chain, _POLISH_STEPS)
+        qp = nk._wrap_array(qp)
+        okp = (sp <= ACCURACY) & _branch_kept(q0[rows_f], qp, rob) & _layout_ok(qp, fb)
+        sols[fp[okp], fb[okp]] = qp[okp]
+        valid[fp[okp], fb[okp]] = True
+        res[fp, fb] = np.minimum(res[fp, fb], sp)
+        # traced (tens of ms per row): branches that stalled near the wrist singularity, and every
+        # branch of a pose that has no solution yet
+        stalled = ~okp & ((np.abs(np.sin(qp[:, 4])) < _WRIST_NEAR) | ~valid[fp].any(axis=1))
+        fp, fb, rows_f, start = fp[stalled], fb[stalled], rows_f[stalled], qp[stalled]
+        if stats is not None:
+            stats["traced"] = int(fp.size)
+        if fp.size:
+            cq, ci, cz = _traced(start, tuple(x[stalled] for x in rt4), tuple(x[stalled] for x in tt4), m._chain)
+            cq = nk._wrap_array(cq)
+            okc = (cz <= ACCURACY) & _branch_kept(q0[rows_f[ci]], cq, rob) & _layout_ok(cq, fb[ci])
+            if ci.size:
+                np.minimum.at(res, (fp[ci], fb[ci]), cz)
+            # of several exact solutions on a branch, the one nearest to where the refinement stalled
+            dist = np.abs((cq - start[ci] + PI) % TWO_PI - PI).max(axis=1)
+            order = np.lexsort((dist, ci))
+            order = order[okc[order]]
+            first = order[np.unique(ci[order], return_index=True)[1]]
+            sols[fp[ci[first]], fb[ci[first]]] = cq[first]
+            valid[fp[ci[first]], fb[ci[first]]] = True
     # Final check of every valid branch: the layout (signs of θ3 and θ5 away from their singularities)
     # and FK against the pose, as the tests measure it (a dual-quaternion FK and pose_error).
     vp, vb = np.nonzero(valid)
