@@ -244,23 +244,40 @@ def _check_ik(cal, q, sols, valid, tol=1e-12):
     return d
 
 
+def _robust_nominal_branches(q, poses, rob):
+    """Branches (n, 8) the nominal IK has both at the joints' nominal pose and at the calibrated pose, with
+    the nominal solution away from the boundaries that calibration moves by millimetres: the shoulder
+    cylinder (|v_x| > 2 cm) and full reach or folding (|sin θ3| > 0.2)."""
+    s1, v1 = ik_batch(fk_batch(q, rob), rob)
+    both = v1 & ik_batch(poses, rob)[1]
+    s = np.nan_to_num(s1)
+    vx = rob.a2 * np.cos(s[:, :, 1]) + rob.a3 * np.cos(s[:, :, 1] + s[:, :, 2]) + rob.d5 * np.sin(s[:, :, 1:4].sum(axis=2))
+    return both & (np.abs(vx) > 0.02) & (np.abs(np.sin(s[:, :, 2])) > 0.2)
+
+
 @settings(max_examples=15, deadline=None)
 @given(st.sampled_from(MODELS), st.integers(0, 5), st.integers(0, 2**32 - 1))
 def test_ik_reproduces_every_pose_and_finds_the_generating_joints(name, cal_seed, seed):
     cal = physical(name, cal_seed)
     q = np.random.default_rng(seed).uniform(-PI, PI, (30, 6))
-    sols, valid = ik_batch_calibrated(fk_batch_calibrated(q, cal), cal)
+    poses = fk_batch_calibrated(q, cal)
+    sols, valid = ik_batch_calibrated(poses, cal)
     d = _check_ik(cal, q, sols, valid)
+    # every pose made by FK is reached
+    assert valid.any(axis=1).all(), np.nonzero(~valid.any(axis=1))[0]
     # the generating joints are found (their branch's seed leads back to them); 1e-6 allows near-singular
     # rows.  Within 0.02 rad of the wrist singularity the calibrated axes 4 and 6 are nearly collinear
-    # and a branch can hold several exact solutions far apart in θ4/θ6: there only some exact solution
+    # and a branch can hold several exact solutions far apart in θ4/θ6, and near a folded or stretched
+    # elbow the nominal seeds may lead to the other elbow's solution: there only some exact solution
     # must be found (the accuracy of every returned one is checked above).
-    # KNOWN GAP: near a folded or stretched elbow (|sin θ3| < 0.2) combined with other near-singular
-    # joints some poses get no solution (see KNOWN_SINGULAR_GAP); those rows are left out here.
     regular = (np.abs(np.sin(q[:, 4])) > 0.02) & (np.abs(np.sin(q[:, 2])) > 0.2)
     assert np.all(d[regular] < 1e-6), (name, cal_seed, np.sort(d[regular])[-3:])
-    # and about as many branches exist as for the nominal model at the same joints
-    assert valid[regular].sum() >= 0.95 * ik_batch(fk_batch(q[regular], name), name)[1].sum()
+    # every branch the nominal model has at both poses, away from the boundaries that the calibration
+    # shifts, exists on the calibrated model too and is found.  (Not "as many branches as the nominal
+    # model at the same joints": within millimetres of the shoulder cylinder or of full reach the
+    # calibrated pose can have 4 fewer branches, e.g. UR3, cal seed 1, seed 15572: |v_x| < 9 mm.)
+    robust = _robust_nominal_branches(q, poses, cal.robot)
+    assert np.all(valid[robust]), np.argwhere(robust & ~valid)
 
 
 @pytest.mark.parametrize("key", ["UR10 set 0", "forum"])
@@ -290,13 +307,6 @@ def _singular_joints(rob, rng, n):
     return {"shoulder": sh, "wrist": wr, "elbow": el}
 
 
-#: KNOWN GAP (issue 14 not done): the nominal model's guarantee "poses made by FK are never unreachable"
-#: is not yet met at the calibrated wrist and shoulder singularities: benchmarks/bench_kinematics.py
-#: measured 15 / 2000 (θ5 = 0) and 8 / 2000 (shoulder) unreachable on UR3 perturbed_calibration(seed=1).
-#: This bound lets the test pass with that rate; the target is 0 (replace the bound by 0 when fixed).
-KNOWN_SINGULAR_GAP = 1 / 16
-
-
 @pytest.mark.parametrize("name", MODELS)
 def test_poses_at_singularities_are_solved(name):
     rng = np.random.default_rng(7)
@@ -305,8 +315,43 @@ def test_poses_at_singularities_are_solved(name):
         poses = fk_batch_calibrated(q, cal)
         sols, valid = ik_batch_calibrated(poses, cal)
         unsolved = np.nonzero(~valid.any(axis=1))[0]
-        assert len(unsolved) <= KNOWN_SINGULAR_GAP * len(q), (name, kind, unsolved)
+        assert len(unsolved) == 0, (name, kind, unsolved)
         _check_ik(cal, q, sols, valid)
+
+
+def _exactly_singular(rob, rng, n, wrist, shoulder, elbow):
+    """Random joints (n, 6) made exactly singular for the nominal model: θ5 = ``wrist`` (0, π or None),
+    θ3 = ``elbow`` (0, π or None) and, with ``shoulder``, θ4 chosen so that v_x = 0."""
+    out = []
+    while len(out) < n:
+        q = rng.uniform(-PI, PI, 6)
+        if elbow is not None:
+            q[2] = elbow
+        if wrist is not None:
+            q[4] = wrist
+        if shoulder:
+            a = rob.a2 * math.cos(q[1]) + rob.a3 * math.cos(q[1] + q[2])
+            if abs(a) >= rob.d5:
+                continue
+            q[3] = math.asin(-a / rob.d5) - q[1] - q[2]
+        out.append(q)
+    return np.array(out)
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.sampled_from(MODELS), st.sampled_from([1, 2]), st.sampled_from([None, 0.0, PI]), st.booleans(),
+       st.sampled_from([None, 0.0, PI]), st.integers(0, 2**32 - 1))
+def test_poses_made_at_exact_singularities_are_reached(name, cal_seed, wrist, shoulder, elbow, seed):
+    # the nominal model's singular joints (θ5 = 0 or π, v_x = 0, θ3 = 0 or π, and combinations) are
+    # within mrad of the calibrated singularities: the calibrated FK's pose is reached, exactly
+    cal = physical(name, cal_seed)
+    q = _exactly_singular(cal.robot, np.random.default_rng(seed), 4, wrist, shoulder, elbow)
+    sols, valid = ik_batch_calibrated(fk_batch_calibrated(q, cal), cal)
+    assert valid.any(axis=1).all(), (q[~valid.any(axis=1)], wrist, shoulder, elbow)
+    _check_ik(cal, q, sols, valid)
+    # and solve_calibrated gives the same solutions for one of them
+    res = solve_calibrated(fk_batch_calibrated(q[:1], cal)[0], cal)
+    assert res.reason is None and len(res) == len({tuple(np.round(x, 11)) for x in sols[0][valid[0]]})
 
 
 def test_single_pose_solve_sorts_by_reference_and_reports_reasons():

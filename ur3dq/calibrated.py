@@ -175,7 +175,7 @@ ACCURACY = 1e-12
 #: The refinement stops when the pose error is below this (m and rad).
 STOP = 1e-13
 
-#: At most this many refinement iterations per branch.
+#: At most this many refinement iterations per branch and stage (0: the seeds are not refined at all).
 MAX_ITERATIONS = 200
 
 #: Undamped Gauss–Newton steps of the fast path on every seeded branch (at most MAX_ITERATIONS; 0 turns
@@ -206,8 +206,10 @@ BRANCH_BAND = 1e-2
 #: Members of the nominal singular wrist family tried for a failed near-wrist-singular branch.
 _FAMILY_SAMPLES = 24
 
-#: Undamped Gauss–Newton steps (non-monotone, best kept) that finish a failed branch (:func:`_polish`).
+#: Undamped Gauss–Newton steps (non-monotone, best kept) that finish a failed branch (:func:`_polish`),
+#: and the largest error (m, rad) of a failed branch of a pose with other solutions that is finished so.
 _POLISH_STEPS = 8
+_POLISH_RESIDUAL = 1e-6
 
 #: Valley tracing of a branch still failing (:func:`_traced`): held-joint steps per turn, LM
 #: iterations on the other five joints per step, root-bracketing iterations, and the largest
@@ -222,12 +224,15 @@ _WRIST_NEAR = 0.1
 
 #: Fallback seeds, in this order: the translation scaled about the shoulder centre (elbow stretched or
 #: folded), or pushed away from the base axis by so many metres (shoulder cylinder), or the nominal wrist
-#: snapped to its singularity on θ1 branch 0 or 1; then compositions ("a+b", (value a, value b)), a first:
-#: a pose both at the shoulder cylinder and at full reach, or near-singular wrist at full reach.
+#: snapped to its singularity on θ1 branch 0 or 1.
 _FALLBACKS = (("scale", 0.99), ("scale", 1.01), ("push", 0.002), ("push", 0.005), ("scale", 0.97),
-              ("scale", 1.03), ("push", 0.02), ("snap", 0), ("snap", 1),
-              ("push+scale", (0.005, 0.995)), ("push+scale", (0.005, 0.98)),
-              ("scale+snap", (0.995, 0)), ("scale+snap", (0.995, 1)))
+              ("scale", 1.03), ("push", 0.02), ("snap", 0), ("snap", 1))
+
+#: Last-resort seeds for a pose that has no solution after everything else (:func:`_last_resort`):
+#: compositions ("a+b", (value a, value b)) of the fallbacks, a first: a pose both at the shoulder
+#: cylinder and at full reach, or a near-singular wrist at full reach.
+_LAST_RESORT = (("push+scale", (0.005, 0.995)), ("push+scale", (0.005, 0.98)),
+                ("scale+snap", (0.995, 0)), ("scale+snap", (0.995, 1)))
 
 
 # ---------------------------------------------------------------------------
@@ -1034,6 +1039,68 @@ def _traced(q0, rt, tt, chain):
     return cq, ci, cz
 
 
+
+def _finish(c, fp, fb, q, seed, chain, rob, sols, valid, res, trace_all=False):
+    """Finish failed branches ``(fp, fb)`` of poses ``c`` from their stalled joints ``q (k, 6)``.
+
+    Non-monotone Gauss–Newton steps (:func:`_polish`), then, for the branches of a pose without any
+    solution yet (every branch with ``trace_all``), valley tracing (:func:`_traced`).  A result counts
+    only on its own branch (the configuration of ``seed (k, 6)`` and the layout); ``sols, valid, res``
+    are updated in place.  Returns the number of traced branches.
+    """
+    if fp.size == 0 or MAX_ITERATIONS <= 0:
+        return 0
+    rt, tt = _target_cols(c[fp])
+    qp, sp = _polish(q, rt, tt, chain, min(_POLISH_STEPS, MAX_ITERATIONS))
+    qp = nk._wrap_array(qp)
+    okp = (sp <= ACCURACY) & _branch_kept(seed, qp, rob) & _layout_ok(qp, fb)
+    sols[fp[okp], fb[okp]] = qp[okp]
+    valid[fp[okp], fb[okp]] = True
+    res[fp, fb] = np.minimum(res[fp, fb], sp)
+    # traced (a few hundred numpy calls): the branches of a pose that has no solution yet
+    stalled = ~okp & (trace_all | ~valid[fp].any(axis=1)) & (sp <= _TRACE_RESIDUAL)
+    fp, fb, seed, start = fp[stalled], fb[stalled], seed[stalled], qp[stalled]
+    if fp.size == 0:
+        return 0
+    cq, ci, cz = _traced(start, tuple(x[stalled] for x in rt), tuple(x[stalled] for x in tt), chain)
+    cq = nk._wrap_array(cq)
+    okc = (cz <= ACCURACY) & _branch_kept(seed[ci], cq, rob) & _layout_ok(cq, fb[ci])
+    if ci.size:
+        np.minimum.at(res, (fp[ci], fb[ci]), cz)
+    # of several exact solutions on a branch, the one nearest to where the refinement stalled
+    dist = np.abs((cq - start[ci] + PI) % TWO_PI - PI).max(axis=1)
+    order = np.lexsort((dist, ci))
+    order = order[okc[order]]
+    first = order[np.unique(ci[order], return_index=True)[1]]
+    sols[fp[ci[first]], fb[ci[first]]] = cq[first]
+    valid[fp[ci[first]], fb[ci[first]]] = True
+    return int(fp.size)
+
+
+def _last_resort(c, rows, chain, rob, reference, sols, valid, res):
+    """Poses ``c[rows]`` without any solution: every branch seeded again from :data:`_LAST_RESORT`,
+    refined (:func:`_refine`) and finished (:func:`_finish`); ``sols, valid, res`` updated in place."""
+    for kind, value in _LAST_RESORT:
+        rows = rows[~valid[rows].any(axis=1)]
+        if rows.size == 0:
+            return
+        ref = None if reference is None else np.broadcast_to(np.asarray(reference, float), (c.shape[0], 6))[rows]
+        fs, fv = nk.ik_batch(_fallback_poses(c[rows], rob, kind, value), rob, reference=ref)
+        lp, fb = np.nonzero(fv)
+        if lp.size == 0:
+            continue
+        fp = rows[lp]
+        seed = fs[lp, fb]
+        rt, tt = _target_cols(c[fp])
+        q, size = _refine(seed, rt, tt, chain)
+        q = nk._wrap_array(q)
+        ok = (size <= ACCURACY) & _branch_kept(seed, q, rob) & _layout_ok(q, fb)
+        sols[fp[ok], fb[ok]] = q[ok]
+        valid[fp[ok], fb[ok]] = True
+        res[fp, fb] = np.minimum(res[fp, fb], size)
+        _finish(c, fp[~ok], fb[~ok], q[~ok], seed[~ok], chain, rob, sols, valid, res, trace_all=True)
+
+
 def _labels(q, rob):
     """Configuration quantities (θ3, θ5 wrapped; v_x of the nominal arm), shape (n, 3)."""
     t2, t3, t4 = q[:, 1], q[:, 2], q[:, 3]
@@ -1279,40 +1346,23 @@ def ik_batch_calibrated(poses, model, tcp=None, reference=None, residuals=False,
         valid[fp[ok2], fb[ok2]] = True
         res[fp, fb] = np.minimum(res[fp, fb], size2)
     # What still fails near a singularity has stalled in the valley of the weakly determined joint
-    # combination: finish it by non-monotone Gauss-Newton steps, then trace the valley (_traced).
-    # A result counts only on its own branch: the seed's configuration and the layout.
-    # (an exact result of another configuration means the branch is missing, not stalled)
-    fp, fb = np.nonzero(~valid & (res <= _TRACE_RESIDUAL) & ((res > ACCURACY) | ~valid.any(axis=1)[:, None]))
-    if fp.size:
-        row_of = np.full((N, 8), -1)
-        row_of[pi_, bi_] = np.arange(pi_.size)
-        rows_f = row_of[fp, fb]
-        rt4, tt4 = _target_cols(c[fp])
-        qp, sp = _polish(q[rows_f], rt4, tt4, m._chain, _POLISH_STEPS)
-        qp = nk._wrap_array(qp)
-        okp = (sp <= ACCURACY) & _branch_kept(q0[rows_f], qp, rob) & _layout_ok(qp, fb)
-        sols[fp[okp], fb[okp]] = qp[okp]
-        valid[fp[okp], fb[okp]] = True
-        res[fp, fb] = np.minimum(res[fp, fb], sp)
-        # traced (tens of ms per row): branches that stalled near the wrist singularity, and every
-        # branch of a pose that has no solution yet
-        stalled = ~okp & ((np.abs(np.sin(qp[:, 4])) < _WRIST_NEAR) | ~valid[fp].any(axis=1))
-        fp, fb, rows_f, start = fp[stalled], fb[stalled], rows_f[stalled], qp[stalled]
-        if stats is not None:
-            stats["traced"] = int(fp.size)
-        if fp.size:
-            cq, ci, cz = _traced(start, tuple(x[stalled] for x in rt4), tuple(x[stalled] for x in tt4), m._chain)
-            cq = nk._wrap_array(cq)
-            okc = (cz <= ACCURACY) & _branch_kept(q0[rows_f[ci]], cq, rob) & _layout_ok(cq, fb[ci])
-            if ci.size:
-                np.minimum.at(res, (fp[ci], fb[ci]), cz)
-            # of several exact solutions on a branch, the one nearest to where the refinement stalled
-            dist = np.abs((cq - start[ci] + PI) % TWO_PI - PI).max(axis=1)
-            order = np.lexsort((dist, ci))
-            order = order[okc[order]]
-            first = order[np.unique(ci[order], return_index=True)[1]]
-            sols[fp[ci[first]], fb[ci[first]]] = cq[first]
-            valid[fp[ci[first]], fb[ci[first]]] = True
+    # combination (or crawls towards a solution at a fold): finish branches that stalled close to a
+    # solution (error at most _POLISH_RESIDUAL; an exact result of another configuration means the
+    # branch is missing, not stalled) and every branch of a pose that has no solution yet (error at
+    # most _TRACE_RESIDUAL); a pose still without one gets the last-resort seeds.
+    none_yet = ~valid.any(axis=1)[:, None]
+    fp, fb = np.nonzero(~valid & (res <= _TRACE_RESIDUAL)
+                        & (((res > ACCURACY) & (res <= _POLISH_RESIDUAL)) | none_yet))
+    row_of = np.full((N, 8), -1)
+    row_of[pi_, bi_] = np.arange(pi_.size)
+    rows_f = row_of[fp, fb]
+    keep = rows_f >= 0
+    traced = _finish(c, fp[keep], fb[keep], q[rows_f[keep]], q0[rows_f[keep]], m._chain, rob, sols, valid, res)
+    if stats is not None:
+        stats["traced"] = traced
+    lost = np.nonzero(~valid.any(axis=1))[0]
+    if lost.size and MAX_ITERATIONS > 0:
+        _last_resort(c, lost, m._chain, rob, reference, sols, valid, res)
     # Final check of every valid branch: the layout (signs of θ3 and θ5 away from their singularities)
     # and FK against the pose, as the tests measure it (a dual-quaternion FK and pose_error).
     vp, vb = np.nonzero(valid)
