@@ -85,7 +85,20 @@ family through its seed (the calibrated error varies slowly along it and
 damped steps crawl).  A branch that still fails while the branch with
 the other wrist sign succeeded is retried from that solution flipped
 (``θ4 + π, −θ5, θ6 + π``), which near the wrist singularity (shifted by
-mrad by the calibration) lands in the right basin.  A refinement is accepted when FK
+mrad by the calibration) lands in the right basin.  What still fails is **finished**
+(:func:`_finish`): a branch that stalled close to a solution (error ≤ 1e-6) and every
+branch of a pose without any solution get non-monotone Gauss–Newton steps
+(:func:`_polish`: at a fold the first full step raises the error, which the damped path
+refuses, and it crawls); the branches of a pose still without a solution are **traced**
+along their valley (:func:`_traced`): near a singularity the pose pins all joints but one
+combination only weakly, so that joint (θ6 near the wrist singularity, the parameter of
+the nominal singular family; else the largest share of the weakest singular vector of the
+Jacobian) is held and stepped over the turn while the other five follow at their
+least-squares point (well conditioned); the signed residual along the valley changes sign
+across each exact solution, which is bracketed (Illinois regula falsi) and finished on all
+six joints.  A pose that has no solution even then is seeded once more from compositions
+of the fallbacks (:data:`_LAST_RESORT`: at the shoulder cylinder *and* at full reach, or a
+near-singular wrist at full reach) and refined and finished the same way.  A refinement is accepted when FK
 reproduces the pose to :data:`ACCURACY` (1e-12 m and rad) **and** the
 result has the seed's configuration (signs of θ3, θ5 and of the wrist-point
 offset ``v_x``, see :func:`ur3dq.kinematics.configuration`), except where
@@ -99,14 +112,31 @@ Status and known gaps (measured; see ``benchmarks/bench_kinematics.py --no-basel
 * Accuracy: every returned branch reproduces the pose to 1e-12 (checked again at
   the end of :func:`ik_batch_calibrated`); FK on the real delta sets and the
   generated ones equals the long-double raw-DH product to ~1e-15.
-* **Not yet met**: the singular-pose guarantee.  On UR3 with
-  ``perturbed_calibration(seed=1)``, 10 / 2000 shoulder-singular and 7 / 2000
-  wrist-singular (θ5 = 0) poses made by the calibrated FK got no solution
-  (nominal model: 0 / 2000); near a folded or stretched elbow combined with a
-  near-singular wrist some poses too.  Within 0.02 rad of the wrist
-  singularity a branch can hold several exact solutions far apart in θ4/θ6
-  (the calibrated axes 4 and 6 are nearly, not exactly, collinear); the one
-  returned need not be the generating joints.
+* Singular poses (issue 14 item 3): every pose made by the calibrated FK at the
+  nominal shoulder singularity (v_x = 0) and wrist singularity (θ5 = 0) is reached:
+  ``bench_kinematics.py --no-baselines --n-cal 2000 --single-cal 20 --no-robust-row``
+  sets, 0 / 2000 and 0 / 2000 for UR3, UR10 and UR5e with ``perturbed_calibration``
+  seeds 1 and 2 (before the finish and the last-resort seeds: UR3 8 / 6 and 10 / 4,
+  UR10 3 / 3 and 3 / 4, UR5e 4 / 3 and 6 / 5, shoulder / wrist for seeds 1 / 2).  Why
+  they failed: (a) no seed at all (the pose both inside the nominal shoulder cylinder and
+  beyond the nominal reach, or a near-singular wrist at full reach: one fallback alone
+  does not bring it into the nominal domain); (b) at the wrist singularity the seeds lie
+  0.5–2 rad away along the singular family and the damped steps crawl along the valley
+  (200 iterations end at 1e-5…1e-10; thousands reach a solution) or stop in a local
+  minimum of the error 1e-5…1e-3 a few hundredths of a radian beside it; (c) at a
+  shoulder fold the damped path stalls at ~1e-9, refusing the Gauss–Newton step that
+  first raises the error.  Random poses too: every pose gets a branch (hypothesis tests
+  over random joints and over exactly singular ones: θ5 = 0 or π, v_x = 0, θ3 = 0 or π,
+  and their combinations).  Within 0.02 rad of the wrist singularity a branch can hold
+  several exact solutions far apart in θ4/θ6 (the calibrated axes 4 and 6 are nearly,
+  not exactly, collinear); the one returned need not be the generating joints.  Within
+  millimetres of the shoulder cylinder or of full reach the calibrated pose can have
+  fewer branches than the nominal pose at the same joints (the boundaries move by mm);
+  branches the nominal model has for both poses away from those boundaries are found.
+  Cost: the finish and the trace run only for poses that would otherwise have no
+  solution (and the cheap polish for branches stalled within 1e-6), so random-pose
+  throughput is unchanged (A/B in one run, UR3, 2,000 poses, loaded machine: 766 vs
+  773 poses/s); a traced pose costs tens of milliseconds (a few hundred numpy calls).
 * **Not yet met**: speed.  Measured on the shared 2-core machine (load ~2–3),
   20,000 random poses made by the calibrated FK, ``perturbed_calibration(seed=1)``,
   fast path vs ``FAST_STEPS = 0`` (the robust path alone, as before the fast
