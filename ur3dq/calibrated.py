@@ -238,7 +238,7 @@ _FAMILY_SAMPLES = 24
 
 #: Undamped Gauss–Newton steps (non-monotone, best kept) that finish a failed branch (:func:`_polish`),
 #: and the largest error (m, rad) of a failed branch of a pose with other solutions that is finished so.
-_POLISH_STEPS = 8
+_POLISH_STEPS = 30
 _POLISH_RESIDUAL = 1e-6
 
 #: Valley tracing of a branch still failing (:func:`_traced`): held-joint steps per turn, LM
@@ -928,6 +928,8 @@ def _polish(q0, rt, tt, chain, steps):
             size = np.where(np.isfinite(size), size, np.inf)
             better = size < best
             best_q[better], best[better] = q[better], size[better]
+            if np.all(best <= STOP):
+                break
     return best_q, best
 
 
@@ -1104,7 +1106,24 @@ def _finish(c, fp, fb, q, seed, chain, rob, sols, valid, res, trace_all=False):
     first = order[np.unique(ci[order], return_index=True)[1]]
     sols[fp[ci[first]], fb[ci[first]]] = cq[first]
     valid[fp[ci[first]], fb[ci[first]]] = True
+    _place_exact(fp[ci], cq, cz, rob, sols, valid, res)
     return int(fp.size)
+
+
+
+def _place_exact(fp, q, size, rob, sols, valid, res):
+    """Exact results ``q (k, 6)`` (error ``size``) of poses ``fp (k,)`` that have no solution yet, put in the
+    column of their own configuration (the layout of :func:`ur3dq.kinematics.ik_batch`), in place.
+
+    Such a result reached the pose on another configuration than its seed's (near a fold, or on a
+    table far from nominal, the nominal seeds lead across): the pose is not unreachable."""
+    sel = np.nonzero(~valid[fp].any(axis=1) & (size <= ACCURACY))[0]
+    if sel.size:
+        lab = _labels(q[sel], rob)
+        col = 4 * (lab[:, 2] < 0) + 2 * (lab[:, 1] < 0) + (lab[:, 0] < 0)
+        sols[fp[sel], col] = q[sel]
+        valid[fp[sel], col] = True
+        res[fp[sel], col] = size[sel]
 
 
 def _last_resort(c, rows, chain, rob, reference, sols, valid, res):
@@ -1129,6 +1148,7 @@ def _last_resort(c, rows, chain, rob, reference, sols, valid, res):
         valid[fp[ok], fb[ok]] = True
         res[fp, fb] = np.minimum(res[fp, fb], size)
         _finish(c, fp[~ok], fb[~ok], q[~ok], seed[~ok], chain, rob, sols, valid, res, trace_all=True)
+        _place_exact(fp, q, size, rob, sols, valid, res)
 
 
 def _labels(q, rob):
@@ -1393,6 +1413,8 @@ def ik_batch_calibrated(poses, model, tcp=None, reference=None, residuals=False,
     lost = np.nonzero(~valid.any(axis=1))[0]
     if lost.size and MAX_ITERATIONS > 0:
         _last_resort(c, lost, m._chain, rob, reference, sols, valid, res)
+    # a pose still without a solution that a refinement reached exactly on another configuration
+    _place_exact(pi_, q, size, rob, sols, valid, res)
     # Final check of every valid branch: the layout (signs of θ3 and θ5 away from their singularities)
     # and FK against the pose, as the tests measure it (a dual-quaternion FK and pose_error).
     vp, vb = np.nonzero(valid)
