@@ -98,7 +98,9 @@ least-squares point (well conditioned); the signed residual along the valley cha
 across each exact solution, which is bracketed (Illinois regula falsi) and finished on all
 six joints.  A pose that has no solution even then is seeded once more from compositions
 of the fallbacks (:data:`_LAST_RESORT`: at the shoulder cylinder *and* at full reach, or a
-near-singular wrist at full reach) and refined and finished the same way.  A refinement is accepted when FK
+near-singular wrist at full reach) and refined and finished the same way.  An exact result
+on another configuration than its seed's, for a pose that has no solution otherwise, is put in
+the column of its own configuration (:func:`_place_exact`).  A refinement is accepted when FK
 reproduces the pose to :data:`ACCURACY` (1e-12 m and rad) **and** the
 result has the seed's configuration (signs of θ3, θ5 and of the wrist-point
 offset ``v_x``, see :func:`ur3dq.kinematics.configuration`), except where
@@ -113,30 +115,38 @@ Status and known gaps (measured; see ``benchmarks/bench_kinematics.py --no-basel
   the end of :func:`ik_batch_calibrated`); FK on the real delta sets and the
   generated ones equals the long-double raw-DH product to ~1e-15.
 * Singular poses (issue 14 item 3): every pose made by the calibrated FK at the
-  nominal shoulder singularity (v_x = 0) and wrist singularity (θ5 = 0) is reached:
+  nominal shoulder singularity (v_x = 0) and wrist singularity (θ5 = 0) is reached.
   ``bench_kinematics.py --no-baselines --n-cal 2000 --single-cal 20 --no-robust-row``
-  sets, 0 / 2000 and 0 / 2000 for UR3, UR10 and UR5e with ``perturbed_calibration``
-  seeds 1 and 2 (before the finish and the last-resort seeds: UR3 8 / 6 and 10 / 4,
-  UR10 3 / 3 and 3 / 4, UR5e 4 / 3 and 6 / 5, shoulder / wrist for seeds 1 / 2).  Why
-  they failed: (a) no seed at all (the pose both inside the nominal shoulder cylinder and
+  sets (poses of ``--seed 1``), shoulder / wrist unreachable for
+  ``perturbed_calibration`` seed 1 and seed 2, before → now: UR3 8/6 and 10/4 → 0/0
+  and 0/0; UR10 3/3 and 3/4 → 0/0; UR5e 4/3 and 6/5 → 0/0 (of 2000 each; also 0/0 with
+  ``--seed 2 --robot UR3|UR10|UR5e``, poses and calibration of seed 2).  Why they
+  failed: (a) no seed at all (the pose both inside the nominal shoulder cylinder and
   beyond the nominal reach, or a near-singular wrist at full reach: one fallback alone
   does not bring it into the nominal domain); (b) at the wrist singularity the seeds lie
   0.5–2 rad away along the singular family and the damped steps crawl along the valley
   (200 iterations end at 1e-5…1e-10; thousands reach a solution) or stop in a local
   minimum of the error 1e-5…1e-3 a few hundredths of a radian beside it; (c) at a
   shoulder fold the damped path stalls at ~1e-9, refusing the Gauss–Newton step that
-  first raises the error.  Random poses too: every pose gets a branch (hypothesis tests
-  over random joints and over exactly singular ones: θ5 = 0 or π, v_x = 0, θ3 = 0 or π,
-  and their combinations).  Within 0.02 rad of the wrist singularity a branch can hold
-  several exact solutions far apart in θ4/θ6 (the calibrated axes 4 and 6 are nearly,
-  not exactly, collinear); the one returned need not be the generating joints.  Within
-  millimetres of the shoulder cylinder or of full reach the calibrated pose can have
-  fewer branches than the nominal pose at the same joints (the boundaries move by mm);
-  branches the nominal model has for both poses away from those boundaries are found.
-  Cost: the finish and the trace run only for poses that would otherwise have no
-  solution (and the cheap polish for branches stalled within 1e-6), so random-pose
-  throughput is unchanged (A/B in one run, UR3, 2,000 poses, loaded machine: 766 vs
-  773 poses/s); a traced pose costs tens of milliseconds (a few hundred numpy calls).
+  first raises the error (1.2e-9 → 7.9e-9 → 1.2e-9 → 5.9e-11 → 1.7e-13); at a triple
+  singularity (shoulder, folded elbow, wrist) convergence is linear (up to 30 steps).
+  Random poses too: every pose gets a branch (hypothesis tests over random joints and
+  over exactly singular ones: θ5 = 0 or π, v_x = 0, θ3 = 0 or π, and combinations).
+  The real-magnitude tables of the tests, 100 shoulder / wrist / random poses: "UR10
+  set 0" and "forum" 0/0/0 (before too); "urp UR10e" 0/1/0 (before 1/7/4); "UR10 set 1"
+  6/26/22 (before 7/28/22): its FK is metres from nominal, the nominal seeds do not
+  reach (likewise "urp UR10e", 0.7 m: its remaining pose has seeds only 0.1 off).
+* Known gaps near singularities: within 0.02 rad of the wrist singularity a branch can
+  hold several exact solutions far apart in θ4/θ6 (the calibrated axes 4 and 6 are
+  nearly, not exactly, collinear); the one returned need not be the generating joints.
+  Within millimetres of the shoulder cylinder or of full reach the calibrated pose can
+  have fewer branches than the nominal pose at the same joints (the boundaries move by
+  mm); branches the nominal model has for both poses away from those boundaries are
+  found.  Valley tracing (tens of milliseconds a pose) runs only for poses that would
+  otherwise have no solution, so a stalled near-singular branch of a pose with other
+  solutions can be missing (seen: v_x = −15 mm with θ5 = −0.03, the generating branch).
+  Cost: random-pose throughput unchanged (A/B in one run, UR3, 2,000 poses, loaded
+  machine: 1,102 vs 1,121 poses/s batch, 118 vs 114 ms single pose).
 * **Not yet met**: speed.  Measured on the shared 2-core machine (load ~2–3),
   20,000 random poses made by the calibrated FK, ``perturbed_calibration(seed=1)``,
   fast path vs ``FAST_STEPS = 0`` (the robust path alone, as before the fast
