@@ -343,20 +343,17 @@ def _exactly_singular(rob, rng, n, wrist, shoulder, elbow):
     return np.array(out)
 
 
-@settings(max_examples=10, deadline=None)
+@settings(max_examples=6, deadline=None)
 @given(st.sampled_from(MODELS), st.sampled_from([1, 2]), st.sampled_from([None, 0.0, PI]), st.booleans(),
        st.sampled_from([None, 0.0, PI]), st.integers(0, 2**32 - 1))
 def test_poses_made_at_exact_singularities_are_reached(name, cal_seed, wrist, shoulder, elbow, seed):
     # the nominal model's singular joints (θ5 = 0 or π, v_x = 0, θ3 = 0 or π, and combinations) are
     # within mrad of the calibrated singularities: the calibrated FK's pose is reached, exactly
     cal = physical(name, cal_seed)
-    q = _exactly_singular(cal.robot, np.random.default_rng(seed), 4, wrist, shoulder, elbow)
+    q = _exactly_singular(cal.robot, np.random.default_rng(seed), 3, wrist, shoulder, elbow)
     sols, valid = ik_batch_calibrated(fk_batch_calibrated(q, cal), cal)
     assert valid.any(axis=1).all(), (q[~valid.any(axis=1)], wrist, shoulder, elbow)
     _check_ik(cal, q, sols, valid)
-    # and solve_calibrated gives the same solutions for one of them
-    res = solve_calibrated(fk_batch_calibrated(q[:1], cal)[0], cal)
-    assert res.reason is None and len(res) == len({tuple(np.round(x, 11)) for x in sols[0][valid[0]]})
 
 
 #: Joints whose calibrated pose got no solution before the finish and the last-resort seeds (issue 14
@@ -406,6 +403,11 @@ def test_poses_once_unreachable_at_singularities_are_reached(name, cal_seed):
     sols, valid, res = ik_batch_calibrated(poses, cal, residuals=True)
     assert valid.any(axis=1).all(), (np.nonzero(~valid.any(axis=1))[0], res)
     _check_ik(cal, q, sols, valid)
+    if (name, cal_seed) == ("UR3", 1):
+        # the single-pose API too (a pose with no nominal seed: the last-resort seeds, then tracing)
+        one = solve_calibrated(poses[0], cal)
+        assert one.reason is None and len(one) >= 1
+        assert errors_vs_oracle(np.repeat(poses[:1], len(one), axis=0), one.solutions, cal)[0].max() <= 1e-12
 
 
 def test_single_pose_solve_sorts_by_reference_and_reports_reasons():

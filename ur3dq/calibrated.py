@@ -119,7 +119,8 @@ Status and known gaps (measured; see ``benchmarks/bench_kinematics.py --no-basel
   ``bench_kinematics.py --no-baselines --n-cal 2000 --single-cal 20 --no-robust-row``
   sets (poses of ``--seed 1``), shoulder / wrist unreachable for
   ``perturbed_calibration`` seed 1 and seed 2, before → now: UR3 8/6 and 10/4 → 0/0
-  and 0/0; UR10 3/3 and 3/4 → 0/0; UR5e 4/3 and 6/5 → 0/0 (of 2000 each; also 0/0 with
+  and 0/0; UR10 3/3 and 3/4 → 0/0; UR5e 4/3 and 6/5 → 0/0 (of 2000 wrist poses and
+  2000 shoulder ones, UR10 1,421, UR5e 1,723: rows with ``|a| < d5``; also 0/0 with
   ``--seed 2 --robot UR3|UR10|UR5e``, poses and calibration of seed 2).  Why they
   failed: (a) no seed at all (the pose both inside the nominal shoulder cylinder and
   beyond the nominal reach, or a near-singular wrist at full reach: one fallback alone
