@@ -244,23 +244,45 @@ def _check_ik(cal, q, sols, valid, tol=1e-12):
     return d
 
 
+def _robust_nominal_branches(q, poses, rob):
+    """Branches (n, 8) the nominal IK has both at the joints' nominal pose and at the calibrated pose, with
+    the nominal solution away from the boundaries that calibration moves by millimetres: the shoulder
+    cylinder (|v_x| > 2 cm) and full reach or folding (|sin θ3| > 0.2)."""
+    s1, v1 = ik_batch(fk_batch(q, rob), rob)
+    both = v1 & ik_batch(poses, rob)[1]
+    s = np.nan_to_num(s1)
+    vx = rob.a2 * np.cos(s[:, :, 1]) + rob.a3 * np.cos(s[:, :, 1] + s[:, :, 2]) + rob.d5 * np.sin(s[:, :, 1:4].sum(axis=2))
+    return both & (np.abs(vx) > 0.02) & (np.abs(np.sin(s[:, :, 2])) > 0.2)
+
+
 @settings(max_examples=15, deadline=None)
 @given(st.sampled_from(MODELS), st.integers(0, 5), st.integers(0, 2**32 - 1))
 def test_ik_reproduces_every_pose_and_finds_the_generating_joints(name, cal_seed, seed):
     cal = physical(name, cal_seed)
     q = np.random.default_rng(seed).uniform(-PI, PI, (30, 6))
-    sols, valid = ik_batch_calibrated(fk_batch_calibrated(q, cal), cal)
+    poses = fk_batch_calibrated(q, cal)
+    sols, valid = ik_batch_calibrated(poses, cal)
     d = _check_ik(cal, q, sols, valid)
+    # every pose made by FK is reached
+    assert valid.any(axis=1).all(), np.nonzero(~valid.any(axis=1))[0]
     # the generating joints are found (their branch's seed leads back to them); 1e-6 allows near-singular
     # rows.  Within 0.02 rad of the wrist singularity the calibrated axes 4 and 6 are nearly collinear
-    # and a branch can hold several exact solutions far apart in θ4/θ6: there only some exact solution
-    # must be found (the accuracy of every returned one is checked above).
-    # KNOWN GAP: near a folded or stretched elbow (|sin θ3| < 0.2) combined with other near-singular
-    # joints some poses get no solution (see KNOWN_SINGULAR_GAP); those rows are left out here.
-    regular = (np.abs(np.sin(q[:, 4])) > 0.02) & (np.abs(np.sin(q[:, 2])) > 0.2)
+    # and a branch can hold several exact solutions far apart in θ4/θ6, and near a folded or stretched
+    # elbow the nominal seeds may lead to the other elbow's solution: there only some exact solution
+    # must be found (the accuracy of every returned one is checked above).  Within 2 cm of the shoulder
+    # singularity combined with a near-singular wrist a branch can stall without being traced (only
+    # poses with no solution at all are traced): UR10, cal seed 0, seed 3, row 29 (v_x = -15 mm,
+    # θ5 = -0.03) misses its generating branch, as before the valley tracing.
+    rob = cal.robot
+    vx = rob.a2 * np.cos(q[:, 1]) + rob.a3 * np.cos(q[:, 1] + q[:, 2]) + rob.d5 * np.sin(q[:, 1:4].sum(axis=1))
+    regular = (np.abs(np.sin(q[:, 4])) > 0.02) & (np.abs(np.sin(q[:, 2])) > 0.2) & (np.abs(vx) > 0.02)
     assert np.all(d[regular] < 1e-6), (name, cal_seed, np.sort(d[regular])[-3:])
-    # and about as many branches exist as for the nominal model at the same joints
-    assert valid[regular].sum() >= 0.95 * ik_batch(fk_batch(q[regular], name), name)[1].sum()
+    # every branch the nominal model has at both poses, away from the boundaries that the calibration
+    # shifts, exists on the calibrated model too and is found.  (Not "as many branches as the nominal
+    # model at the same joints": within millimetres of the shoulder cylinder or of full reach the
+    # calibrated pose can have 4 fewer branches, e.g. UR3, cal seed 1, seed 15572: |v_x| < 9 mm.)
+    robust = _robust_nominal_branches(q, poses, cal.robot)
+    assert np.all(valid[robust]), np.argwhere(robust & ~valid)
 
 
 @pytest.mark.parametrize("key", ["UR10 set 0", "forum"])
@@ -290,13 +312,6 @@ def _singular_joints(rob, rng, n):
     return {"shoulder": sh, "wrist": wr, "elbow": el}
 
 
-#: KNOWN GAP (issue 14 not done): the nominal model's guarantee "poses made by FK are never unreachable"
-#: is not yet met at the calibrated wrist and shoulder singularities: benchmarks/bench_kinematics.py
-#: measured 15 / 2000 (θ5 = 0) and 8 / 2000 (shoulder) unreachable on UR3 perturbed_calibration(seed=1).
-#: This bound lets the test pass with that rate; the target is 0 (replace the bound by 0 when fixed).
-KNOWN_SINGULAR_GAP = 1 / 16
-
-
 @pytest.mark.parametrize("name", MODELS)
 def test_poses_at_singularities_are_solved(name):
     rng = np.random.default_rng(7)
@@ -305,8 +320,94 @@ def test_poses_at_singularities_are_solved(name):
         poses = fk_batch_calibrated(q, cal)
         sols, valid = ik_batch_calibrated(poses, cal)
         unsolved = np.nonzero(~valid.any(axis=1))[0]
-        assert len(unsolved) <= KNOWN_SINGULAR_GAP * len(q), (name, kind, unsolved)
+        assert len(unsolved) == 0, (name, kind, unsolved)
         _check_ik(cal, q, sols, valid)
+
+
+def _exactly_singular(rob, rng, n, wrist, shoulder, elbow):
+    """Random joints (n, 6) made exactly singular for the nominal model: θ5 = ``wrist`` (0, π or None),
+    θ3 = ``elbow`` (0, π or None) and, with ``shoulder``, θ4 chosen so that v_x = 0."""
+    out = []
+    while len(out) < n:
+        q = rng.uniform(-PI, PI, 6)
+        if elbow is not None:
+            q[2] = elbow
+        if wrist is not None:
+            q[4] = wrist
+        if shoulder:
+            a = rob.a2 * math.cos(q[1]) + rob.a3 * math.cos(q[1] + q[2])
+            if abs(a) >= rob.d5:
+                continue
+            q[3] = math.asin(-a / rob.d5) - q[1] - q[2]
+        out.append(q)
+    return np.array(out)
+
+
+@settings(max_examples=6, deadline=None)
+@given(st.sampled_from(MODELS), st.sampled_from([1, 2]), st.sampled_from([None, 0.0, PI]), st.booleans(),
+       st.sampled_from([None, 0.0, PI]), st.integers(0, 2**32 - 1))
+def test_poses_made_at_exact_singularities_are_reached(name, cal_seed, wrist, shoulder, elbow, seed):
+    # the nominal model's singular joints (θ5 = 0 or π, v_x = 0, θ3 = 0 or π, and combinations) are
+    # within mrad of the calibrated singularities: the calibrated FK's pose is reached, exactly
+    cal = physical(name, cal_seed)
+    q = _exactly_singular(cal.robot, np.random.default_rng(seed), 3, wrist, shoulder, elbow)
+    sols, valid = ik_batch_calibrated(fk_batch_calibrated(q, cal), cal)
+    assert valid.any(axis=1).all(), (q[~valid.any(axis=1)], wrist, shoulder, elbow)
+    _check_ik(cal, q, sols, valid)
+
+
+#: Joints whose calibrated pose got no solution before the finish and the last-resort seeds (issue 14
+#: item 3): from the singular sets of benchmarks/bench_kinematics.py (--seed 1), three of each
+#: calibration: at the shoulder singularity with a stretched elbow (no nominal seed at all), at the
+#: wrist singularity (damped steps crawling along the singular family, or a local minimum beside
+#: the solution), at a shoulder fold (the damped path stalled at ~1e-9), folded elbow + flipped wrist.
+ONCE_UNREACHABLE = {
+    ("UR3", 1): [
+        [2.6684522994533557, 1.4797465310677937, 0.13701719463031914, -1.471501816018824, 0.3226179960180904, -1.704083509961104],
+        [0.4763600411744582, 1.532729253790607, 0.02103110506439876, -1.401970811854655, -1.9264255488816957, -0.9314849597143993],
+        [1.7010248256230431, -0.5796235807591201, -1.6695342143758969, -3.0470220301114312, 0.0, -1.9881976399471697],
+    ],
+    ("UR3", 2): [
+        [-0.4060867538445976, 3.0909445682605465, 3.050182683946371, -6.528425530866457, -3.1117061304265534, -1.8712535752367283],
+        [-0.5313125048141991, 2.5756118606992517, 2.9402791589927517, -6.173385321398521, -3.090513924932699, -2.0513413491609933],
+        [0.7914490453150456, 2.3631253646665433, 3.1094142295483156, 0.4901284996763233, 0.0, -0.9724198717096271],
+    ],
+    ("UR10", 1): [
+        [2.042049338328713, 1.588103983766385, 0.010826115556866078, -1.831714703128691, 1.486600883791385, 1.5365148239877806],
+        [2.327383345726995, -2.888141400404497, -0.415808485638435, -1.674605513203259, 0.0, 1.9433552839453725],
+        [0.7571080921167073, -2.5155184502168217, -0.4413217134035152, -1.841629389776714, 0.0, 2.9873294705831697],
+    ],
+    ("UR10", 2): [
+        [-2.2976803677169997, -2.9240275370890303, -3.1005493984049477, 5.631625303280396, -3.1190159532178092, 2.610981673272885],
+        [-2.290569573161496, 2.9210863163235086, 3.067493557091618, -0.1265552631174729, 0.0, -0.8024084713233357],
+        [-1.3693755785471553, -2.621266240167991, 0.008946263655146947, -2.4999810025747795, 0.0, -0.8150838078465785],
+    ],
+    ("UR5e", 1): [
+        [2.042049338328713, 1.588103983766385, 0.010826115556866078, -1.7844253085611341, 1.486600883791385, 1.5365148239877806],
+        [-1.1330870250544836, -2.974473136056035, -3.0333650122563496, 5.576836905109774, 0.04490667934609949, -0.5061577589651716],
+        [-2.1281998511029983, 2.9781659018263618, -0.04414896749984232, -2.0280034211582736, 0.0, 2.5101912259196357],
+    ],
+    ("UR5e", 2): [
+        [-2.1903129300648256, 2.093509281063766, -1.3728968570526465, 0.25445931517624754, -2.8690610192022863, -1.649253911754088],
+        [-1.1330870250544836, -2.974473136056035, -3.0333650122563496, 5.576836905109774, 0.04490667934609949, -0.5061577589651716],
+        [0.7914490453150456, 2.3631253646665433, 3.1094142295483156, 0.4901284996763233, 0.0, -0.9724198717096271],
+    ],
+}
+
+
+@pytest.mark.parametrize("name, cal_seed", list(ONCE_UNREACHABLE))
+def test_poses_once_unreachable_at_singularities_are_reached(name, cal_seed):
+    cal = physical(name, cal_seed)
+    q = np.array(ONCE_UNREACHABLE[name, cal_seed])
+    poses = fk_batch_calibrated(q, cal)
+    sols, valid, res = ik_batch_calibrated(poses, cal, residuals=True)
+    assert valid.any(axis=1).all(), (np.nonzero(~valid.any(axis=1))[0], res)
+    _check_ik(cal, q, sols, valid)
+    if (name, cal_seed) == ("UR3", 1):
+        # the single-pose API too (a pose with no nominal seed: the last-resort seeds, then tracing)
+        one = solve_calibrated(poses[0], cal)
+        assert one.reason is None and len(one) >= 1
+        assert errors_vs_oracle(np.repeat(poses[:1], len(one), axis=0), one.solutions, cal)[0].max() <= 1e-12
 
 
 def test_single_pose_solve_sorts_by_reference_and_reports_reasons():

@@ -85,7 +85,22 @@ family through its seed (the calibrated error varies slowly along it and
 damped steps crawl).  A branch that still fails while the branch with
 the other wrist sign succeeded is retried from that solution flipped
 (``θ4 + π, −θ5, θ6 + π``), which near the wrist singularity (shifted by
-mrad by the calibration) lands in the right basin.  A refinement is accepted when FK
+mrad by the calibration) lands in the right basin.  What still fails is **finished**
+(:func:`_finish`): a branch that stalled close to a solution (error ≤ 1e-6) and every
+branch of a pose without any solution get non-monotone Gauss–Newton steps
+(:func:`_polish`: at a fold the first full step raises the error, which the damped path
+refuses, and it crawls); the branches of a pose still without a solution are **traced**
+along their valley (:func:`_traced`): near a singularity the pose pins all joints but one
+combination only weakly, so that joint (θ6 near the wrist singularity, the parameter of
+the nominal singular family; else the largest share of the weakest singular vector of the
+Jacobian) is held and stepped over the turn while the other five follow at their
+least-squares point (well conditioned); the signed residual along the valley changes sign
+across each exact solution, which is bracketed (Illinois regula falsi) and finished on all
+six joints.  A pose that has no solution even then is seeded once more from compositions
+of the fallbacks (:data:`_LAST_RESORT`: at the shoulder cylinder *and* at full reach, or a
+near-singular wrist at full reach) and refined and finished the same way.  An exact result
+on another configuration than its seed's, for a pose that has no solution otherwise, is put in
+the column of its own configuration (:func:`_place_exact`).  A refinement is accepted when FK
 reproduces the pose to :data:`ACCURACY` (1e-12 m and rad) **and** the
 result has the seed's configuration (signs of θ3, θ5 and of the wrist-point
 offset ``v_x``, see :func:`ur3dq.kinematics.configuration`), except where
@@ -104,14 +119,40 @@ Status and known gaps (measured; see ``benchmarks/bench_kinematics.py --no-basel
 * Accuracy: every returned branch reproduces the pose to 1e-12 (checked again at
   the end of :func:`ik_batch_calibrated`); FK on the real delta sets and the
   generated ones equals the long-double raw-DH product to ~1e-15.
-* **Not yet met**: the singular-pose guarantee.  On UR3 with
-  ``perturbed_calibration(seed=1)``, 10 / 2000 shoulder-singular and 7 / 2000
-  wrist-singular (θ5 = 0) poses made by the calibrated FK got no solution
-  (nominal model: 0 / 2000); near a folded or stretched elbow combined with a
-  near-singular wrist some poses too.  Within 0.02 rad of the wrist
-  singularity a branch can hold several exact solutions far apart in θ4/θ6
-  (the calibrated axes 4 and 6 are nearly, not exactly, collinear); the one
-  returned need not be the generating joints.
+* Singular poses (issue 14 item 3): every pose made by the calibrated FK at the
+  nominal shoulder singularity (v_x = 0) and wrist singularity (θ5 = 0) is reached.
+  ``bench_kinematics.py --no-baselines --n-cal 2000 --single-cal 20 --no-robust-row``
+  sets (poses of ``--seed 1``), shoulder / wrist unreachable for
+  ``perturbed_calibration`` seed 1 and seed 2, before → now: UR3 8/6 and 10/4 → 0/0
+  and 0/0; UR10 3/3 and 3/4 → 0/0; UR5e 4/3 and 6/5 → 0/0 (of 2000 wrist poses and
+  2000 shoulder ones, UR10 1,421, UR5e 1,723: rows with ``|a| < d5``; also 0/0 with
+  ``--seed 2 --robot UR3|UR10|UR5e``, poses and calibration of seed 2).  Why they
+  failed: (a) no seed at all (the pose both inside the nominal shoulder cylinder and
+  beyond the nominal reach, or a near-singular wrist at full reach: one fallback alone
+  does not bring it into the nominal domain); (b) at the wrist singularity the seeds lie
+  0.5–2 rad away along the singular family and the damped steps crawl along the valley
+  (200 iterations end at 1e-5…1e-10; thousands reach a solution) or stop in a local
+  minimum of the error 1e-5…1e-3 a few hundredths of a radian beside it; (c) at a
+  shoulder fold the damped path stalls at ~1e-9, refusing the Gauss–Newton step that
+  first raises the error (1.2e-9 → 7.9e-9 → 1.2e-9 → 5.9e-11 → 1.7e-13); at a triple
+  singularity (shoulder, folded elbow, wrist) convergence is linear (up to 30 steps).
+  Random poses too: every pose gets a branch (hypothesis tests over random joints and
+  over exactly singular ones: θ5 = 0 or π, v_x = 0, θ3 = 0 or π, and combinations).
+  The real-magnitude tables of the tests, 100 shoulder / wrist / random poses: "UR10
+  set 0" and "forum" 0/0/0 (before too); "urp UR10e" 0/1/0 (before 1/7/4); "UR10 set 1"
+  6/26/22 (before 7/28/22): its FK is metres from nominal, the nominal seeds do not
+  reach (likewise "urp UR10e", 0.7 m: its remaining pose has seeds only 0.1 off).
+* Known gaps near singularities: within 0.02 rad of the wrist singularity a branch can
+  hold several exact solutions far apart in θ4/θ6 (the calibrated axes 4 and 6 are
+  nearly, not exactly, collinear); the one returned need not be the generating joints.
+  Within millimetres of the shoulder cylinder or of full reach the calibrated pose can
+  have fewer branches than the nominal pose at the same joints (the boundaries move by
+  mm); branches the nominal model has for both poses away from those boundaries are
+  found.  Valley tracing (tens of milliseconds a pose) runs only for poses that would
+  otherwise have no solution, so a stalled near-singular branch of a pose with other
+  solutions can be missing (seen: v_x = −15 mm with θ5 = −0.03, the generating branch).
+  Cost: random-pose throughput unchanged (A/B in one run, UR3, 2,000 poses, loaded
+  machine: 1,102 vs 1,121 poses/s batch, 118 vs 114 ms single pose).
 * Speed: **the compiled kernel** (:mod:`ur3dq.calibrated_kernel`, the top-level C
   extension ``_ur3dq_calik`` built by ``setup.py``) does nominal seed, early
   unreachable verdict, scale/push fallback seeds, Newton steps and the
@@ -188,7 +229,7 @@ ACCURACY = 1e-12
 #: The refinement stops when the pose error is below this (m and rad).
 STOP = 1e-13
 
-#: At most this many refinement iterations per branch.
+#: At most this many refinement iterations per branch and stage (0: the seeds are not refined at all).
 MAX_ITERATIONS = 200
 
 #: Undamped Gauss–Newton steps of the fast path on every seeded branch (at most MAX_ITERATIONS; 0 turns
@@ -219,10 +260,33 @@ BRANCH_BAND = 1e-2
 #: Members of the nominal singular wrist family tried for a failed near-wrist-singular branch.
 _FAMILY_SAMPLES = 24
 
+#: Undamped Gauss–Newton steps (non-monotone, best kept) that finish a failed branch (:func:`_polish`),
+#: and the largest error (m, rad) of a failed branch of a pose with other solutions that is finished so.
+_POLISH_STEPS = 30
+_POLISH_RESIDUAL = 1e-6
+
+#: Valley tracing of a branch still failing (:func:`_traced`): held-joint steps per turn, LM
+#: iterations on the other five joints per step, root-bracketing iterations, and the largest
+#: error (m, rad) of a failed branch, and of the points along its valley, that is traced.
+_TRACE_STEPS = 40
+_TRACE_INNER = 4
+_TRACE_ROOT = 30
+_TRACE_RESIDUAL = 1e-2
+
+#: |sin θ5| below which the traced joint is θ6 (the parameter of the nominal singular wrist family).
+_WRIST_NEAR = 0.1
+
 #: Fallback seeds, in this order: the translation scaled about the shoulder centre (elbow stretched or
-#: folded), or pushed away from the base axis by so many metres (shoulder cylinder).
+#: folded), or pushed away from the base axis by so many metres (shoulder cylinder), or the nominal wrist
+#: snapped to its singularity on θ1 branch 0 or 1.
 _FALLBACKS = (("scale", 0.99), ("scale", 1.01), ("push", 0.002), ("push", 0.005), ("scale", 0.97),
               ("scale", 1.03), ("push", 0.02), ("snap", 0), ("snap", 1))
+
+#: Last-resort seeds for a pose that has no solution after everything else (:func:`_last_resort`):
+#: compositions ("a+b", (value a, value b)) of the fallbacks, a first: a pose both at the shoulder
+#: cylinder and at full reach, or a near-singular wrist at full reach.
+_LAST_RESORT = (("push+scale", (0.005, 0.995)), ("push+scale", (0.005, 0.98)),
+                ("scale+snap", (0.995, 0)), ("scale+snap", (0.995, 1)))
 
 
 # ---------------------------------------------------------------------------
@@ -863,6 +927,254 @@ def _refine(q0, rt, tt, chain):
     return q, size
 
 
+def _polish(q0, rt, tt, chain, steps):
+    """Undamped Gauss–Newton steps that may raise the error on the way; the best iterate is kept.
+
+    At a pose near a fold (the calibrated shoulder or elbow singularity lies within µrad of the
+    solution) the first full step often raises the error before the next ones converge; the
+    damped, monotone :func:`_refine` rejects it and crawls (measured: 1.2e-9 → 7.9e-9 → 1.2e-9
+    → 5.9e-11 → 1.7e-13 → 4e-16).  Returns the best ``q (n, 6)`` and its error size.
+    """
+    q = q0.copy()
+    r, t, axes, pts = _poe(q, chain, jacobian=True)
+    e, size = _error(rt, tt, r, t)
+    best_q, best = q.copy(), size.copy()
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        for _ in range(steps):
+            J = _jacobian(t, axes, pts)
+            ok = np.all(np.isfinite(J), axis=(1, 2)) & np.all(np.isfinite(e), axis=1)
+            step = np.zeros_like(q)
+            # the least-squares step by the pseudo-inverse (stacked SVD): exact on rank-deficient rows
+            step[ok] = np.einsum("nij,nj->ni", np.linalg.pinv(J[ok]), e[ok])
+            q = q + step
+            r, t, axes, pts = _poe(q, chain, jacobian=True)
+            e, size = _error(rt, tt, r, t)
+            size = np.where(np.isfinite(size), size, np.inf)
+            better = size < best
+            best_q[better], best[better] = q[better], size[better]
+            if np.all(best <= STOP):
+                break
+    return best_q, best
+
+
+def _held_lm(q0, rt, tt, chain, held, iterations):
+    """Levenberg–Marquardt on five joints, joint ``held (n,)`` of each row kept at its value.
+
+    Returns ``q (n, 6)``, the error (n, 6) and its size, and the left null vector ``u (n, 6)`` of
+    the five-column Jacobian: at the least-squares point the error is ``s·u``, and ``s = u·e``,
+    a signed function of the held joint, is zero exactly where the pose is reached.
+    """
+    n = q0.shape[0]
+    rows = np.arange(n)
+    q = q0.copy()
+    r, t, axes, pts = _poe(q, chain, jacobian=True)
+    e, size = _error(rt, tt, r, t)
+    J = _jacobian(t, axes, pts)
+    lam = np.full(n, 1e-10)
+    e2 = np.einsum("ni,ni->n", e, e)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        for _ in range(iterations):
+            Jh = J.copy()
+            Jh[rows, :, held] = 0.0
+            Jt = np.swapaxes(Jh, 1, 2)
+            A = Jt @ Jh
+            A[rows, held, held] += 1.0
+            A[:, np.arange(6), np.arange(6)] += lam[:, None]
+            b = np.einsum("nij,nj->ni", Jt, e)
+            try:
+                step = np.linalg.solve(A, b[:, :, None])[:, :, 0]
+            except np.linalg.LinAlgError:
+                step = np.array([np.linalg.lstsq(Ai, bi, rcond=None)[0] for Ai, bi in zip(A, b)])
+            qn = q + np.where(np.isfinite(step), step, 0.0)
+            rn, tn, axn, ptn = _poe(qn, chain, jacobian=True)
+            en, sn = _error(rt, tt, rn, tn)
+            en2 = np.einsum("ni,ni->n", en, en)
+            better = en2 <= e2
+            q[better], e[better], size[better], e2[better] = qn[better], en[better], sn[better], en2[better]
+            J[better] = _jacobian(tuple(x[better] for x in tn), axn[:, :, better], ptn[:, :, better])
+            lam = np.where(better, np.maximum(lam * _MU_DOWN, 1e-12), lam * 10.0)
+        Jh = J.copy()
+        Jh[rows, :, held] = 0.0
+        u = np.linalg.svd(Jh)[0][:, :, -1]
+    return q, e, size, u
+
+
+def _weak_joint(q, chain):
+    """The joint a row's valley is traced along: θ6 near the wrist singularity (the parameter of the
+    nominal singular family), else the joint with the largest share of the weakest right singular
+    vector of the Jacobian at ``q (n, 6)``."""
+    r, t, axes, pts = _poe(q, chain, jacobian=True)
+    with np.errstate(invalid="ignore"):
+        vmin = np.linalg.svd(_jacobian(t, axes, pts))[2][:, -1, :]
+    held = np.argmax(np.where(np.isfinite(vmin), np.abs(vmin), 0.0), axis=1)
+    return np.where(np.abs(np.sin(q[:, 4])) < _WRIST_NEAR, 5, held)
+
+
+def _traced(q0, rt, tt, chain):
+    """Exact solutions along the near-singular valley through stalled rows ``q0 (n, 6)``.
+
+    Near a singularity the pose pins all joints but one combination (at the wrist: θ4 − θ6 and
+    the 4R self-motion of the nominal family; at the shoulder: θ1 with the arm) only weakly,
+    and the damped steps crawl along that valley or stop in a local minimum of the error.  Here
+    the weak joint (:func:`_weak_joint`) is held and stepped by 2π / :data:`_TRACE_STEPS` in both
+    directions over half a turn each, the other five joints solved at every step (well
+    conditioned, warm-started from the previous step: the valley is followed); the signed
+    residual ``s`` (:func:`_held_lm`, the null vector oriented continuously) changes sign across
+    an exact solution, which is then bracketed on the held joint (Illinois regula falsi) and
+    finished on all six joints; local minima of ``|s|`` (two roots closer than a step) are
+    finished directly.  Returns candidate joints ``(m, 6)``, the row each came from ``(m,)``
+    and their error sizes ``(m,)``.
+    """
+    n0 = q0.shape[0]
+    held = np.tile(_weak_joint(q0, chain), 2)
+    rt2, tt2 = tuple(np.tile(x, 2) for x in rt), tuple(np.tile(x, 2) for x in tt)
+    q, e, size, u = _held_lm(np.tile(q0, (2, 1)), rt2, tt2, chain, held, 3 * _TRACE_INNER)
+    n = 2 * n0
+    rows = np.arange(n)
+    h = np.repeat([TWO_PI / _TRACE_STEPS, -TWO_PI / _TRACE_STEPS], n0)
+    qs, ss, zs = [q], [np.einsum("ni,ni->n", u, e)], [size]
+    for _ in range(_TRACE_STEPS // 2):
+        qn = q.copy()
+        qn[rows, held] += h
+        q, e, size, un = _held_lm(qn, rt2, tt2, chain, held, _TRACE_INNER)
+        u = np.where((np.einsum("ni,ni->n", un, u) < 0.0)[:, None], -un, un)
+        qs.append(q)
+        ss.append(np.einsum("ni,ni->n", u, e))
+        zs.append(size)
+    qs, ss, zs = np.array(qs), np.array(ss), np.array(zs)  # (k, n, ...)
+    near = zs < _TRACE_RESIDUAL
+    # local minima of |s| inside the trace: finished directly
+    a_s = np.abs(ss)
+    km, im = np.nonzero((a_s[1:-1] <= a_s[:-2]) & (a_s[1:-1] <= a_s[2:]) & near[1:-1])
+    cand = [qs[km + 1, im]]
+    src = [im]
+    # sign changes: bracketed on the held joint
+    kk, ii = np.nonzero((np.sign(ss[:-1]) != np.sign(ss[1:])) & near[:-1] & near[1:])
+    if kk.size:
+        a, b, sa, sb = qs[kk, ii], qs[kk + 1, ii], ss[kk, ii], ss[kk + 1, ii]
+        hj = held[ii]
+        m = np.arange(kk.size)
+        rti, tti = tuple(x[ii] for x in rt2), tuple(x[ii] for x in tt2)
+        _, ea, _, ua = _held_lm(a, rti, tti, chain, hj, 0)
+        ua = np.where((np.einsum("ni,ni->n", ua, ea) * sa < 0.0)[:, None], -ua, ua)
+        side = np.zeros(kk.size, dtype=int)
+        qm = a.copy()
+        act = m
+        with np.errstate(invalid="ignore", divide="ignore"):
+            for _ in range(_TRACE_ROOT):
+                A_, B_, SA, SB, H = a[act], b[act], sa[act], sb[act], hj[act]
+                k = np.arange(act.size)
+                ta, tb = A_[k, H], B_[k, H]
+                tm = ta - SA * (tb - ta) / (SB - SA)
+                inside = np.isfinite(tm) & ((tm - ta) * (tm - tb) <= 0.0)
+                tm = np.where(inside, tm, 0.5 * (ta + tb))
+                qa = np.where((np.abs(SA) <= np.abs(SB))[:, None], A_, B_)
+                qa[k, H] = tm
+                sub = (tuple(x[act] for x in rti), tuple(x[act] for x in tti))
+                qa, em, zm, um = _held_lm(qa, sub[0], sub[1], chain, H, _TRACE_INNER)
+                flip = np.einsum("ni,ni->n", um, ua[act]) < 0.0
+                sm = np.where(flip, -1.0, 1.0) * np.einsum("ni,ni->n", um, em)
+                left = np.sign(sm) == np.sign(SA)
+                # Illinois: halve the value kept on the side that did not move twice in a row
+                SB = np.where(left & (side[act] == 1), 0.5 * SB, SB)
+                SA = np.where(~left & (side[act] == -1), 0.5 * SA, SA)
+                side[act] = np.where(left, 1, -1)
+                a[act], sa[act] = np.where(left[:, None], qa, A_), np.where(left, sm, SA)
+                b[act], sb[act] = np.where(left[:, None], B_, qa), np.where(left, SB, sm)
+                qm[act] = qa
+                act = act[(zm > STOP) & (np.abs(tb - ta) > 1e-15)]
+                if act.size == 0:
+                    break
+        cand.append(qm)
+        src.append(ii)
+    cq, ci = np.concatenate(cand), np.concatenate(src) % n0
+    if ci.size == 0:
+        return cq, ci, np.zeros(0)
+    rtc, ttc = tuple(x[ci] for x in rt), tuple(x[ci] for x in tt)
+    cq, cz = _polish(cq, rtc, ttc, chain, _POLISH_STEPS)
+    return cq, ci, cz
+
+
+
+def _finish(c, fp, fb, q, seed, chain, rob, sols, valid, res, trace_all=False):
+    """Finish failed branches ``(fp, fb)`` of poses ``c`` from their stalled joints ``q (k, 6)``.
+
+    Non-monotone Gauss–Newton steps (:func:`_polish`), then, for the branches of a pose without any
+    solution yet (every branch with ``trace_all``), valley tracing (:func:`_traced`).  A result counts
+    only on its own branch (the configuration of ``seed (k, 6)`` and the layout); ``sols, valid, res``
+    are updated in place.  Returns the number of traced branches.
+    """
+    if fp.size == 0 or MAX_ITERATIONS <= 0:
+        return 0
+    rt, tt = _target_cols(c[fp])
+    qp, sp = _polish(q, rt, tt, chain, min(_POLISH_STEPS, MAX_ITERATIONS))
+    qp = nk._wrap_array(qp)
+    okp = (sp <= ACCURACY) & _branch_kept(seed, qp, rob) & _layout_ok(qp, fb)
+    sols[fp[okp], fb[okp]] = qp[okp]
+    valid[fp[okp], fb[okp]] = True
+    res[fp, fb] = np.minimum(res[fp, fb], sp)
+    # traced (a few hundred numpy calls): the branches of a pose that has no solution yet
+    stalled = ~okp & (trace_all | ~valid[fp].any(axis=1)) & (sp <= _TRACE_RESIDUAL)
+    fp, fb, seed, start = fp[stalled], fb[stalled], seed[stalled], qp[stalled]
+    if fp.size == 0:
+        return 0
+    cq, ci, cz = _traced(start, tuple(x[stalled] for x in rt), tuple(x[stalled] for x in tt), chain)
+    cq = nk._wrap_array(cq)
+    okc = (cz <= ACCURACY) & _branch_kept(seed[ci], cq, rob) & _layout_ok(cq, fb[ci])
+    if ci.size:
+        np.minimum.at(res, (fp[ci], fb[ci]), cz)
+    # of several exact solutions on a branch, the one nearest to where the refinement stalled
+    dist = np.abs((cq - start[ci] + PI) % TWO_PI - PI).max(axis=1)
+    order = np.lexsort((dist, ci))
+    order = order[okc[order]]
+    first = order[np.unique(ci[order], return_index=True)[1]]
+    sols[fp[ci[first]], fb[ci[first]]] = cq[first]
+    valid[fp[ci[first]], fb[ci[first]]] = True
+    _place_exact(fp[ci], cq, cz, rob, sols, valid, res)
+    return int(fp.size)
+
+
+
+def _place_exact(fp, q, size, rob, sols, valid, res):
+    """Exact results ``q (k, 6)`` (error ``size``) of poses ``fp (k,)`` that have no solution yet, put in the
+    column of their own configuration (the layout of :func:`ur3dq.kinematics.ik_batch`), in place.
+
+    Such a result reached the pose on another configuration than its seed's (near a fold, or on a
+    table far from nominal, the nominal seeds lead across): the pose is not unreachable."""
+    sel = np.nonzero(~valid[fp].any(axis=1) & (size <= ACCURACY))[0]
+    if sel.size:
+        lab = _labels(q[sel], rob)
+        col = 4 * (lab[:, 2] < 0) + 2 * (lab[:, 1] < 0) + (lab[:, 0] < 0)
+        sols[fp[sel], col] = q[sel]
+        valid[fp[sel], col] = True
+        res[fp[sel], col] = size[sel]
+
+
+def _last_resort(c, rows, chain, rob, reference, sols, valid, res):
+    """Poses ``c[rows]`` without any solution: every branch seeded again from :data:`_LAST_RESORT`,
+    refined (:func:`_refine`) and finished (:func:`_finish`); ``sols, valid, res`` updated in place."""
+    for kind, value in _LAST_RESORT:
+        rows = rows[~valid[rows].any(axis=1)]
+        if rows.size == 0:
+            return
+        ref = None if reference is None else np.broadcast_to(np.asarray(reference, float), (c.shape[0], 6))[rows]
+        fs, fv = nk.ik_batch(_fallback_poses(c[rows], rob, kind, value), rob, reference=ref)
+        lp, fb = np.nonzero(fv)
+        if lp.size == 0:
+            continue
+        fp = rows[lp]
+        seed = fs[lp, fb]
+        rt, tt = _target_cols(c[fp])
+        q, size = _refine(seed, rt, tt, chain)
+        q = nk._wrap_array(q)
+        ok = (size <= ACCURACY) & _branch_kept(seed, q, rob) & _layout_ok(q, fb)
+        sols[fp[ok], fb[ok]] = q[ok]
+        valid[fp[ok], fb[ok]] = True
+        res[fp, fb] = np.minimum(res[fp, fb], size)
+        _finish(c, fp[~ok], fb[~ok], q[~ok], seed[~ok], chain, rob, sols, valid, res, trace_all=True)
+        _place_exact(fp, q, size, rob, sols, valid, res)
+
+
 def _labels(q, rob):
     """Configuration quantities (θ3, θ5 wrapped; v_x of the nominal arm), shape (n, 3)."""
     t2, t3, t4 = q[:, 1], q[:, 2], q[:, 3]
@@ -935,6 +1247,10 @@ def _snapped_poses(c, rob, i1, iterations=6):
 
 
 def _fallback_poses(c, rob, kind, value):
+    if "+" in kind:
+        for k, v in zip(kind.split("+"), value):
+            c = _fallback_poses(c, rob, k, v)
+        return c
     if kind == "snap":
         return _snapped_poses(c, rob, value)
     return _scaled_poses(c, rob, value) if kind == "scale" else _pushed_poses(c, rob, value)
@@ -1128,6 +1444,26 @@ def _ik_batch_numpy(c, m, reference=None, residuals=False, stats=None):
         sols[fp[ok2], fb[ok2]] = q2[ok2]
         valid[fp[ok2], fb[ok2]] = True
         res[fp, fb] = np.minimum(res[fp, fb], size2)
+    # What still fails near a singularity has stalled in the valley of the weakly determined joint
+    # combination (or crawls towards a solution at a fold): finish branches that stalled close to a
+    # solution (error at most _POLISH_RESIDUAL; an exact result of another configuration means the
+    # branch is missing, not stalled) and every branch of a pose that has no solution yet (error at
+    # most _TRACE_RESIDUAL); a pose still without one gets the last-resort seeds.
+    none_yet = ~valid.any(axis=1)[:, None]
+    fp, fb = np.nonzero(~valid & (res <= _TRACE_RESIDUAL)
+                        & (((res > ACCURACY) & (res <= _POLISH_RESIDUAL)) | none_yet))
+    row_of = np.full((N, 8), -1)
+    row_of[pi_, bi_] = np.arange(pi_.size)
+    rows_f = row_of[fp, fb]
+    keep = rows_f >= 0
+    traced = _finish(c, fp[keep], fb[keep], q[rows_f[keep]], q0[rows_f[keep]], m._chain, rob, sols, valid, res)
+    if stats is not None:
+        stats["traced"] = traced
+    lost = np.nonzero(~valid.any(axis=1))[0]
+    if lost.size and MAX_ITERATIONS > 0:
+        _last_resort(c, lost, m._chain, rob, reference, sols, valid, res)
+    # a pose still without a solution that a refinement reached exactly on another configuration
+    _place_exact(pi_, q, size, rob, sols, valid, res)
     # Final check of every valid branch: the layout (signs of θ3 and θ5 away from their singularities)
     # and FK against the pose, as the tests measure it (a dual-quaternion FK and pose_error).
     vp, vb = np.nonzero(valid)
