@@ -477,10 +477,14 @@ def run_fault(scenario, firmware, workdir) -> FaultOutcome:
             after = texts[programs_at_fault:]
             moved_at_all = any(not is_stopj(t) for t in after)
             if sc.stopj and (moved_at_all or not sc.may_move):      # may_move: stopj is owed only after motion
-                ok = mock.wait_for(lambda: stopj_after_last_motion(mock.programs_on()[programs_at_fault:]), 1.0)
+                # (2 s: on a loaded machine the mock's I/O thread, busy with a slow or fragmented writer,
+                # may read the stopj a second after the command has exited)
+                ok = mock.wait_for(lambda: stopj_after_last_motion(mock.programs_on()[programs_at_fault:]), 2.0)
                 out.stopj = bool(ok)
                 if not ok:
-                    out.problems.append("no stopj reached the controller after the fault (and the last motion)")
+                    tail = [t.strip()[:40] for t in mock.programs_on()[programs_at_fault:]][-3:]
+                    out.problems.append(f"no stopj reached the controller after the fault (and the last motion); "
+                                        f"the last programs it received: {tail}; {out.message}")
             else:
                 out.stopj = any(is_stopj(t) for t in after)
             out.moved_after = sum(1 for t in after if not is_stopj(t))

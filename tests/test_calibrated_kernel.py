@@ -18,7 +18,7 @@ from functools import lru_cache
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from ur3dq import calibrated as cm
@@ -94,8 +94,13 @@ def _compare(cal, q):
     for i in np.nonzero((ref_valid & ~valid).any(axis=1))[0]:
         mine, theirs = _distinct(sols[i], valid[i]), _distinct(ref_sols[i], ref_valid[i])
         assert len(mine) == len(theirs), (i, q[i], np.nonzero(ref_valid[i] & ~valid[i]))
-    # the generating joints are among the solutions away from the singularities
-    regular = (np.abs(np.sin(q[:, 4])) > 0.05) & (np.abs(np.sin(q[:, 2])) > 0.2)
+    # the generating joints are among the solutions away from the singularities (the promise of
+    # tests/test_calibrated.py: not within 2 cm of the shoulder singularity, |v_x| > 0.02 m, where a
+    # stalled near-singular branch of a pose with other solutions is not traced; e.g. UR5, cal seed 0,
+    # hypothesis seed 34998, v_x = 12 mm)
+    rob = cal.robot
+    vx = rob.a2 * np.cos(q[:, 1]) + rob.a3 * np.cos(q[:, 1] + q[:, 2]) + rob.d5 * np.sin(q[:, 1:4].sum(axis=1))
+    regular = (np.abs(np.sin(q[:, 4])) > 0.05) & (np.abs(np.sin(q[:, 2])) > 0.2) & (np.abs(vx) > 0.02)
     for i in np.nonzero(regular)[0]:
         assert np.abs((sols[i][valid[i]] - q[i] + PI) % (2 * PI) - PI).max(axis=1).min() < 1e-6
     return stats
@@ -116,6 +121,7 @@ def test_kernel_on_a_real_delta_set():
 
 @settings(max_examples=6, deadline=None)
 @given(st.sampled_from(list(ROBOTS)), st.integers(0, 5), st.integers(0, 2**32 - 1))
+@example("UR5", 0, 34998)      # v_x = 12 mm: a pose whose generating branch stalls near the shoulder (CI run)
 def test_kernel_gives_the_numpy_path_solutions_random(name, cal_seed, seed):
     _compare(physical(name, cal_seed), np.random.default_rng(seed).uniform(-PI, PI, (8, 6)))
 
