@@ -129,7 +129,7 @@ def test_kernel_gives_the_numpy_path_solutions_random(name, cal_seed, seed):
 @pytest.mark.parametrize("cal", [physical("UR3", 1), physical("UR10e", 4), real_set()], ids=["UR3", "UR10e", "real"])
 def test_deviation_bound_holds(cal):
     # the bound behind the early verdict: calibrated FK within (δp, δq) of the nominal FK at any joints
-    dp, dq = ck.deviation_bound(cal)
+    dp, dq = ck.deviation_bound(cal._chain, cm._nominal_chain(cal.robot))
     q = np.random.default_rng(2).uniform(-2 * PI, 2 * PI, (3000, 6))
     ep, ea = pose_error(fk_batch_calibrated(q, cal), fk_batch(q, cal.robot))
     assert ep.max() <= dp and ea.max() <= 4 * math.asin(dq / 2)
@@ -149,7 +149,7 @@ def test_early_verdict_drops_no_solution_the_numpy_path_finds():
         poses = fk_batch_calibrated(q, cal)
         n = len(poses)
         sols, status, res = np.empty((n, 8, 6)), np.empty((n, 8), dtype=np.int8), np.empty((n, 8))
-        handed, counts = _ur3dq_calik.solve(ck.params(cal), poses, sols, status, res)
+        handed, counts = _ur3dq_calik.solve(cm._kernel_params(cal), poses, sols, status, res)
         verdicts += counts[2]
         assert counts[2] == np.sum(status == 1)  # (no pose here is beyond the cylinder verdict)
         ref_sols, ref_valid, _ = cm._ik_batch_numpy(poses, cal, None, True)
@@ -165,7 +165,7 @@ def test_single_pose_kernel_agrees_with_the_numpy_path(monkeypatch):
     q = np.random.default_rng(4).uniform(-PI, PI, (10, 6))
     poses = fk_batch_calibrated(q, cal)
     got = [solve_calibrated(DualQuaternion.from_coefficients(p, check=False), cal, reference=r) for p, r in zip(poses, q)]
-    decided = [ck.solve_one(p, cal) for p in poses]
+    decided = [ck.solve_one(p, cm._kernel_params(cal)) for p in poses]
     assert sum(d is not None for d in decided) >= len(poses) // 2
     assert all(d is None or len(d[0]) >= 6 for d in decided)
     monkeypatch.setattr(ck, "ENABLED", False)
@@ -179,7 +179,8 @@ def test_single_pose_kernel_agrees_with_the_numpy_path(monkeypatch):
 def test_unreachable_single_poses_give_the_nominal_reason():
     cal = physical("UR3", 1)
     far = DualQuaternion.from_pose_vector([1.0, 0, 0.3, 0, 0, 0])
-    assert ck.solve_one(far.coefficients, cal) == ([], 0, math.inf)  # decided by the verdict, no refinement
+    # decided by the verdict, no refinement
+    assert ck.solve_one(far.coefficients, cm._kernel_params(cal)) == ([], 0, math.inf)
     assert solve_calibrated(far, cal).reason.startswith("beyond reach by")
     inside = DualQuaternion.from_pose_vector([0.02, 0.0, 0.3, PI / 2, 0, 0])
     res = solve_calibrated(inside, cal)
@@ -199,7 +200,7 @@ def test_odd_inputs_give_clean_results_or_errors():
         solve_calibrated([np.nan] * 8, cal)
     import _ur3dq_calik
 
-    p = ck.params(cal)
+    p = cm._kernel_params(cal)
     out = np.empty(48)
     with pytest.raises(ValueError):
         _ur3dq_calik.solve(p, np.zeros(8), out, np.empty(7, dtype=np.int8), np.empty(8))

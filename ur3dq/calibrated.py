@@ -515,6 +515,7 @@ def perturbed_calibration(robot="UR3", seed=0, position_error=5e-4, angle_error=
     for i in range(6):
         frames.append(frames[-1] @ np.array(_dh_ld(0.0, r.d[i], r.a[i], r.alpha[i]), dtype=float))
     lines = [(np.zeros(3), np.array([0.0, 0.0, 1.0]))]
+    prev_x = 0.0
     for i in range(1, 6):
         o, z = frames[i][:3, 3], frames[i][:3, 2]
         tilt = rng.uniform(-angle_error, angle_error, 3)
@@ -1315,8 +1316,24 @@ def ik_batch_calibrated(poses, model, tcp=None, reference=None, residuals=False,
         def numpy_path(rows, sub_stats):
             return _ik_batch_numpy(c[rows], m, None if ref is None else ref[rows], True, sub_stats)
 
-        return calibrated_kernel.ik_batch(c, m, reference, residuals, stats, numpy_path)
+        return calibrated_kernel.ik_batch(c, _kernel_params(m), residuals, stats, numpy_path)
     return _ik_batch_numpy(c, m, reference, residuals, stats)
+
+
+_NOMINAL_CHAINS = {}
+
+
+def _nominal_chain(robot):
+    """The re-anchored chain of a model's nominal table (computed once per model)."""
+    chain = _NOMINAL_CHAINS.get(robot.name)
+    if chain is None:
+        chain = _NOMINAL_CHAINS[robot.name] = _Chain((0.0,) * 6, robot.a, robot.d, robot.alpha)
+    return chain
+
+
+def _kernel_params(m):
+    """The compiled kernel's parameters of model ``m``, with this module's current constants."""
+    return calibrated_kernel.params(m, _nominal_chain(m.robot), (STOP, ACCURACY, BRANCH_BAND, _FALLBACKS))
 
 
 def _use_kernel():
@@ -1505,8 +1522,8 @@ def solve_calibrated(pose, model, reference=None, tcp=None):
         return nk.solve(c, m.robot, reference=reference, tcp=tcp)
     ref = None if reference is None else nk._joints(reference, "reference")
     # the compiled kernel straight on the one pose (None: it hands the pose to the numpy path)
-    kernel = calibrated_kernel.solve_one(c if tcp is None else nk._flange_coefficients(c, tcp), m) \
-        if _use_kernel() else None
+    flange = c if tcp is None else nk._flange_coefficients(c, tcp)
+    kernel = calibrated_kernel.solve_one(flange, _kernel_params(m)) if _use_kernel() else None
     if kernel is not None:
         flat, any_singular, best = kernel  # distinct solutions (within 1e-11 rad), branch order
         sol = nk._as_solutions(flat) if flat else None

@@ -77,8 +77,6 @@ centimetres to tenths of a metre).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 try:  # the optional C extension (setup.py builds it where a compiler exists)
@@ -116,45 +114,31 @@ def enabled():
     return ENABLED and available()
 
 
-def deviation_bound(model):
-    """Bounds ``(δp m, δq)`` of the calibrated chain's deviation from the nominal one over all joints.
+def deviation_bound(chain, nominal):
+    """Bounds ``(δp m, δq)`` of a calibrated chain's deviation from the nominal one over all joints.
 
-    ``|t_cal(q) − t_nom(q)| ≤ δp`` and the flange rotations are within
-    quaternion distance ``δq`` (angle ``≤ 4 asin(δq / 2)``) for every ``q``;
-    see the module docstring.
+    ``chain`` and ``nominal`` are the re-anchored chains (:class:`ur3dq.calibrated._Chain`) of the
+    calibrated and the nominal table.  ``|t_cal(q) − t_nom(q)| ≤ δp`` and the flange rotations are
+    within quaternion distance ``δq`` (angle ``≤ 4 asin(δq / 2)``) for every ``q``; see the module
+    docstring.
 
-    >>> from ur3dq.calibrated import perturbed_calibration, fk_batch_calibrated
+    >>> import math
+    >>> from ur3dq import calibrated as cm
     >>> from ur3dq.kinematics import fk_batch, pose_error
-    >>> cal = perturbed_calibration("UR3", seed=1)
-    >>> dp, dq = deviation_bound(cal)
+    >>> cal = cm.perturbed_calibration("UR3", seed=1)
+    >>> dp, dq = deviation_bound(cal._chain, cm._nominal_chain(cal.robot))
     >>> q = np.random.default_rng(0).uniform(-np.pi, np.pi, (2000, 6))
-    >>> ep, ea = pose_error(fk_batch_calibrated(q, cal), fk_batch(q, "UR3"))
+    >>> ep, ea = pose_error(cm.fk_batch_calibrated(q, cal), fk_batch(q, "UR3"))
     >>> bool(ep.max() <= dp), bool(ea.max() <= 4 * math.asin(dq / 2)), bool(dp < 0.02)
     (True, True, True)
     """
-    from ur3dq.calibrated import _Chain
-
-    rob = model.robot
-    cal = model._chain
-    nom = _Chain((0.0,) * 6, rob.a, rob.d, rob.alpha)
-    dom = np.linalg.norm(cal.omega - nom.omega, axis=1)
+    dom = np.linalg.norm(chain.omega - nominal.omega, axis=1)
     e = np.cumsum(dom)
-    dp = float(np.sum(np.linalg.norm(cal.link - nom.link, axis=1) + 2.0 * e * np.linalg.norm(nom.link, axis=1)))
-    m_cal, m_nom = np.asarray(cal.m_rot), np.asarray(nom.m_rot)
+    dp = float(np.sum(np.linalg.norm(chain.link - nominal.link, axis=1)
+                      + 2.0 * e * np.linalg.norm(nominal.link, axis=1)))
+    m_cal, m_nom = np.asarray(chain.m_rot), np.asarray(nominal.m_rot)
     dm = min(np.linalg.norm(m_cal - m_nom), np.linalg.norm(m_cal + m_nom))
     return dp, float(e[-1] + dm)
-
-
-_cm = None
-
-
-def _constants():
-    global _cm
-    if _cm is None:
-        from ur3dq import calibrated
-
-        _cm = calibrated
-    return (_cm.STOP, _cm.ACCURACY, _cm.BRANCH_BAND, KERNEL_STEPS, JACOBIAN_EVERY, VERDICT_FACTOR, _cm._FALLBACKS)
 
 
 def _fallback_table(fallbacks):
@@ -166,20 +150,20 @@ def _fallback_table(fallbacks):
     return falls
 
 
-def _build(model, key):
+def _build(model, nominal, key):
     from ur3dq import kinematics as nk
 
     rob = model.robot
     ch = model._chain
     g = nk._geometry(rob)
     d1, a2, a3, d4, d5, d6x2, S2, D2, e0, sk, A2, a3s = g.fast[:12]
-    stop, accuracy, band, steps, every, factor, fallbacks = key
+    stop, accuracy, band, fallbacks = key
     falls = _fallback_table(fallbacks)
-    dp, dq = deviation_bound(model)
+    dp, dq = deviation_bound(ch, nominal)
     head = list(ch.omega.reshape(-1)) + list(ch.link.reshape(-1)) + list(ch.m_rot)
     head += [d1, a2, a3, d4, d5, rob.d6, g.S, g.D, S2, D2, e0, sk, A2, a3s,
-             nk.REGULAR_MARGIN * rob.reach, rob.reach, dp, dq, factor, stop, accuracy, band, float(steps),
-             float(every), (2.0 * nk.NEAR_SINGULAR) ** 2, float(len(falls))]
+             nk.REGULAR_MARGIN * rob.reach, rob.reach, dp, dq, VERDICT_FACTOR, stop, accuracy, band,
+             float(KERNEL_STEPS), float(JACOBIAN_EVERY), (2.0 * nk.NEAR_SINGULAR) ** 2, float(len(falls))]
     for kind, value in falls:
         head += [kind, value]
     p = np.array(head, dtype=float)
@@ -187,20 +171,26 @@ def _build(model, key):
     return p
 
 
-def params(model):
-    """The kernel's parameter vector of a calibrated model (float64, cached on the model)."""
-    key = _constants()
+def params(model, nominal, constants):
+    """The kernel's parameter vector of a calibrated model (float64, cached on the model).
+
+    ``nominal``: the nominal table's re-anchored chain; ``constants``: ``(STOP, ACCURACY,
+    BRANCH_BAND, _FALLBACKS)`` of :mod:`ur3dq.calibrated`, which passes both (this module does not
+    import it).
+    """
+    key = (tuple(constants), KERNEL_STEPS, JACOBIAN_EVERY, VERDICT_FACTOR)
     cached = model.__dict__.get("_calik_params")
     if cached is not None and cached[0] == key:
         return cached[1]
-    p = _build(model, key)
+    p = _build(model, nominal, tuple(constants))
     object.__setattr__(model, "_calik_params", (key, p))
     return p
 
 
-def ik_batch(c, model, reference, residuals, stats, numpy_path):
+def ik_batch(c, p, residuals, stats, numpy_path):
     """:func:`ur3dq.calibrated.ik_batch_calibrated` of flange poses ``c (N, 8)`` through the kernel.
 
+    ``p``: the model's :func:`params`.
     ``numpy_path(rows)`` solves the poses ``c[rows]`` handed off (returns
     solutions, valid, residual and fills its own stats dict when given one).
     """
@@ -209,7 +199,7 @@ def ik_batch(c, model, reference, residuals, stats, numpy_path):
     sols = np.empty((N, 8, 6))
     status = np.empty((N, 8), dtype=np.int8)
     res = np.empty((N, 8))
-    handed, counts = _calik.solve(params(model), c, sols, status, res)
+    handed, counts = _calik.solve(p, c, sols, status, res)
     rows, fast, verdict, fallback = counts[:4]
     valid = status == 0
     slow = 0
@@ -231,10 +221,10 @@ def ik_batch(c, model, reference, residuals, stats, numpy_path):
     return sols, valid
 
 
-def solve_one(c, model):
-    """One flange pose (array (8,)): ``None`` (the numpy path decides) or ``(flat, any_singular, residual)``:
+def solve_one(c, p):
+    """One flange pose (array (8,)) on the model of the kernel parameters ``p`` (:func:`params`): ``None`` (the numpy path decides) or ``(flat, any_singular, residual)``:
     the distinct valid branches' joints (a flat list of 6k floats, branch order), whether any has
     ``|sin θ5| < 1e-6``, and the smallest residual (``inf`` when every branch was declared unreachable)."""
     if type(c) is not np.ndarray or c.dtype != np.float64 or not c.flags.c_contiguous:
         c = np.ascontiguousarray(c, dtype=float)
-    return _calik.solve_one(params(model), c)
+    return _calik.solve_one(p, c)
