@@ -13,7 +13,7 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from ur3dq import check, posefile, runner
-from ur3dq.calibrated import fk_batch_calibrated, perturbed_calibration
+from ur3dq.calibrated import fk_batch_calibrated, inverse_kinematics_calibrated, perturbed_calibration
 from ur3dq.dualquat import DualQuaternion
 from ur3dq.errors import UnreachableError, UsageError
 from ur3dq.kinematics import forward_kinematics, pose_error
@@ -131,6 +131,9 @@ def test_any_taught_pose_is_reached_on_another_calibration(q, q5, flip):
         plan = runner.plan(pf, reference=q, calibration=B)
     except UnreachableError as exc:              # allowed only where B's arm truly cannot reach A's pose
         assert "calibrated model" in str(exc)
+        found = inverse_kinematics_calibrated(pf.poses[0].pose, B)
+        limits = np.asarray(B.joint_limits)
+        assert not np.any(np.all((found >= limits[:, 0]) & (found <= limits[:, 1]), axis=1)), (str(exc), found)
         return
     dp, dr = _miss(plan.steps[0].target, pf.poses[0].pose, B)
     assert dp <= 1e-12 and dr <= 1e-12

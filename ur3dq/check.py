@@ -400,6 +400,7 @@ def _in_model(checks, poses, model, tcp, robot, speed, acc, max_joint_move):
     seeds = np.array([checks[k].joints for k in rows], dtype=float).reshape(-1, 6)
     sols, valid, residual = ik_batch_calibrated(rigid, model, tcp=tcp_arg, reference=seeds, residuals=True)
     chosen, found = runner._nearest_rows(sols, valid, seeds, limits)
+    replays = runner._replays_in_model([poses[k] for k in rows], rigid, model, tcp_arg)
     for j, k in enumerate(rows):
         c, pose = checks[k], poses[k]
         if not found[j]:
@@ -408,7 +409,7 @@ def _in_model(checks, poses, model, tcp, robot, speed, acc, max_joint_move):
             continue
         distinct = {tuple(np.round(q, 11)) for q in sols[j][valid[j]]}
         c.solutions = len(distinct)
-        if pose.joints is not None and runner.replays_exactly(pose.joints, rigid[j], model, tcp_arg):
+        if replays[j]:
             c.joints = np.asarray(pose.joints, dtype=float).copy()
         else:
             c.joints = chosen[j].copy()

@@ -59,7 +59,8 @@ from pathlib import Path
 import numpy as np
 
 from ur3dq import kinematics
-from ur3dq.calibrated import CalibratedRobot, forward_kinematics_calibrated, ik_batch_calibrated, solve_calibrated
+from ur3dq.calibrated import (CalibratedRobot, fk_batch_calibrated, forward_kinematics_calibrated, ik_batch_calibrated,
+                              solve_calibrated)
 from ur3dq.errors import UnreachableError, UsageError
 # The one executor, and the plan model it runs, re-exported here (the names scripts use).
 from ur3dq.executor import execute, stop_own_motion
@@ -1058,6 +1059,21 @@ def _calibrated_reason(residual):
             f"(smallest residual {finite.min():.3g} m/rad)")
 
 
+def _replays_in_model(poses, rigid, model, tcp):
+    """Per pose: its recorded joints reproduce its ``rigid`` row (N, 8) in ``model`` (:func:`replays_exactly`,
+    one FK for all)."""
+    out = np.zeros(len(poses), dtype=bool)
+    rows = [k for k, pose in enumerate(poses) if pose.joints is not None]
+    if not rows:
+        return out
+    joints = np.array([poses[k].joints for k in rows], dtype=float)
+    limits = np.asarray(model.joint_limits, dtype=float)
+    inside = np.all((joints >= limits[:, 0]) & (joints <= limits[:, 1]), axis=1)
+    dp, dr = pose_error(fk_batch_calibrated(joints, model, tcp=tcp), np.asarray(rigid)[rows])
+    out[rows] = inside & (dp <= IK_CHECK_TOLERANCE) & (dr <= IK_CHECK_TOLERANCE)
+    return out
+
+
 def _in_model(core, steps, model, speed, acc, max_joint_move):
     """The steps with their targets solved in the calibrated ``model`` (each on its nominal target's branch).
 
@@ -1078,8 +1094,7 @@ def _in_model(core, steps, model, speed, acc, max_joint_move):
     limits = np.asarray(core.robot.joint_limits, dtype=float)
     seeds = np.array([step.target for step in steps[:n]], dtype=float).reshape(n, 6)
     sols, valid, residual = ik_batch_calibrated(core.rigid, model, tcp=tcp_arg, reference=seeds, residuals=True)
-    replays = [pose.joints is not None and replays_exactly(pose.joints, core.rigid[k], model, tcp_arg)
-               for k, pose in enumerate(core.selected)]
+    replays = _replays_in_model(core.selected, core.rigid, model, tcp_arg)
     done_segments = {}
 
     def followed(step, pose):
