@@ -312,6 +312,32 @@ def test_stopj_after_our_motion_when_the_state_is_too_old_to_tell(linked, monkey
     assert mock.wait_for(lambda: programs(mock, "stopj"), 2.0)
 
 
+def test_stopj_during_our_motion_when_its_started_message_is_late(linked, monkeypatch):
+    """Our movej runs, but its KEY STARTED has not arrived after START_WINDOW (a starved primary stream: CI
+    rehearsal of issue 14, starved_stream on 3.4, stale during the move to p1 and no stopj).  With no other
+    program named running, the running program the fresh state shows is ours: the failure path must stop it.
+    Another program named running by KEY keeps its protection."""
+    import dataclasses
+
+    from ur3dq.link import core
+
+    mock, lk = linked()
+    lk.movej([0.05, -1.5, 0.0, -1.5, 0.0, 0.0], acc=3.0, vel=1.0)      # KEY messages seen, the link has moved
+    pm = lk._primary
+    assert pm is not None and pm.keys_seen
+    lk._own = {"name": "ur3dq_late_7", "sent_at": time.monotonic() - 2 * core.START_WINDOW,
+               "before_send": 0.0, "seen_running": False, "ended": False}
+    real_status = lk.status
+    monkeypatch.setattr(lk, "status", lambda: dataclasses.replace(real_status(), program_running=True, data_age=0.0))
+    monkeypatch.setattr(pm, "running_name", "operator_program")
+    assert lk.our_program_running() is False and lk.stopj() is False   # somebody else's, named: left alone
+    assert not programs(mock, "stopj")
+    monkeypatch.setattr(pm, "running_name", None)
+    assert lk.our_program_running() is True
+    assert lk.stopj() is True
+    assert mock.wait_for(lambda: programs(mock, "stopj"), 2.0)
+
+
 def test_silent_stream_is_stale(linked):
     mock, lk = linked()
     mock.freeze_stream(silent=True)

@@ -776,8 +776,11 @@ class Link:
 
         With the controller's KEY messages: our program's STARTED arrived and
         neither its STOPPED nor another program's STARTED since, or it was
-        sent within :data:`START_WINDOW` s and has not started yet.  Without
-        them: sent and not yet seen ending in the state stream.
+        sent within :data:`START_WINDOW` s and has not started yet, or its
+        STARTED is late while no other program is named running and the
+        state stream shows a program running (a slow primary stream: the
+        program that runs is ours).  Without them: sent and not yet seen
+        ending in the state stream.
         """
         own = self._own
         if own is None or own["ended"]:
@@ -789,7 +792,10 @@ class Link:
                 return False
             if pm.started(name):
                 return pm.running_name == name
-            return time.monotonic() - own["sent_at"] <= START_WINDOW
+            if time.monotonic() - own["sent_at"] <= START_WINDOW:
+                return True
+            if pm.running_name is not None:
+                return False       # another program is named running, and ours never started
         try:
             st = self.status()
         except ConnectionFailure:
