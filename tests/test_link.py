@@ -305,7 +305,16 @@ def test_stopj_after_our_motion_when_the_state_is_too_old_to_tell(linked, monkey
     age = {"value": 0.0}
     monkeypatch.setattr(lk, "status", lambda: dataclasses.replace(real_status(), program_running=True,
                                                                     data_age=age["value"]))
-    assert lk.stopj() is False                       # fresh and running, and not ours: left alone
+    if keys:
+        # KEY messages name no other program: after our own motion the "running" is taken as ours, and stopped
+        assert lk.stopj() is True
+        assert mock.wait_for(lambda: programs(mock, "stopj"), 2.0)
+        lk._own["stop_sent"] = False
+        monkeypatch.setattr(lk._primary, "running_name", "operator_program")
+        assert lk.stopj() is False                   # another program named running: left alone
+        monkeypatch.setattr(lk._primary, "running_name", None)
+        return
+    assert lk.stopj() is False                       # fresh and running, no KEY messages: cannot tell, left alone
     assert not programs(mock, "stopj")
     age["value"] = lk.stale_after + 0.1
     assert lk.stopj() is True                        # stale: cannot tell, our motion came last

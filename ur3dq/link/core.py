@@ -808,8 +808,8 @@ class Link:
         """This link has sent motion before and no program but ours can be running now (a stopj then
         aborts nobody's work).
 
-        False when the KEY messages name another program running, or the
-        fresh state shows a program running.  True when the state shows no
+        With KEY messages: True unless they name another program running.
+        Without them: False when the fresh state shows a program running; True when the state shows no
         program, or is too old to tell (older than :attr:`stale_after`, or
         none at all): the last thing this link knows of is its own motion,
         so a stale "running" counts as ours.  False before this link's
@@ -819,8 +819,11 @@ class Link:
         if own is None:
             return False
         pm = self._primary
-        if pm is not None and pm.alive and pm.keys_seen and pm.running_name not in (None, own["name"]):
-            return False
+        if pm is not None and pm.alive and pm.keys_seen:
+            # the KEY messages name what runs: no other program named means none but ours can be, whatever
+            # a state message (on another socket, perhaps behind) still says; in doubt after our own motion,
+            # stop (a starved stream on 3.4: our STOPPED came while the state still said "running")
+            return pm.running_name in (None, own["name"])
         try:
             st = self.status()
         except ConnectionFailure:
