@@ -435,3 +435,26 @@ def test_program_start_stop_key_messages_and_textmsg_on_30001_only(make_mock):
         sec_buf = recv_until(sec, lambda b: False, timeout=0.3)
         assert [t for t, _ in W.split_messages(sec_buf)[0]] and all(
             t == 16 for t, _ in W.split_messages(sec_buf)[0][2:])   # only state after the greeting
+
+
+def test_a_stopj_sent_just_before_a_reset_is_still_received(make_mock):
+    """A client sends ``stopj`` and exits with unread data, which resets the connection (RST).  The
+    bytes it sent stay readable after the reset, and a controller reads each connection apart from
+    writing it, so it acts on them.  The mock once dropped such a client on the failed write without
+    reading it (a starved stream on 3.4 in CI: the stopj ur3dq sent never arrived).  Here the I/O
+    thread is held while the client sends and resets, so the next write fails first, every time."""
+    mock = make_mock()
+    s = connect(mock.host, 30002)
+    recv_until(s, lambda b: len(b) > 100)         # connected and streaming; later state stays unread
+    held, release = threading.Event(), threading.Event()
+    mock._server.call(lambda: (held.set(), release.wait(5)))
+    assert held.wait(2)
+    mock._server.send(next(c.id for c in mock._server.clients.values() if c.port == 30002), b"x" * 64)
+    s.sendall(b"stopj(2.0)\n")
+    time.sleep(0.05)                              # the bytes reach the mock's socket before the reset
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+    s.close()
+    release.set()
+    assert mock.wait_for(lambda: mock.programs_on(30002) == ["stopj(2.0)"], timeout=2), mock.programs_on()
+    gone = [e[2] for e in list(mock.events) if e[1] == "disconnect" and e[2]["port"] == 30002]
+    assert gone and gone[-1]["how"] == "reset"

@@ -213,7 +213,8 @@ class EventPrinter:
         if kind == "connect":
             line = f"[green]connect[/green]    port {info['port']} from {info['peer']}"
         elif kind == "disconnect":
-            line = f"[yellow]disconnect[/yellow] port {info['port']} from {info['peer']}"
+            how = " (reset)" if info.get("how") == "reset" else ""
+            line = f"[yellow]disconnect[/yellow] port {info['port']} from {info['peer']}{how}"
         elif kind == "program":
             line = f"[cyan]program[/cyan]    port {info['port']}: {escape(self._short(info['text']))}"
         elif kind == "dashboard":

@@ -134,7 +134,8 @@ reason)``, scripts not run: local control or a read-only port),
 :attr:`events` holds the last 2000 ``(time.time(), kind, info)`` in the order
 they happened (``on_event(kind, info)`` is called with each as well).
 Kinds: ``listening``, ``stopped``; ``connect`` / ``disconnect`` (``port``,
-``peer``, ``client``); ``program`` (``port``, ``text``, ``client``),
+``peer``, ``client``; a disconnect also ``how``: ``"eof"``, ``"reset"``,
+``"dropped"`` or ``"closed"``); ``program`` (``port``, ``text``, ``client``),
 ``program_refused`` (… ``reason``), ``program_pending`` /
 ``program_replaced`` / ``program_cancelled`` (start latency);
 ``program_running`` (``running``); ``program_state`` / ``operator_program_aborted``
@@ -1275,7 +1276,8 @@ class MockController:
         return out
 
     def on_disconnect(self, client):
-        self._emit("disconnect", port=client.port, peer=f"{client.peer[0]}:{client.peer[1]}", client=client.id)
+        self._emit("disconnect", port=client.port, peer=f"{client.peer[0]}:{client.peer[1]}", client=client.id,
+                   how=client.ended)
         if client.port == RTDE:
             self._rtde.disconnect(client)
 

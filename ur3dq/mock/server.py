@@ -36,7 +36,10 @@ until it catches up; dashboard replies are never skipped.
 
 Closing: dropped connections and :meth:`Server.stop` reset the TCP
 connection (``SO_LINGER`` 0), so clients see ``ConnectionResetError``
-rather than an EOF (urx 0.11.0 busy-loops forever on EOF).
+rather than an EOF (urx 0.11.0 busy-loops forever on EOF).  A client that
+reset its connection is read to the end before it is dropped, as a
+controller's reader would: the bytes it sent last (a ``stopj`` just before
+it exited) still count.
 """
 
 from __future__ import annotations
@@ -136,6 +139,9 @@ class Client:
         self.stream_period = None      # s between packages of a per-client stream, None: no stream
         self.next_stream = 0.0         # monotonic due time of its next package
         self.connected_at = time.monotonic()
+        #: how the connection ended: "eof" (the client closed politely), "reset" (it reset the connection or
+        #: vanished), "dropped" (the mock dropped it), "closed" (the mock closed it after its output)
+        self.ended = None
 
     def __repr__(self):
         return f"<Client {self.id} port {self.port} from {self.peer[0]}:{self.peer[1]}>"
@@ -368,16 +374,31 @@ class Server:
         except (BlockingIOError, InterruptedError):
             return
         except OSError:
+            client.ended = "reset"
             self._close(client, reset=True)
             return
         if not data:
+            client.ended = "eof"
             self._close(client, reset=False)
             return
         self._safe(self.handler.on_data, client, data)
 
+    def _read_remaining(self, client: Client):
+        """Hand everything still queued on a dying connection to the handler (a reset keeps it readable)."""
+        while client.id in self.clients:
+            try:
+                data = client.sock.recv(65536)
+            except OSError:
+                return
+            if not data:
+                return
+            self._safe(self.handler.on_data, client, data)
+
     def _close(self, client: Client, reset: bool):
         if self.clients.pop(client.id, None) is None:
             return
+        if client.ended is None:
+            client.ended = "dropped" if reset else "closed"
         try:
             self._sel.unregister(client.sock)
         except (KeyError, ValueError, OSError):
@@ -486,6 +507,10 @@ class Server:
                 if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK):
                     sent = 0
                 else:
+                    # the client is gone (reset); what it sent before is still readable, and a controller,
+                    # which reads each connection apart from writing it, acts on it (a last stopj)
+                    client.ended = "reset"
+                    self._read_remaining(client)
                     self._close(client, reset=True)
                     return
             client.backlog -= sent
