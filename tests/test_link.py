@@ -449,6 +449,26 @@ def test_close_stops_the_reader_thread(make_mock):
         lk.check_ready()
 
 
+def test_close_after_a_stopj_ends_its_connection_politely(linked):
+    """After a stopj, :meth:`Link.close` half-closes the connection that carried it and waits for the
+    controller to close, so the connection ends by EOF.  Closing at once with unread state in the socket
+    (here a starved stream keeps 2 bytes arriving every ms) resets it instead, and a controller that drops
+    a reset connection before reading it would lose the stopj (CI of stop 20: starved_stream on 3.4)."""
+    mock, lk = linked()
+    lk.movej([0.1, -1.5, 0.1, -1.5, 0.1, 0.1], acc=3.0, vel=1.0)
+    assert lk.stopj()                               # after our own motion, nothing running: it goes out
+    mock.fragment_writes(2)
+    mock.slow_writes(0.001)
+    lk.close()
+    assert mock.wait_for(lambda: programs(mock, "stopj"), 2.0)
+
+    def script_connections_ended():
+        return [e[2]["how"] for e in list(mock.events) if e[1] == "disconnect" and e[2]["port"] == 30002]
+
+    assert mock.wait_for(lambda: len(script_connections_ended()) >= 1, 2.0)
+    assert script_connections_ended() == ["eof"]
+
+
 def test_simulated_picks_a_random_loopback_address():
     with simulated(joints=(0.2, -1.5, 0.1, -1.6, 0.0, 0.0), firmware="5.x") as (mock, host):
         parts = [int(x) for x in host.split(".")]

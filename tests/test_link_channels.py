@@ -6,6 +6,7 @@ socket servers on loopback too.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import socket
 import struct
@@ -235,3 +236,54 @@ def test_lagging_needs_three_slow_intervals_in_a_row():
     assert cond.lagging == pytest.approx(0.3)
     cond._arrivals = [0.0, 0.3, 0.4, 0.7]          # one normal interval: not (yet) lagging
     assert cond.lagging is None
+
+
+@pytest.mark.parametrize("drain", [0.3, 0.0], ids=["polite", "at-once"])
+def test_close_reader_with_drain_ends_by_eof_where_closing_at_once_resets(drain):
+    """``close_reader(..., drain)`` (what :meth:`Link.close` does after a stopj) half-closes, reads on
+    until the peer closes, and only then closes: the peer sees our last bytes, then EOF, and may keep
+    writing until it closes.  Closing at once with unread data resets the connection (RST), and the
+    peer's next write fails: the contrast shows what the drain is for."""
+    from ur3dq.link.primary import close_reader
+
+    host = next_address()
+    srv = socket.socket()
+    srv.bind((host, 0))
+    srv.listen()
+    client = socket.create_connection(srv.getsockname(), timeout=2)
+    peer, _ = srv.accept()
+    peer.settimeout(2)
+    stop_reading = threading.Event()
+
+    def slow_reader():                     # a reader that lags: unread bytes are always waiting
+        with contextlib.suppress(OSError):
+            while not stop_reading.is_set() and client.recv(64):
+                time.sleep(0.001)
+
+    reader = threading.Thread(target=slow_reader, daemon=True)
+    reader.start()
+    try:
+        peer.sendall(b"s" * 4000)          # state the client has not read yet (~0.1 s of reading)
+        client.sendall(b"stopj(2.0)\n")
+        closer = threading.Thread(target=close_reader, args=(reader, client, 1.0, drain), daemon=True)
+        closer.start()
+        got = b""
+        while not got.endswith(b"\n"):
+            got += peer.recv(64)
+        assert got == b"stopj(2.0)\n"
+        assert peer.recv(64) == b""            # then EOF (our FIN) in both cases
+        if drain:
+            peer.sendall(b"s" * 100)           # the controller still writes: the client is reading on
+            peer.close()                       # and closes; the drain ends with it
+            closer.join(2)
+            assert not closer.is_alive() and not reader.is_alive()
+        else:
+            closer.join(2)
+            with pytest.raises(OSError):       # the unread data turned our close into a reset
+                for _ in range(50):
+                    peer.sendall(b"s" * 100)
+                    time.sleep(0.002)
+    finally:
+        stop_reading.set()
+        for s in (client, peer, srv):
+            s.close()

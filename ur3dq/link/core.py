@@ -50,6 +50,8 @@ log = logging.getLogger("ur3dq.link")
 #: by this window, so it stays below the 2 s in which every fault must end
 #: the command (issue 6).
 START_WINDOW = 1.5
+#: s a connection that carried a stopj waits, half-closed, for the controller to close it (:meth:`Link.close`)
+STOP_DRAIN = 0.3
 #: after the TCP connection, how long the first robot state may take (a
 #: controller sends one at once, then streams at 10 Hz); a controller that
 #: accepts and stays silent is a failure within this window, not a hang.
@@ -252,8 +254,14 @@ class Link:
         """Stop the reader threads, close the sockets, release the controller lock (idempotent)."""
         if not self._closed:
             self._closed = True
-            self._mon.close()
-            for reader in (self._primary, self._rt, self._script):
+            # after a stopj, the connection that carried it closes politely (FIN, then up to STOP_DRAIN s for
+            # the controller to close too): a reset (RST) could make a controller drop the stopj unread
+            drain = STOP_DRAIN if self._own is not None and self._own.get("stop_sent") else 0.0
+            script_on_mon = self.ports.script == self.ports.secondary
+            self._mon.close(drain=drain if script_on_mon else 0.0)
+            if self._script is not None:
+                self._script.close(drain=0.0 if script_on_mon else drain)
+            for reader in (self._primary, self._rt):
                 if reader is not None:
                     reader.close()
             self._lock.release()

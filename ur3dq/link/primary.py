@@ -182,8 +182,19 @@ class PrimaryMonitor(threading.Thread):
         close_reader(self, self._sock, timeout)
 
 
-def close_reader(thread: threading.Thread, sock, timeout: float):
-    """End a socket reader thread: shut the socket down, join the thread (not from itself), close."""
+def close_reader(thread: threading.Thread, sock, timeout: float, drain: float = 0.0):
+    """End a socket reader thread: shut the socket down, join the thread (not from itself), close.
+
+    ``drain`` > 0 closes politely, for a connection whose last bytes must
+    arrive (a ``stopj``): half-close (FIN after the data), let the thread read
+    on for up to ``drain`` s until the peer closes too, then close.  Closing
+    with unread data resets the connection instead (RST), and a peer that
+    drops a reset connection before reading it loses what we sent last.
+    """
+    if drain > 0 and thread.is_alive() and threading.current_thread() is not thread:
+        with contextlib.suppress(OSError):
+            sock.shutdown(socket.SHUT_WR)
+            thread.join(drain)
     with contextlib.suppress(OSError):
         sock.shutdown(socket.SHUT_RDWR)
     if thread.is_alive() and threading.current_thread() is not thread:

@@ -234,9 +234,10 @@ class SecondaryMonitor(ursecmon.SecondaryMonitor):
         with self._prog_queue_lock:
             self._s_secondary.sendall(data)
 
-    def close(self, timeout=1.0):
+    def close(self, timeout=1.0, drain=0.0):
+        """End the reader and close the socket; ``drain`` s of polite closing (see ``close_reader``)."""
         self._trystop = True
-        close_reader(self, self._s_secondary, timeout)
+        close_reader(self, self._s_secondary, timeout, drain)
 
 
 class LinkURRobot(URRobot):
