@@ -189,6 +189,20 @@ def test_verbose_shows_the_traceback(mock, tmp_path):
     assert "Traceback" in r.err
 
 
+def test_verbose_shows_the_debug_messages_and_takes_them_away_after(mock, tmp_path):
+    """``-v`` promises debug messages: what was sent to the controller, timed, on stderr."""
+    import logging
+
+    path = write_taught_file(tmp_path / "v.ur3dq", CONFIGS[:1])
+    r = cli("-v", "--host", mock.host, "run", path, "--yes")
+    assert r.code == 0, r.err
+    sent = [ln for ln in r.err.splitlines() if ln.startswith("debug ") and f"sent to {mock.host}: def " in ln]
+    assert sent, r.err
+    assert not logging.getLogger("ur3dq").handlers          # an in-process caller gets its logging back
+    quiet = cli("--host", mock.host, "run", path, "--yes")
+    assert quiet.code == 0 and "debug " not in quiet.err
+
+
 def test_sigint_mid_motion_sends_stopj_and_exits_130(mock, tmp_path):
     import signal
 

@@ -248,14 +248,38 @@ def main(argv=None):
 
     args = sys.argv[1:] if argv is None else list(argv)
     verbose = "-v" in args or "--verbose" in args or bool(os.environ.get("UR3DQ_DEBUG"))
+    hide_debug = _show_debug_messages() if verbose else None
     previous = _install_interrupt_once()
     try:
         _main(args, verbose)
     finally:
+        if hide_debug is not None:
+            hide_debug()
         # in-process callers (tests, scripts) get their handler back; the console
         # script keeps it (Ctrl-C after the first is ignored) until the process ends
         if previous is not None and argv is not None:
             signal.signal(signal.SIGINT, previous)
+
+
+def _show_debug_messages():
+    """``-v``: ur3dq's debug messages (what was sent, what was held back and why) go to stderr, timed.
+
+    Returns the function that takes them away again (an in-process caller gets its logging back).
+    """
+    import logging
+
+    logger = logging.getLogger("ur3dq")
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("debug %(relativeCreated)8.1f ms %(name)s: %(message)s"))
+    level = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.DEBUG)
+
+    def hide():
+        logger.removeHandler(handler)
+        logger.setLevel(level)
+
+    return hide
 
 
 def _main(args, verbose):
