@@ -241,11 +241,11 @@ def main(argv=None):
     if calibrated_kernel.enabled():
         import _ur3dq_calik
 
-        kp = calibrated_kernel.params(cal)
+        kp = calibrated._kernel_params(cal)
         n_c = len(cal_poses)
         ks, kst, kr = np.empty((n_c, 8, 6)), np.empty((n_c, 8), dtype=np.int8), np.empty((n_c, 8))
         t_k = median_time(lambda: _ur3dq_calik.solve(kp, cal_poses, ks, kst, kr), repeat=3)
-        decided = [calibrated_kernel.solve_one(p.coefficients, cal) is not None for p in cal_singles]
+        decided = [calibrated_kernel.solve_one(p.coefficients, kp) is not None for p in cal_singles]
         kernel_info = (n_c / t_k, int((kst[:, 0] == 2).sum()), n_c,
                        statistics.median([t for t, d in zip(per_pose, decided) if d] or [math.nan]), sum(decided))
     cal_rows = cal_rows + (statistics.median(per_pose), kernel_info)

@@ -2,11 +2,12 @@
  *
  * One job: for each flange pose (8 dual-quaternion coefficients) and each of the 8 branches of
  * ur3dq.kinematics.ik_batch, the nominal closed-form seed (the regular case of _ik_core), the early
- * unreachable verdict, the fallback seeds "scale" and "push" of ur3dq.calibrated._FALLBACKS, Newton
- * steps on the calibrated product of exponentials (re-anchored axes, links and M of
- * calibrated._Chain), and the acceptance of calibrated.py (FK reproduces the pose to ACCURACY, the
- * configuration is the seed's: _branch_kept and _layout_ok).  Everything else (near-special
- * poses, branches not accepted) is reported as HANDOFF and solved by the numpy path.
+ * unreachable verdict, the fallback seeds of ur3dq.calibrated._FALLBACKS, Newton steps on the calibrated
+ * product of exponentials (re-anchored axes, links and M of calibrated._Chain), the robust damped path
+ * (calibrated._refine) where Newton fails, the wrist-flip retry, and the acceptance of calibrated.py
+ * (FK reproduces the pose to ACCURACY, the configuration is the seed's: _branch_kept and _layout_ok).
+ * Where the numpy path would do more (near-special poses, singular-wrist seeds and restarts, polish,
+ * trace, last resort) the pose is reported as HANDOFF and solved by the numpy path.
  * ur3dq/calibrated_kernel.py is the Python side and documents the parameter vector.
  *
  * No numpy C API: contiguous float64 buffers in, caller-allocated buffers out.
@@ -33,15 +34,23 @@ enum {
     P_MAX_STEPS,       /* Newton steps at most */
     P_JAC_EVERY,       /* Jacobian refreshed every this many steps (1: Newton; more: chord) */
     P_NEAR2,           /* (sin θ5 / 2)^2 below this: near the wrist singularity (handoff) */
+    /* the robust damped path (calibrated._refine) and the decisions after it (calibrated._ik_batch_numpy) */
+    P_LM_ITER,         /* MAX_ITERATIONS */
+    P_MU_FIRST, P_MU_UP, P_MU_DOWN,
+    P_STALL_EVERY, P_STALL_RATIO,
+    P_POLISH_RES,      /* _POLISH_RESIDUAL */
+    P_TRACE_RES,       /* _TRACE_RESIDUAL */
+    P_SNAP_ITER,       /* fixed-point iterations of _snapped_poses */
     P_NFALL,           /* number of fallbacks that follow */
-    P_FALL             /* pairs (kind 0 scale / 1 push, value) */
+    P_FALL             /* pairs (kind 0 scale / 1 push / 2 snap, value) */
 };
 #define P_MIN (P_FALL)
 
 /* status of a branch */
 #define ST_VALID 0
-#define ST_NONE 1      /* no solution: no seed (unreachable by the verdict margin, or no finite pose) */
+#define ST_NONE 1      /* no solution: no seed, or the refinements failed (or no finite pose) */
 #define ST_HANDOFF 2   /* the numpy path decides (the whole pose is handed off) */
+#define ST_VERDICT 3   /* no solution: declared unreachable early (the bound of the deviation from nominal) */
 
 static const double PI_ = 3.14159265358979323846;
 static const double TWO_PI_ = 6.28318530717958647692;
@@ -392,12 +401,161 @@ static double verdict_margin(const double *P, const nominal_t *nom, int i1)
     return P[P_VERDICT] * dl;
 }
 
-/* counts of the poses decided here: seeded branches refined, accepted, declared unreachable, seeded by a
- * fallback; and poses handed off
- * because special, inside the cylinder margin, without a fallback seed, with a branch not accepted */
-typedef struct { long rows, fast, verdict, fallback, h_special, h_cylinder, h_noseed, h_refine, h_refine_fallback; } stats_t;
+/* ---- the robust damped path (calibrated._refine), for one branch ---- */
 
-/* One pose: writes sols (8×6), status (8), res (8).  Returns 1 when some branch is handed off. */
+/* (JᵀJ + λI) x = Jᵀe; 0 when singular (the caller treats the step as rejected) */
+static int lm_step(const double *J, const double e[6], double lam, double x[6])
+{
+    double A[36];
+    int piv[6];
+    for (int i = 0; i < 6; i++) {
+        double bi = 0.0;
+        for (int k = 0; k < 6; k++) bi += J[k * 6 + i] * e[k];
+        x[i] = bi;
+        for (int j = 0; j < 6; j++) {
+            double a = 0.0;
+            for (int k = 0; k < 6; k++) a += J[k * 6 + i] * J[k * 6 + j];
+            A[i * 6 + j] = a;
+        }
+        A[i * 6 + i] += lam;
+    }
+    if (!lu6(A, piv)) return 0;
+    lu6_solve(A, piv, x);
+    for (int i = 0; i < 6; i++)
+        if (!isfinite(x[i])) return 0;
+    return 1;
+}
+
+/* Levenberg–Marquardt from q0 (the port of calibrated._refine, one row): the damping μ starts at 0,
+ * goes up by MU_UP (at least to MU_FIRST) after a rejected step, down by MU_DOWN after an accepted one;
+ * the row stops at STOP, when μ reaches 1e3, or when its error did not drop below STALL_RATIO × its value
+ * STALL_EVERY iterations before.  Returns the error size; q holds the best joints (not wrapped). */
+static double refine_lm(const double *P, const double rt[4], const double tt[3], const double q0[6], double q[6])
+{
+    double r[4], t[3], e[6], J[36], qn[6], rn[4], tn[3], en[6], Jn[36], x[6], hc[6], hs[6];
+    int iters = (int)P[P_LM_ITER], every = (int)P[P_STALL_EVERY];
+    double stop = P[P_STOP], lam = 0.0;
+    if (every < 1) every = 1;
+    memcpy(q, q0, 6 * sizeof(double));
+    halves(q, hc, hs);
+    poe_cs(P, hc, hs, r, t, J);
+    double size = pose_err(rt, tt, r, t, e), snapshot = size;
+    if (!(size > stop)) return size;
+    for (int it = 0; it < iters; it++) {
+        if (it && it % every == 0) {
+            if (!(size <= P[P_STALL_RATIO] * snapshot)) break;
+            snapshot = size;
+        }
+        double sn = INFINITY;
+        if (lm_step(J, e, lam, x)) {
+            for (int k = 0; k < 6; k++) qn[k] = q[k] + x[k];
+            halves(qn, hc, hs);
+            poe_cs(P, hc, hs, rn, tn, Jn);
+            sn = pose_err(rt, tt, rn, tn, en);
+        }
+        if (sn < size) {
+            memcpy(q, qn, sizeof qn);
+            memcpy(e, en, sizeof en);
+            memcpy(J, Jn, sizeof Jn);
+            size = sn;
+            lam = lam > 1e-12 ? lam * P[P_MU_DOWN] : 0.0;
+        } else {
+            lam = lam * P[P_MU_UP];
+            if (lam < P[P_MU_FIRST]) lam = P[P_MU_FIRST];
+        }
+        if (!(size > stop) || !(lam < 1e3)) break;
+    }
+    return size;
+}
+
+/* The accepted result of the robust path from seed q0 on branch b: 1 and the wrapped joints in q with
+ * their error in *res (FK of the wrapped joints at ACCURACY, the seed's branch, its layout); 0 with the
+ * error in *res when not accepted; -1 when accepted but not of the branch's layout (the numpy path would
+ * accept it, then drop it in its final check: the pose is handed off). */
+static int robust(const double *P, const double rt[4], const double tt[3], const double q0[6], int b,
+                  double q[6], double *res)
+{
+    double hc[6], hs[6], ls[3], lr[3], r[4], t[3], e[6];
+    double size = refine_lm(P, rt, tt, q0, q);
+    for (int k = 0; k < 6; k++) q[k] = wrapa(q[k]);
+    *res = size;
+    if (!(size <= P[P_ACCURACY])) return 0;
+    halves(q0, hc, hs);
+    labels(P, q0, hc, hs, ls);
+    halves(q, hc, hs);
+    labels(P, q, hc, hs, lr);
+    if (!branch_kept(P, ls, lr)) return 0;
+    poe_cs(P, hc, hs, r, t, NULL);
+    double fin = pose_err(rt, tt, r, t, e);
+    if (!(fin <= P[P_ACCURACY])) return 0;
+    *res = fin;
+    return layout_ok(P, q, b) ? 1 : -1;
+}
+
+/* calibrated._snapped_poses for θ1 branch i1: the target rotation turned about the flange origin so that
+ * the nominal wrist is exactly singular (the flange axis onto the shoulder axis) */
+static void snapped_rotation(const double *P, const double rt[4], const double tt[3], int i1, double out[4])
+{
+    double rw = rt[0], rx = rt[1], ry = rt[2], rz = rt[3], z[3];
+    int iters = (int)P[P_SNAP_ITER];
+    for (int it = 0; it < iters; it++) {
+        double rr[4] = {rw, rx, ry, rz};
+        rotv(rr, 0.0, 0.0, 1.0, z);
+        double px = tt[0] - P[P_D6] * z[0], py = tt[1] - P[P_D6] * z[1];
+        double rho = hypot(px, py), phi = atan2(py, px);
+        double ratio = P[P_D4] / (rho > 0.0 ? rho : 1.0);
+        if (ratio > 1.0) ratio = 1.0;
+        else if (ratio < -1.0) ratio = -1.0;
+        double asn = asin(ratio), t1 = i1 == 0 ? phi + asn : phi + PI_ - asn;
+        double ax = sin(t1), ay = -cos(t1);
+        if (ax * z[0] + ay * z[1] < 0.0) { ax = -ax; ay = -ay; }
+        double w = 1.0 + z[0] * ax + z[1] * ay, ux = -z[2] * ay, uy = z[2] * ax, uz = z[0] * ay - z[1] * ax;
+        double n = sqrt(w * w + ux * ux + uy * uy + uz * uz);
+        w /= n; ux /= n; uy /= n; uz /= n;
+        double nw = w * rw - ux * rx - uy * ry - uz * rz, nx = w * rx + ux * rw + uy * rz - uz * ry;
+        double ny = w * ry - ux * rz + uy * rw + uz * rx, nz = w * rz + ux * ry - uy * rx + uz * rw;
+        rw = nw; rx = nx; ry = ny; rz = nz;
+    }
+    out[0] = rw; out[1] = rx; out[2] = ry; out[3] = rz;
+}
+
+/* the flange pose of fallback f (calibrated._fallback_poses: scale, push or snap) as rotation r2, translation t2 */
+static void fallback_pose(const double *P, const double rt[4], const double tt[3], int f, double r2[4], double t2[3])
+{
+    double kind = P[P_FALL + 2 * f], value = P[P_FALL + 2 * f + 1];
+    memcpy(r2, rt, 4 * sizeof(double));
+    memcpy(t2, tt, 3 * sizeof(double));
+    if (kind == 0.0) {
+        t2[0] = value * tt[0];
+        t2[1] = value * tt[1];
+        t2[2] = P[P_D1] + value * (tt[2] - P[P_D1]);
+    } else if (kind == 1.0) {
+        /* pushed away from the base axis along the nominal wrist point */
+        double rw = rt[0], rx = rt[1], ry = rt[2], rz = rt[3];
+        double qw = H_ * (rw + rx), qx = H_ * (rx - rw), qy = H_ * (ry - rz), qz = H_ * (ry + rz);
+        double qq[4] = {qw, qx, qy, qz}, wv[3];
+        rotv(qq, 0.0, 1.0, 0.0, wv);
+        double px = tt[0] + P[P_D6] * wv[0], py = tt[1] + P[P_D6] * wv[1];
+        double rh = hypot(px, py);
+        if (!(rh > 0.0)) rh = 1.0;
+        t2[0] = tt[0] + value * px / rh;
+        t2[1] = tt[1] + value * py / rh;
+    } else {
+        snapped_rotation(P, rt, tt, (int)value, r2);
+    }
+}
+
+/* counts of the poses decided here: seeded branches refined, accepted by Newton, declared unreachable,
+ * seeded by a fallback, finished by the robust path (from the seed or a flipped wrist); and poses handed
+ * off because special, inside the cylinder margin, near the wrist singularity after a failure (the
+ * family restarts), with a failed branch to finish (polish, trace), without any solution (last resort) */
+typedef struct {
+    long rows, fast, verdict, fallback, robust, h_special, h_cylinder, h_family, h_finish, h_none, h_layout;
+} stats_t;
+
+#define BR_VERDICT 3   /* internal: declared unreachable early */
+
+/* One pose: writes sols (8×6), status (8), res (8).  Returns 1 when the pose is handed off. */
 static int solve_pose(const double *P, const double c[8], double *sols, signed char *status, double *res,
                       stats_t *stats)
 {
@@ -420,19 +578,18 @@ static int solve_pose(const double *P, const double c[8], double *sols, signed c
     if (!(isfinite(tt[0]) && isfinite(tt[1]) && isfinite(tt[2]))) return 0;
     nominal_t nom;
     nominal_ik(P, rt, tt, &nom);
-    int handoff = 0;
     for (int b = 0; b < 8; b++)
-        if (nom.status[b] == ST_HANDOFF) handoff = 1;
-    if (handoff) {
-        for (int b = 0; b < 8; b++) status[b] = ST_HANDOFF;
-        stats->h_special++;
-        return 1;
-    }
+        if (nom.status[b] == ST_HANDOFF) {
+            for (int k = 0; k < 8; k++) status[k] = ST_HANDOFF;
+            stats->h_special++;
+            return 1;
+        }
     if (nom.cylinder) {
         /* inside the shoulder cylinder: unreachable when by more than the wrist point can move (exact: the
          * distance from the base axis is 1-Lipschitz in the wrist point, no linearisation, no factor) */
         double d5v = P[P_DELTA_P] + 2.0 * P[P_DELTA_Q] * P[P_D6];
         if (nom.viol[0] > d5v) {
+            for (int b = 0; b < 8; b++) status[b] = ST_VERDICT;
             stats->verdict += 8;
             return 0;
         }
@@ -440,42 +597,31 @@ static int solve_pose(const double *P, const double c[8], double *sols, signed c
         stats->h_cylinder++;
         return 1;
     }
-    long n_rows = 0, n_fast = 0, n_verdict = 0, n_fallback = 0;  /* counted only when the pose is decided here */
+    stats_t n = {0};                /* counted only when the pose is decided here */
     int nfall = (int)P[P_NFALL];
     nominal_t fnom[16];
-    int fdone[16] = {0};
+    int fdone[16] = {0}, seeded[8] = {0}, kind[8];
+    double seeds[8][6];
     if (nfall > 16) nfall = 16;
+    int handoff = 0;
+    /* 1. seeds (nominal, else the fallbacks in order), the early verdict, Newton, then the robust path */
     for (int b = 0; b < 8 && !handoff; b++) {
         const double *seed = NULL;
+        kind[b] = ST_NONE;
         if (nom.status[b] == ST_VALID) {
             seed = nom.q[b];
         } else {
-            int i1 = b >> 2;
-            if (nom.viol[b] > verdict_margin(P, &nom, i1)) {
-                n_verdict++;
-                continue;  /* ST_NONE, residual inf: unreachable on the calibrated model */
+            if (nom.viol[b] > verdict_margin(P, &nom, b >> 2)) {
+                n.verdict++;
+                kind[b] = BR_VERDICT;
+                status[b] = ST_VERDICT;
+                continue;  /* residual inf: unreachable on the calibrated model */
             }
-            /* within the margin: the fallback seeds, in calibrated._FALLBACKS order */
             for (int f = 0; f < nfall && !seed && !handoff; f++) {
                 if (!fdone[f]) {
-                    double kind = P[P_FALL + 2 * f], value = P[P_FALL + 2 * f + 1], t2[3];
-                    if (kind == 0.0) {
-                        t2[0] = value * tt[0];
-                        t2[1] = value * tt[1];
-                        t2[2] = P[P_D1] + value * (tt[2] - P[P_D1]);
-                    } else {
-                        /* pushed away from the base axis along the nominal wrist point */
-                        double qw = H_ * (rw + rx), qx = H_ * (rx - rw), qy = H_ * (ry - rz), qz = H_ * (ry + rz);
-                        double qq[4] = {qw, qx, qy, qz}, wv[3];
-                        rotv(qq, 0.0, 1.0, 0.0, wv);
-                        double px = tt[0] + P[P_D6] * wv[0], py = tt[1] + P[P_D6] * wv[1];
-                        double rh = hypot(px, py);
-                        if (!(rh > 0.0)) rh = 1.0;
-                        t2[0] = tt[0] + value * px / rh;
-                        t2[1] = tt[1] + value * py / rh;
-                        t2[2] = tt[2];
-                    }
-                    nominal_ik(P, rt, t2, &fnom[f]);
+                    double r2[4], t2[3];
+                    fallback_pose(P, rt, tt, f, r2, t2);
+                    nominal_ik(P, r2, t2, &fnom[f]);
                     fdone[f] = 1;
                 }
                 int st = fnom[f].status[b];
@@ -483,31 +629,87 @@ static int solve_pose(const double *P, const double c[8], double *sols, signed c
                 else if (st == ST_HANDOFF) { handoff = 1; stats->h_special++; }
             }
             if (handoff) break;
-            if (!seed) { handoff = 1; stats->h_noseed++; break; }  /* the numpy path has more fallbacks (snap) */
-            n_fallback++;
+            if (!seed) continue;   /* no seed: as in numpy, only the wrist flip below may still solve it */
+            n.fallback++;
         }
-        if (handoff) break;
-        n_rows++;
+        seeded[b] = 1;
+        memcpy(seeds[b], seed, sizeof seeds[b]);
+        n.rows++;
         double q[6], rs;
         if (refine(P, rt, tt, seed, b, q, &rs)) {
-            n_fast++;
-            status[b] = ST_VALID;
-            res[b] = rs;
-            memcpy(sols + 6 * b, q, sizeof q);
+            n.fast++;
         } else {
-            handoff = 1;
-            stats->h_refine++;
-            if (nom.status[b] != ST_VALID) stats->h_refine_fallback++;
+            int ok = robust(P, rt, tt, seed, b, q, &rs);
+            if (ok < 0) { handoff = 1; stats->h_layout++; break; }
+            if (!ok) { res[b] = rs; continue; }
+            n.robust++;
+        }
+        status[b] = ST_VALID;
+        res[b] = rs;
+        memcpy(sols + 6 * b, q, sizeof q);
+    }
+    /* 2. a failed branch near the wrist singularity: the numpy path restarts it from the singular family */
+    double snapped[2][4];
+    int have_snap[2] = {0, 0};
+    for (int b = 0; b < 8 && !handoff; b++) {
+        if (status[b] == ST_VALID || kind[b] == BR_VERDICT) continue;
+        int i1 = b >> 2;
+        if (!have_snap[i1]) { snapped_rotation(P, rt, tt, i1, snapped[i1]); have_snap[i1] = 1; }
+        double dev = fabs(snapped[i1][0] * rt[0] + snapped[i1][1] * rt[1] + snapped[i1][2] * rt[2]
+                          + snapped[i1][3] * rt[3]);
+        if (dev > 1.0) dev = 1.0;
+        if (acos(dev) * 2.0 < P[P_BAND]) { handoff = 1; stats->h_family++; }
+    }
+    /* 3. a failed branch whose wrist-flipped partner is solved: the robust path from the partner, flipped */
+    if (!handoff) {
+        int flip[8] = {0};
+        for (int b = 0; b < 8; b++)
+            flip[b] = status[b] != ST_VALID && kind[b] != BR_VERDICT && status[b ^ 2] == ST_VALID;
+        for (int b = 0; b < 8 && !handoff; b++) {
+            if (!flip[b]) continue;
+            double src[6], q[6], rs;
+            memcpy(src, sols + 6 * (b ^ 2), sizeof src);
+            src[3] = wrapa(src[3] + PI_);
+            src[4] = -src[4];
+            src[5] = wrapa(src[5] + PI_);
+            int ok = robust(P, rt, tt, src, b, q, &rs);
+            if (rs < res[b]) res[b] = rs;
+            if (ok > 0) {
+                n.robust++;
+                status[b] = ST_VALID;
+                res[b] = rs;
+                memcpy(sols + 6 * b, q, sizeof q);
+            }
         }
     }
+    /* 4. what the numpy path would finish (polish, trace) or try last-resort seeds on: hand off */
+    if (!handoff) {
+        int any = 0, open = 0;
+        for (int b = 0; b < 8; b++) {
+            any |= status[b] == ST_VALID;
+            open |= kind[b] != BR_VERDICT;
+        }
+        for (int b = 0; b < 8 && !handoff; b++) {
+            if (status[b] == ST_VALID || !seeded[b] || !(res[b] <= P[P_TRACE_RES])) continue;
+            if ((res[b] > P[P_ACCURACY] && res[b] <= P[P_POLISH_RES]) || !any) { handoff = 1; stats->h_finish++; }
+        }
+        if (!handoff && !any && open) { handoff = 1; stats->h_none++; }
+    }
     if (handoff) {
-        for (int b = 0; b < 8; b++) status[b] = ST_HANDOFF;
+        for (int b = 0; b < 8; b++) {
+            status[b] = ST_HANDOFF;
+            res[b] = INFINITY;
+            for (int k = 0; k < 6; k++) sols[b * 6 + k] = NAN;
+        }
         return 1;
     }
-    stats->rows += n_rows;
-    stats->fast += n_fast;
-    stats->verdict += n_verdict;
-    stats->fallback += n_fallback;
+    for (int b = 0; b < 8; b++)
+        if (status[b] != ST_VALID) for (int k = 0; k < 6; k++) sols[b * 6 + k] = NAN;
+    stats->rows += n.rows;
+    stats->fast += n.fast;
+    stats->verdict += n.verdict;
+    stats->fallback += n.fallback;
+    stats->robust += n.robust;
     return 0;
 }
 
@@ -539,9 +741,10 @@ static int check_format(Py_buffer *view, const char *fmt, const char *name)
 PyDoc_STRVAR(solve_doc,
 "solve(params, poses, sols, status, res) -> (handoff, counts)\n\n"
 "params: float64 parameter vector (ur3dq.calibrated_kernel); poses: float64 (N*8);\n"
-"sols: writable float64 (N*8*6); status: writable int8 (N*8), 0 valid, 1 none, 2 handoff;\n"
+"sols: writable float64 (N*8*6); status: writable int8 (N*8), 0 valid, 1 none, 2 handoff,\n"
+"3 none by the early verdict;\n"
 "res: writable float64 (N*8).  Returns the number of poses handed off and the counts (rows, fast,\n"
-"verdict, fallback, handoff special, cylinder, noseed, refine, refine of a fallback seed).");
+"verdict, fallback, robust; handoff special, cylinder, family, finish, none, layout).");
 
 static PyObject *calik_solve(PyObject *self, PyObject *args)
 {
@@ -588,8 +791,8 @@ static PyObject *calik_solve(PyObject *self, PyObject *args)
         handed += solve_pose(P, c + 8 * i, sols + 48 * i, status + 8 * i, res + 8 * i, &st);
     Py_END_ALLOW_THREADS
     PyBuffer_Release(&pv); PyBuffer_Release(&cv); PyBuffer_Release(&sv); PyBuffer_Release(&stv); PyBuffer_Release(&rv);
-    return Py_BuildValue("n(lllllllll)", handed, st.rows, st.fast, st.verdict, st.fallback, st.h_special,
-                         st.h_cylinder, st.h_noseed, st.h_refine, st.h_refine_fallback);
+    return Py_BuildValue("n(lllllllllll)", handed, st.rows, st.fast, st.verdict, st.fallback, st.robust,
+                         st.h_special, st.h_cylinder, st.h_family, st.h_finish, st.h_none, st.h_layout);
 }
 
 PyDoc_STRVAR(solve_one_doc,
@@ -661,7 +864,7 @@ static struct PyModuleDef module = {
 PyMODINIT_FUNC PyInit__ur3dq_calik(void)
 {
     PyObject *m = PyModule_Create(&module);
-    if (m && (PyModule_AddIntConstant(m, "PARAMS_MIN", P_MIN) < 0 || PyModule_AddIntConstant(m, "ABI", 1) < 0)) {
+    if (m && (PyModule_AddIntConstant(m, "PARAMS_MIN", P_MIN) < 0 || PyModule_AddIntConstant(m, "ABI", 2) < 0)) {
         Py_DECREF(m);
         return NULL;
     }

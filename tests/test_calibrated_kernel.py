@@ -114,6 +114,33 @@ def test_kernel_gives_the_numpy_path_solutions(name, cal_seed):
     assert stats["handoff"] < 0.5 * len(q) and stats["verdict"] > 0, stats
 
 
+@pytest.mark.parametrize("name, cal_seed", [("UR3", 1), ("UR10", 2)])
+def test_branches_the_kernel_decides_by_its_robust_path_are_the_numpy_paths(name, cal_seed):
+    """A branch whose Newton steps fail gets the kernel's damped path (the port of ``calibrated._refine``),
+    and a failed branch whose wrist-flipped partner is solved gets it from the partner, flipped; the
+    kernel hands a pose off only where numpy would do more (singular family, polish, trace, last
+    resort).  On the poses it decides, every branch must be the numpy path's: the same distinct
+    solutions, and a branch it gives up after its robust path has no solution of numpy's."""
+    import _ur3dq_calik
+
+    cal = physical(name, cal_seed)
+    q = np.random.default_rng(11).uniform(-PI, PI, (1500, 6))
+    poses = fk_batch_calibrated(q, cal)
+    n = len(poses)
+    sols, status, res = np.empty((n, 8, 6)), np.empty((n, 8), dtype=np.int8), np.empty((n, 8))
+    handed, counts = _ur3dq_calik.solve(cm._kernel_params(cal), poses, sols, status, res)
+    robust = counts[4]
+    gave_up = (status == 1) & np.isfinite(res)           # refined (Newton, then the damped path) and failed
+    decided = np.nonzero(status[:, 0] != 2)[0]
+    assert robust > 0 and gave_up[decided].sum() > 20 and handed < 0.2 * n, (counts, handed)
+    ref_sols, ref_valid, _ = cm._ik_batch_numpy(poses[decided], cal, None, True)
+    for k, i in enumerate(decided):
+        mine, theirs = _distinct(sols[i], status[i] == 0), _distinct(ref_sols[k], ref_valid[k])
+        assert len(mine) == len(theirs), (i, counts)
+        for b in np.nonzero(gave_up[i] & ref_valid[k])[0]:       # numpy's "solution" there is another branch's
+            assert any(np.abs((ref_sols[k, b] - o + PI) % (2 * PI) - PI).max() < 1e-9 for o in mine), (i, b)
+
+
 def test_kernel_on_a_real_delta_set():
     # metres of d2..d4 and a flange centimetres from nominal: a large deviation bound, few verdicts
     _compare(real_set(), np.random.default_rng(9).uniform(-PI, PI, (25, 6)))
@@ -138,7 +165,7 @@ def test_deviation_bound_holds(cal):
 
 
 def test_early_verdict_drops_no_solution_the_numpy_path_finds():
-    # the branches the kernel declares unreachable at once (status 1) have no distinct numpy solution,
+    # the branches the kernel declares unreachable at once (status 3) have no distinct numpy solution,
     # and far-out branches are declared so (no fallback seeds for them)
     import _ur3dq_calik
 
@@ -151,12 +178,12 @@ def test_early_verdict_drops_no_solution_the_numpy_path_finds():
         sols, status, res = np.empty((n, 8, 6)), np.empty((n, 8), dtype=np.int8), np.empty((n, 8))
         handed, counts = _ur3dq_calik.solve(cm._kernel_params(cal), poses, sols, status, res)
         verdicts += counts[2]
-        assert counts[2] == np.sum(status == 1)  # (no pose here is beyond the cylinder verdict)
+        assert counts[2] == np.sum(status == 3)
         ref_sols, ref_valid, _ = cm._ik_batch_numpy(poses, cal, None, True)
-        for i, b in zip(*np.nonzero((status == 1) & ref_valid)):
+        for i, b in zip(*np.nonzero((status == 3) & ref_valid)):
             others = ref_sols[i][ref_valid[i] & (np.arange(8) != b)]
             assert np.any(np.abs((others - ref_sols[i, b] + PI) % (2 * PI) - PI).max(axis=1) < 1e-9), (name, i, b)
-        assert np.all(np.isinf(res[status == 1]))
+        assert np.all(np.isinf(res[status == 3]))
     assert verdicts > 0
 
 

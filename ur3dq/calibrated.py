@@ -276,6 +276,9 @@ _TRACE_RESIDUAL = 1e-2
 #: |sin θ5| below which the traced joint is θ6 (the parameter of the nominal singular wrist family).
 _WRIST_NEAR = 0.1
 
+#: Fixed-point iterations of the snapped wrist (:func:`_snapped_poses`).
+_SNAP_ITERATIONS = 6
+
 #: Fallback seeds, in this order: the translation scaled about the shoulder centre (elbow stretched or
 #: folded), or pushed away from the base axis by so many metres (shoulder cylinder), or the nominal wrist
 #: snapped to its singularity on θ1 branch 0 or 1.
@@ -1215,7 +1218,7 @@ def _pushed_poses(c, rob, delta):
     return _dq_cols((rw, rx, ry, rz), (tx + delta * px / rho, ty + delta * py / rho, tz))
 
 
-def _snapped_poses(c, rob, i1, iterations=6):
+def _snapped_poses(c, rob, i1, iterations=None):
     """Poses rotated about the flange origin so that the nominal wrist is exactly singular on θ1 branch i1.
 
     Near the wrist singularity the nominal split of θ234 and θ6 follows the calibration's mrad tilt
@@ -1225,7 +1228,7 @@ def _snapped_poses(c, rob, i1, iterations=6):
     which moves with z: a few fixed-point iterations).
     """
     (rw, rx, ry, rz), (tx, ty, tz) = _target_cols(c)
-    for _ in range(iterations):
+    for _ in range(_SNAP_ITERATIONS if iterations is None else iterations):
         zx, zy, zz = _rotate_cols(rw, rx, ry, rz, 0.0, 0.0, 1.0)
         px, py = tx - rob.d6 * zx, ty - rob.d6 * zy
         rho = np.hypot(px, py)
@@ -1284,8 +1287,9 @@ def ik_batch_calibrated(poses, model, tcp=None, reference=None, residuals=False,
         the robust damped path).  With the compiled kernel also
         ``"kernel"`` (True), ``"verdict"`` (branches declared unreachable
         early), ``"fallback"`` (branches seeded by a fallback in the
-        kernel), ``"handoff"`` (poses handed to the numpy path) and
-        ``"handoff_reasons"``; ``"rows"`` and ``"fast"`` then count the
+        kernel), ``"robust"`` (branches the kernel finished by its damped
+        path), ``"handoff"`` (poses handed to the numpy path) and
+        ``"handoff_reasons"`` (:data:`ur3dq.calibrated_kernel.HANDOFF_REASONS`); ``"rows"`` and ``"fast"`` then count the
         kernel's rows of the poses it decided plus the numpy path's.
 
     Returns
@@ -1333,7 +1337,9 @@ def _nominal_chain(robot):
 
 def _kernel_params(m):
     """The compiled kernel's parameters of model ``m``, with this module's current constants."""
-    return calibrated_kernel.params(m, _nominal_chain(m.robot), (STOP, ACCURACY, BRANCH_BAND, _FALLBACKS))
+    robust = (MAX_ITERATIONS, _MU_FIRST, _MU_UP, _MU_DOWN, _STALL_EVERY, _STALL_RATIO, _POLISH_RESIDUAL,
+              _TRACE_RESIDUAL, _SNAP_ITERATIONS)
+    return calibrated_kernel.params(m, _nominal_chain(m.robot), (STOP, ACCURACY, BRANCH_BAND, _FALLBACKS, robust))
 
 
 def _use_kernel():

@@ -13,22 +13,31 @@ without a compiler the numpy path is used) does, per pose and branch:
    stretched or folded elbow) or with ``(½ sin θ5)² < (2·NEAR_SINGULAR)²``
    is **handed off**: the numpy path solves the whole pose;
 2. the **early unreachable verdict** (below) for a branch the nominal model
-   cannot reach; inside the verdict's margin, the ``"scale"`` and ``"push"``
-   fallback seeds of :data:`ur3dq.calibrated._FALLBACKS` in their order (the
-   first that the nominal model can reach is the seed, as in numpy; when
-   none is, the pose is handed off: numpy has the ``"snap"`` seeds too);
+   cannot reach; inside the verdict's margin, the fallback seeds of
+   :data:`ur3dq.calibrated._FALLBACKS` in their order (``"scale"``,
+   ``"push"``, ``"snap"``: the first that the nominal model can reach is the
+   seed, as in numpy; a snapped pose is singular by construction, and its
+   seed, a member of the nominal singular family, is the numpy solver's:
+   such a pose is handed off);
 3. Newton steps (the analytic spatial Jacobian, LU of the 6×6, at most
    :data:`KERNEL_STEPS`, stopping at :data:`~ur3dq.calibrated.STOP`);
-4. the acceptance of :func:`ur3dq.calibrated.ik_batch_calibrated`: the
+4. where they fail, the **robust damped path** from the same seed (the
+   port of :func:`ur3dq.calibrated._refine`: Levenberg–Marquardt with its
+   constants and its stall rule), then, for a branch still failing whose
+   wrist-flipped partner is solved, the same from the partner flipped
+   (``θ4 + π, −θ5, θ6 + π``), as the numpy path does;
+5. the acceptance of :func:`ur3dq.calibrated.ik_batch_calibrated`: the
    wrapped joints reproduce the pose to :data:`~ur3dq.calibrated.ACCURACY`
    (FK evaluated again on them, as its final check) and keep the seed's
-   configuration (``_branch_kept``, ``_layout_ok``).  A branch that is not
-   accepted hands its pose off.
+   configuration (``_branch_kept``, ``_layout_ok``).
 
-A pose handed off is solved by the numpy path unchanged (its robust damped
-path, singular restarts and final checks), so every result keeps that
-path's guarantees; a pose the kernel finishes has every branch either
-accepted or declared unreachable.
+A pose is handed off where the numpy path would do more than this
+(:data:`HANDOFF_REASONS`): a failed branch near the wrist singularity (its
+singular-family restarts), a failed branch close to a solution (polish,
+valley tracing), a pose without any solution (last-resort seeds).  It is
+then solved by the numpy path unchanged, so every result keeps that path's
+guarantees; a pose the kernel finishes has every branch accepted, declared
+unreachable by the verdict, or given up where the numpy path gives it up.
 
 The early verdict (the bound)
 -----------------------------
@@ -101,7 +110,14 @@ VERDICT_FACTOR = 2.0
 #: Set to False to solve with the numpy path alone (the reference; tests compare the two).
 ENABLED = True
 
-_ABI = 1
+_ABI = 2
+
+#: Why the kernel hands a pose to the numpy path (the counts of ``stats["handoff_reasons"]``): near a
+#: special case of the nominal closed form; inside the shoulder cylinder by less than the deviation bound;
+#: a failed branch near the wrist singularity (numpy restarts it from the singular family); a failed branch
+#: close to a solution (numpy polishes or traces it); no solution at all (numpy's last-resort seeds); a
+#: robust result off its branch's layout.
+HANDOFF_REASONS = ("special", "cylinder", "family", "finish", "none", "layout")
 
 
 def available():
@@ -141,12 +157,15 @@ def deviation_bound(chain, nominal):
     return dp, float(e[-1] + dm)
 
 
+_FALLBACK_KINDS = {"scale": 0.0, "push": 1.0, "snap": 2.0}
+
+
 def _fallback_table(fallbacks):
     falls = []
     for kind, value in fallbacks:
-        if kind not in ("scale", "push"):
+        if kind not in _FALLBACK_KINDS:
             break  # the kernel stops at the first kind it does not have: the pose goes to numpy
-        falls.append((0.0 if kind == "scale" else 1.0, float(value)))
+        falls.append((_FALLBACK_KINDS[kind], float(value)))
     return falls
 
 
@@ -157,13 +176,14 @@ def _build(model, nominal, key):
     ch = model._chain
     g = nk._geometry(rob)
     d1, a2, a3, d4, d5, d6x2, S2, D2, e0, sk, A2, a3s = g.fast[:12]
-    stop, accuracy, band, fallbacks = key
+    stop, accuracy, band, fallbacks, robust = key
     falls = _fallback_table(fallbacks)
     dp, dq = deviation_bound(ch, nominal)
     head = list(ch.omega.reshape(-1)) + list(ch.link.reshape(-1)) + list(ch.m_rot)
     head += [d1, a2, a3, d4, d5, rob.d6, g.S, g.D, S2, D2, e0, sk, A2, a3s,
              nk.REGULAR_MARGIN * rob.reach, rob.reach, dp, dq, VERDICT_FACTOR, stop, accuracy, band,
-             float(KERNEL_STEPS), float(JACOBIAN_EVERY), (2.0 * nk.NEAR_SINGULAR) ** 2, float(len(falls))]
+             float(KERNEL_STEPS), float(JACOBIAN_EVERY), (2.0 * nk.NEAR_SINGULAR) ** 2,
+             *map(float, robust), float(len(falls))]
     for kind, value in falls:
         head += [kind, value]
     p = np.array(head, dtype=float)
@@ -175,8 +195,10 @@ def params(model, nominal, constants):
     """The kernel's parameter vector of a calibrated model (float64, cached on the model).
 
     ``nominal``: the nominal table's re-anchored chain; ``constants``: ``(STOP, ACCURACY,
-    BRANCH_BAND, _FALLBACKS)`` of :mod:`ur3dq.calibrated`, which passes both (this module does not
-    import it).
+    BRANCH_BAND, _FALLBACKS, robust)`` of :mod:`ur3dq.calibrated`, with ``robust`` the constants of its
+    damped path and the decisions after it: ``(MAX_ITERATIONS, _MU_FIRST, _MU_UP, _MU_DOWN,
+    _STALL_EVERY, _STALL_RATIO, _POLISH_RESIDUAL, _TRACE_RESIDUAL, _SNAP_ITERATIONS)``.
+    :mod:`ur3dq.calibrated` passes both (this module does not import it).
     """
     key = (tuple(constants), KERNEL_STEPS, JACOBIAN_EVERY, VERDICT_FACTOR)
     cached = model.__dict__.get("_calik_params")
@@ -200,7 +222,7 @@ def ik_batch(c, p, residuals, stats, numpy_path):
     status = np.empty((N, 8), dtype=np.int8)
     res = np.empty((N, 8))
     handed, counts = _calik.solve(p, c, sols, status, res)
-    rows, fast, verdict, fallback = counts[:4]
+    rows, fast, verdict, fallback, robust = counts[:5]
     valid = status == 0
     slow = 0
     if handed:
@@ -214,8 +236,8 @@ def ik_batch(c, p, residuals, stats, numpy_path):
             slow = sub.get("slow", 0)
     if stats is not None:
         stats.update(rows=int(rows), fast=int(fast), slow=int(slow), kernel=True, verdict=int(verdict),
-                     fallback=int(fallback), handoff=int(handed),
-                     handoff_reasons=dict(zip(("special", "cylinder", "no_seed", "refine", "refine_fallback"), counts[4:])))
+                     fallback=int(fallback), robust=int(robust), handoff=int(handed),
+                     handoff_reasons=dict(zip(HANDOFF_REASONS, counts[5:])))
     if residuals:
         return sols, valid, res
     return sols, valid
