@@ -41,6 +41,11 @@ enum {
     P_POLISH_RES,      /* _POLISH_RESIDUAL */
     P_TRACE_RES,       /* _TRACE_RESIDUAL */
     P_SNAP_ITER,       /* fixed-point iterations of _snapped_poses */
+    /* the singular wrist of the nominal closed form (kinematics._branch_general, singular case) */
+    P_TOL,             /* m: DOMAIN_TOLERANCE × reach */
+    P_MERGE,           /* m: MERGE_TOLERANCE × reach */
+    P_A2A3_2,          /* 2 a2 a3 (signed) */
+    P_WSING,           /* WRIST_SINGULAR */
     P_NFALL,           /* number of fallbacks that follow */
     P_FALL             /* pairs (kind 0 scale / 1 push / 2 snap, value) */
 };
@@ -223,7 +228,98 @@ typedef struct {
     int cylinder;       /* the wrist point is inside the shoulder cylinder (every branch ST_NONE) */
 } nominal_t;
 
-static void nominal_ik(const double *P, const double r[4], const double t[3], nominal_t *out)
+/* ---- the singular wrist (kinematics._wrist_halves, _feasible_arcs, _nearest_on_arcs, _planar, _arm,
+ * _family and the singular case of _branch_general, with the reference θ6 or none) ---- */
+
+static void wrist_halves(const double r[4], double c1, double s1, double *Pw, double *Mm, double *sB2, double *cB2)
+{
+    double qw = H_ * (r[0] + r[1]), qx = H_ * (r[1] - r[0]), qy = H_ * (r[2] - r[3]), qz = H_ * (r[2] + r[3]);
+    double ch, sh;
+    if (c1 >= 0.0) { ch = sqrt(0.5 * (1.0 + c1)); sh = 0.5 * s1 / ch; }
+    else { sh = sqrt(0.5 * (1.0 - c1)); ch = 0.5 * s1 / sh; }
+    double uw = ch * qw + sh * qz, ux = ch * qx + sh * qy, uy = ch * qy - sh * qx, uz = ch * qz - sh * qw;
+    *Pw = atan2(-uy, uw);
+    *Mm = atan2(ux, -uz);
+    *sB2 = ux * ux + uz * uz;
+    *cB2 = uw * uw + uy * uy;
+}
+
+static inline double pymod(double x, double m)   /* Python's x % m for m > 0: in [0, m) */
+{
+    double r = fmod(x, m);
+    if (r != 0.0) { if (r < 0.0) r += m; }
+    else r = 0.0;
+    return r;
+}
+
+/* the θ234 arcs (lo, hi) of the planar 3R arm reaching (vx, vz); returns their number, 0 when none */
+static int feasible_arcs(const double *P, double vx, double vz, double arcs[2][2])
+{
+    double R = hypot(vx, vz), d5 = P[P_D5], S = P[P_S], D = P[P_D], tol = P[P_TOL];
+    if (fabs(R - d5) > S + tol || R + d5 < D - tol) return 0;
+    if (R == 0.0) { arcs[0][0] = -PI_; arcs[0][1] = PI_; return 1; }
+    double psi = atan2(vz, vx), k = 2.0 * d5 * R;
+    double s_lo = (R * R + d5 * d5 - P[P_S2]) / k, s_hi = (R * R + d5 * d5 - P[P_D2]) / k;
+    double lo = asin(fmax(-1.0, fmin(1.0, s_lo))), hi = asin(fmax(-1.0, fmin(1.0, s_hi)));
+    int n;
+    if (s_hi >= 1.0) { arcs[0][0] = lo; arcs[0][1] = PI_ - lo; n = 1; }
+    else if (s_lo <= -1.0) { arcs[0][0] = PI_ - hi; arcs[0][1] = TWO_PI_ + hi; n = 1; }
+    else { arcs[0][0] = lo; arcs[0][1] = hi; arcs[1][0] = PI_ - hi; arcs[1][1] = PI_ - lo; n = 2; }
+    for (int i = 0; i < n; i++) { arcs[i][0] += psi; arcs[i][1] += psi; }
+    return n;
+}
+
+static double nearest_on_arcs(double x, const double arcs[2][2], int n)
+{
+    double best = x, best_d = INFINITY;
+    for (int i = 0; i < n; i++) {
+        double lo = arcs[i][0], hi = arcs[i][1];
+        double y = lo + pymod(x - lo, TWO_PI_);
+        if (y <= hi) return x;
+        double d_hi = y - hi, d_lo = lo + TWO_PI_ - y;
+        if (d_hi < best_d) { best_d = d_hi; best = x - d_hi; }
+        if (d_lo < best_d) { best_d = d_lo; best = x + d_lo; }
+    }
+    return best;
+}
+
+/* the two θ3 branches of the singular wrist family member nearest θ6 = ref6 (0 without a reference):
+ * ST_VALID with qa (θ3 ≥ 0), qb; ST_NONE when the 3R arm cannot reach; ST_HANDOFF when it reaches
+ * only by the domain tolerance (numpy verifies such a seed by its FK) */
+static int singular_pair(const double *P, double t1, double vx, double vz, double Pw, double Mm, double sB,
+                         double cB, int i5, double ref6, double qa[6], double qb[6])
+{
+    int near_zero = sB < cB;
+    double B = atan2(sB, cB), t5 = i5 ? -2.0 * B : 2.0 * B, Mi = i5 ? Mm + PI_ : Mm;
+    double fixed = near_zero ? 2.0 * Pw : 2.0 * Mi, t6w = isnan(ref6) ? 0.0 : ref6;
+    double arcs[2][2];
+    int n = feasible_arcs(P, vx, vz, arcs);
+    if (!n) return ST_NONE;
+    double want = near_zero ? fixed - t6w : fixed + t6w;
+    double t234 = nearest_on_arcs(want, arcs, n);
+    double t6 = near_zero ? t6w - (t234 - want) : t6w + (t234 - want);
+    /* _planar */
+    double x4 = vx - P[P_D5] * sin(t234), z4 = vz + P[P_D5] * cos(t234), L2 = x4 * x4 + z4 * z4, L = sqrt(L2);
+    double S = P[P_S], D = P[P_D], merge = P[P_MERGE];
+    if (L > S + P[P_TOL] || L < D - P[P_TOL]) return ST_NONE;
+    if (L - S > merge || D - L > merge) return ST_HANDOFF;
+    double one_minus = (P[P_S2] - L2) / P[P_A2A3_2], one_plus = (L2 - P[P_D2]) / P[P_A2A3_2];
+    if (S - L <= merge) one_minus = 0.0;
+    if (L - D <= merge) one_plus = 0.0;
+    double c3 = (one_plus - one_minus) * 0.5, s3 = sqrt(one_minus * one_plus);
+    /* _arm */
+    double phi4 = atan2(z4, x4), a2 = P[P_A2], a3 = P[P_A3];
+    if (isnan(ref6)) t6 = wrapa(t6);
+    for (int k = 0; k < 2; k++) {
+        double s3i = k ? -s3 : s3, *q = k ? qb : qa;
+        double t3 = atan2(s3i, c3), t2 = wrapa(phi4 - atan2(a3 * s3i, a2 + a3 * c3));
+        q[0] = t1; q[1] = t2; q[2] = t3; q[3] = wrapa(t234 - t2 - t3); q[4] = t5; q[5] = t6;
+    }
+    return ST_VALID;
+}
+
+/* the nominal closed form of one pose, every branch; ref6: the reference θ6 of the singular wrist (NAN: none) */
+static void nominal_ik(const double *P, const double r[4], const double t[3], double ref6, nominal_t *out)
 {
     const double d1 = P[P_D1], a3 = P[P_A3], d4 = P[P_D4], d5 = P[P_D5], d6x2 = 2.0 * P[P_D6];
     const double S2 = P[P_S2], D2 = P[P_D2], e0 = P[P_E0], sk = P[P_SK], A2 = P[P_A2K], a3s = P[P_A3S];
@@ -254,7 +350,18 @@ static void nominal_ik(const double *P, const double r[4], const double t[3], no
         double hyp2 = ax * ax + h22 * h22;
         out->sw[i1] = w;
         if (!(hyp2 >= P[P_NEAR2])) {
-            for (int k = 0; k < 4; k++) out->status[4 * i1 + k] = ST_HANDOFF;
+            /* at the singular wrist (to WRIST_SINGULAR) the member of the singular family the numpy
+             * solver picks; merely near it, the numpy path decides */
+            double Pw, Mm, sB2, cB2;
+            wrist_halves(r, c1, s1, &Pw, &Mm, &sB2, &cB2);
+            double sB = sqrt(sB2), cB = sqrt(cB2), un = sqrt(sB2 + cB2);
+            for (int i5 = 0; i5 < 2; i5++) {
+                int base = 4 * i1 + 2 * i5, st = ST_HANDOFF;
+                if (fmin(sB, cB) <= P[P_WSING] * un)
+                    st = singular_pair(P, t1, sw, vz, Pw, Mm, sB, cB, i5, ref6, out->q[base], out->q[base + 1]);
+                out->status[base] = out->status[base + 1] = st;
+                out->viol[base] = out->viol[base + 1] = 0.0;
+            }
             continue;
         }
         double hyp = sqrt(hyp2);
@@ -547,18 +654,20 @@ static void fallback_pose(const double *P, const double rt[4], const double tt[3
 
 /* counts of the poses decided here: seeded branches refined, accepted by Newton, declared unreachable,
  * seeded by a fallback, finished by the robust path (from the seed or a flipped wrist); and poses handed
- * off because special, inside the cylinder margin, near the wrist singularity after a failure (the
- * family restarts), with a failed branch to finish (polish, trace), without any solution (last resort) */
+ * off because special (near a nominal domain limit, or a wrist near but not at the singularity), near the
+ * wrist singularity after a failure (the family restarts), with a failed branch to finish (polish, trace),
+ * without any solution (last resort); robust results dropped by the final check (off the branch's layout) */
 typedef struct {
-    long rows, fast, verdict, fallback, robust, h_special, h_cylinder, h_family, h_finish, h_none, h_layout;
+    long rows, fast, verdict, fallback, robust, dropped, h_special, h_family, h_finish, h_none;
 } stats_t;
 
 #define BR_VERDICT 3   /* internal: declared unreachable early */
 
 /* One pose: writes sols (8×6), status (8), res (8).  Returns 1 when the pose is handed off. */
-static int solve_pose(const double *P, const double c[8], double *sols, signed char *status, double *res,
-                      stats_t *stats)
+static int solve_pose(const double *P, const double c[8], const double *ref, double *sols, signed char *status,
+                      double *res, stats_t *stats)
 {
+    double ref6 = ref ? ref[5] : NAN;
     double n2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + c[3] * c[3];
     int fin = 1;
     for (int k = 0; k < 8; k++) fin &= isfinite(c[k]) != 0;
@@ -577,7 +686,7 @@ static int solve_pose(const double *P, const double c[8], double *sols, signed c
                     2.0 * (-dw * rz - dx * ry + dy * rx + dz * rw)};
     if (!(isfinite(tt[0]) && isfinite(tt[1]) && isfinite(tt[2]))) return 0;
     nominal_t nom;
-    nominal_ik(P, rt, tt, &nom);
+    nominal_ik(P, rt, tt, ref6, &nom);
     for (int b = 0; b < 8; b++)
         if (nom.status[b] == ST_HANDOFF) {
             for (int k = 0; k < 8; k++) status[k] = ST_HANDOFF;
@@ -593,14 +702,12 @@ static int solve_pose(const double *P, const double c[8], double *sols, signed c
             stats->verdict += 8;
             return 0;
         }
-        for (int b = 0; b < 8; b++) status[b] = ST_HANDOFF;
-        stats->h_cylinder++;
-        return 1;
+        /* within that: every branch gets the fallback seeds (no verdict), as in numpy */
     }
     stats_t n = {0};                /* counted only when the pose is decided here */
     int nfall = (int)P[P_NFALL];
     nominal_t fnom[16];
-    int fdone[16] = {0}, seeded[8] = {0}, kind[8];
+    int fdone[16] = {0}, seeded[8] = {0}, kind[8], prov[8] = {0};
     double seeds[8][6];
     if (nfall > 16) nfall = 16;
     int handoff = 0;
@@ -611,7 +718,7 @@ static int solve_pose(const double *P, const double c[8], double *sols, signed c
         if (nom.status[b] == ST_VALID) {
             seed = nom.q[b];
         } else {
-            if (nom.viol[b] > verdict_margin(P, &nom, b >> 2)) {
+            if (!nom.cylinder && nom.viol[b] > verdict_margin(P, &nom, b >> 2)) {
                 n.verdict++;
                 kind[b] = BR_VERDICT;
                 status[b] = ST_VERDICT;
@@ -621,7 +728,7 @@ static int solve_pose(const double *P, const double c[8], double *sols, signed c
                 if (!fdone[f]) {
                     double r2[4], t2[3];
                     fallback_pose(P, rt, tt, f, r2, t2);
-                    nominal_ik(P, r2, t2, &fnom[f]);
+                    nominal_ik(P, r2, t2, ref6, &fnom[f]);
                     fdone[f] = 1;
                 }
                 int st = fnom[f].status[b];
@@ -640,9 +747,11 @@ static int solve_pose(const double *P, const double c[8], double *sols, signed c
             n.fast++;
         } else {
             int ok = robust(P, rt, tt, seed, b, q, &rs);
-            if (ok < 0) { handoff = 1; stats->h_layout++; break; }
             if (!ok) { res[b] = rs; continue; }
-            n.robust++;
+            /* off the branch's layout: valid for what follows (a flip partner, "has a solution"), then
+             * dropped by the final check, as in numpy */
+            if (ok < 0) prov[b] = 1;
+            else n.robust++;
         }
         status[b] = ST_VALID;
         res[b] = rs;
@@ -652,7 +761,7 @@ static int solve_pose(const double *P, const double c[8], double *sols, signed c
     double snapped[2][4];
     int have_snap[2] = {0, 0};
     for (int b = 0; b < 8 && !handoff; b++) {
-        if (status[b] == ST_VALID || kind[b] == BR_VERDICT) continue;
+        if (status[b] == ST_VALID || kind[b] == BR_VERDICT) continue;   /* (a provisional branch is valid) */
         int i1 = b >> 2;
         if (!have_snap[i1]) { snapped_rotation(P, rt, tt, i1, snapped[i1]); have_snap[i1] = 1; }
         double dev = fabs(snapped[i1][0] * rt[0] + snapped[i1][1] * rt[1] + snapped[i1][2] * rt[2]
@@ -695,6 +804,9 @@ static int solve_pose(const double *P, const double c[8], double *sols, signed c
         }
         if (!handoff && !any && open) { handoff = 1; stats->h_none++; }
     }
+    /* 5. the final check: a provisional branch (off its layout) is not a solution */
+    for (int b = 0; b < 8 && !handoff; b++)
+        if (prov[b]) { status[b] = ST_NONE; n.dropped++; }
     if (handoff) {
         for (int b = 0; b < 8; b++) {
             status[b] = ST_HANDOFF;
@@ -710,6 +822,7 @@ static int solve_pose(const double *P, const double c[8], double *sols, signed c
     stats->verdict += n.verdict;
     stats->fallback += n.fallback;
     stats->robust += n.robust;
+    stats->dropped += n.dropped;
     return 0;
 }
 
@@ -739,18 +852,19 @@ static int check_format(Py_buffer *view, const char *fmt, const char *name)
 }
 
 PyDoc_STRVAR(solve_doc,
-"solve(params, poses, sols, status, res) -> (handoff, counts)\n\n"
+"solve(params, poses, sols, status, res, refs=None) -> (handoff, counts)\n\n"
 "params: float64 parameter vector (ur3dq.calibrated_kernel); poses: float64 (N*8);\n"
 "sols: writable float64 (N*8*6); status: writable int8 (N*8), 0 valid, 1 none, 2 handoff,\n"
 "3 none by the early verdict;\n"
-"res: writable float64 (N*8).  Returns the number of poses handed off and the counts (rows, fast,\n"
-"verdict, fallback, robust; handoff special, cylinder, family, finish, none, layout).");
+"res: writable float64 (N*8); refs: None or float64 (N*6), the reference joints (θ6 of a singular wrist).\n"
+"Returns the number of poses handed off and the counts (rows, fast,\n"
+"verdict, fallback, robust, dropped off their layout; handoff special, family, finish, none).");
 
 static PyObject *calik_solve(PyObject *self, PyObject *args)
 {
-    PyObject *po, *co, *so, *sto, *ro;
-    if (!PyArg_ParseTuple(args, "OOOOO", &po, &co, &so, &sto, &ro)) return NULL;
-    Py_buffer pv, cv, sv, stv, rv;
+    PyObject *po, *co, *so, *sto, *ro, *fo = Py_None;
+    if (!PyArg_ParseTuple(args, "OOOOO|O", &po, &co, &so, &sto, &ro, &fo)) return NULL;
+    Py_buffer pv, cv, sv, stv, rv, fv;
     if (get_buffer(po, &pv, 0, -1, "params") < 0) return NULL;
     if (check_format(&pv, "d", "params") < 0 || pv.len / 8 < P_MIN) {
         if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "params: too short");
@@ -781,6 +895,16 @@ static PyObject *calik_solve(PyObject *self, PyObject *args)
         PyBuffer_Release(&pv); PyBuffer_Release(&cv); PyBuffer_Release(&sv); PyBuffer_Release(&stv); PyBuffer_Release(&rv);
         return NULL;
     }
+    const double *refs = NULL;
+    if (fo != Py_None) {
+        if (get_buffer(fo, &fv, 0, n * 6, "refs") < 0 || check_format(&fv, "d", "refs") < 0) {
+            if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "refs: expected N*6 float64");
+            PyBuffer_Release(&pv); PyBuffer_Release(&cv); PyBuffer_Release(&sv); PyBuffer_Release(&stv);
+            PyBuffer_Release(&rv);
+            return NULL;
+        }
+        refs = (const double *)fv.buf;
+    }
     const double *c = (const double *)cv.buf;
     double *sols = (double *)sv.buf, *res = (double *)rv.buf;
     signed char *status = (signed char *)stv.buf;
@@ -788,24 +912,25 @@ static PyObject *calik_solve(PyObject *self, PyObject *args)
     Py_ssize_t handed = 0;
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t i = 0; i < n; i++)
-        handed += solve_pose(P, c + 8 * i, sols + 48 * i, status + 8 * i, res + 8 * i, &st);
+        handed += solve_pose(P, c + 8 * i, refs ? refs + 6 * i : NULL, sols + 48 * i, status + 8 * i, res + 8 * i, &st);
     Py_END_ALLOW_THREADS
     PyBuffer_Release(&pv); PyBuffer_Release(&cv); PyBuffer_Release(&sv); PyBuffer_Release(&stv); PyBuffer_Release(&rv);
-    return Py_BuildValue("n(lllllllllll)", handed, st.rows, st.fast, st.verdict, st.fallback, st.robust,
-                         st.h_special, st.h_cylinder, st.h_family, st.h_finish, st.h_none, st.h_layout);
+    if (refs) PyBuffer_Release(&fv);
+    return Py_BuildValue("n(llllllllll)", handed, st.rows, st.fast, st.verdict, st.fallback, st.robust,
+                         st.dropped, st.h_special, st.h_family, st.h_finish, st.h_none);
 }
 
 PyDoc_STRVAR(solve_one_doc,
-"solve_one(params, pose) -> None or (flat, any_singular, smallest_residual)\n\n"
+"solve_one(params, pose, ref=None) -> None or (flat, any_singular, smallest_residual)\n\n"
 "One flange pose (a float64 buffer of 8).  None: the numpy path decides.  Else the distinct valid\n"
 "branches' joints in branch order as one flat list of 6k floats, whether any has |sin θ5| < 1e-6,\n"
 "and the smallest residual (inf if no branch was refined).");
 
 static PyObject *calik_solve_one(PyObject *self, PyObject *args)
 {
-    PyObject *po, *co;
-    if (!PyArg_ParseTuple(args, "OO", &po, &co)) return NULL;
-    Py_buffer pv, cv;
+    PyObject *po, *co, *fo = Py_None;
+    if (!PyArg_ParseTuple(args, "OO|O", &po, &co, &fo)) return NULL;
+    Py_buffer pv, cv, fv;
     if (get_buffer(po, &pv, 0, -1, "params") < 0) return NULL;
     if (check_format(&pv, "d", "params") < 0 || pv.len / 8 < P_MIN
         || (Py_ssize_t)(P_FALL + 2 * (Py_ssize_t)((const double *)pv.buf)[P_NFALL]) * 8 > pv.len) {
@@ -815,12 +940,22 @@ static PyObject *calik_solve_one(PyObject *self, PyObject *args)
     }
     if (get_buffer(co, &cv, 0, 8, "pose") < 0) { PyBuffer_Release(&pv); return NULL; }
     if (check_format(&cv, "d", "pose") < 0) { PyBuffer_Release(&pv); PyBuffer_Release(&cv); return NULL; }
+    const double *ref = NULL;
+    if (fo != Py_None) {
+        if (get_buffer(fo, &fv, 0, 6, "ref") < 0 || check_format(&fv, "d", "ref") < 0) {
+            if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "ref: expected 6 float64");
+            PyBuffer_Release(&pv); PyBuffer_Release(&cv);
+            return NULL;
+        }
+        ref = (const double *)fv.buf;
+    }
     double sols[48], res[8];
     signed char status[8];
     stats_t st = {0};
-    int handed = solve_pose((const double *)pv.buf, (const double *)cv.buf, sols, status, res, &st);
+    int handed = solve_pose((const double *)pv.buf, (const double *)cv.buf, ref, sols, status, res, &st);
     PyBuffer_Release(&pv);
     PyBuffer_Release(&cv);
+    if (ref) PyBuffer_Release(&fv);
     if (handed) Py_RETURN_NONE;
     /* the distinct valid branches (joints within DISTINCT rad of an earlier one are the same solution) */
     const double DISTINCT = 1e-11;
@@ -864,7 +999,7 @@ static struct PyModuleDef module = {
 PyMODINIT_FUNC PyInit__ur3dq_calik(void)
 {
     PyObject *m = PyModule_Create(&module);
-    if (m && (PyModule_AddIntConstant(m, "PARAMS_MIN", P_MIN) < 0 || PyModule_AddIntConstant(m, "ABI", 2) < 0)) {
+    if (m && (PyModule_AddIntConstant(m, "PARAMS_MIN", P_MIN) < 0 || PyModule_AddIntConstant(m, "ABI", 3) < 0)) {
         Py_DECREF(m);
         return NULL;
     }

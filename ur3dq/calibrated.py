@@ -1320,7 +1320,7 @@ def ik_batch_calibrated(poses, model, tcp=None, reference=None, residuals=False,
         def numpy_path(rows, sub_stats):
             return _ik_batch_numpy(c[rows], m, None if ref is None else ref[rows], True, sub_stats)
 
-        return calibrated_kernel.ik_batch(c, _kernel_params(m), residuals, stats, numpy_path)
+        return calibrated_kernel.ik_batch(c, _kernel_params(m), residuals, stats, numpy_path, ref)
     return _ik_batch_numpy(c, m, reference, residuals, stats)
 
 
@@ -1529,7 +1529,7 @@ def solve_calibrated(pose, model, reference=None, tcp=None):
     ref = None if reference is None else nk._joints(reference, "reference")
     # the compiled kernel straight on the one pose (None: it hands the pose to the numpy path)
     flange = c if tcp is None else nk._flange_coefficients(c, tcp)
-    kernel = calibrated_kernel.solve_one(flange, _kernel_params(m)) if _use_kernel() else None
+    kernel = calibrated_kernel.solve_one(flange, _kernel_params(m), ref) if _use_kernel() else None
     if kernel is not None:
         flat, any_singular, best = kernel  # distinct solutions (within 1e-11 rad), branch order
         sol = nk._as_solutions(flat) if flat else None

@@ -16,9 +16,11 @@ without a compiler the numpy path is used) does, per pose and branch:
    cannot reach; inside the verdict's margin, the fallback seeds of
    :data:`ur3dq.calibrated._FALLBACKS` in their order (``"scale"``,
    ``"push"``, ``"snap"``: the first that the nominal model can reach is the
-   seed, as in numpy; a snapped pose is singular by construction, and its
-   seed, a member of the nominal singular family, is the numpy solver's:
-   such a pose is handed off);
+   seed, as in numpy).  At an exactly singular nominal wrist (a snapped pose
+   is one by construction) the seed is the member of the singular family the
+   nominal solver picks (θ6 nearest the reference's, else 0; θ234 on the
+   feasible arcs: :func:`ur3dq.kinematics._branch_general`); a wrist near
+   but not at the singularity hands the pose off;
 3. Newton steps (the analytic spatial Jacobian, LU of the 6×6, at most
    :data:`KERNEL_STEPS`, stopping at :data:`~ur3dq.calibrated.STOP`);
 4. where they fail, the **robust damped path** from the same seed (the
@@ -110,14 +112,13 @@ VERDICT_FACTOR = 2.0
 #: Set to False to solve with the numpy path alone (the reference; tests compare the two).
 ENABLED = True
 
-_ABI = 2
+_ABI = 3
 
 #: Why the kernel hands a pose to the numpy path (the counts of ``stats["handoff_reasons"]``): near a
-#: special case of the nominal closed form; inside the shoulder cylinder by less than the deviation bound;
-#: a failed branch near the wrist singularity (numpy restarts it from the singular family); a failed branch
-#: close to a solution (numpy polishes or traces it); no solution at all (numpy's last-resort seeds); a
-#: robust result off its branch's layout.
-HANDOFF_REASONS = ("special", "cylinder", "family", "finish", "none", "layout")
+#: special case of the nominal closed form (a domain limit, a wrist near but not at the singularity); a
+#: failed branch near the wrist singularity (numpy restarts it from the singular family); a failed branch
+#: close to a solution (numpy polishes or traces it); no solution at all (numpy's last-resort seeds).
+HANDOFF_REASONS = ("special", "family", "finish", "none")
 
 
 def available():
@@ -183,7 +184,7 @@ def _build(model, nominal, key):
     head += [d1, a2, a3, d4, d5, rob.d6, g.S, g.D, S2, D2, e0, sk, A2, a3s,
              nk.REGULAR_MARGIN * rob.reach, rob.reach, dp, dq, VERDICT_FACTOR, stop, accuracy, band,
              float(KERNEL_STEPS), float(JACOBIAN_EVERY), (2.0 * nk.NEAR_SINGULAR) ** 2,
-             *map(float, robust), float(len(falls))]
+             *map(float, robust), g.tol, g.merge, g.a2a3_2, nk.WRIST_SINGULAR, float(len(falls))]
     for kind, value in falls:
         head += [kind, value]
     p = np.array(head, dtype=float)
@@ -209,10 +210,11 @@ def params(model, nominal, constants):
     return p
 
 
-def ik_batch(c, p, residuals, stats, numpy_path):
+def ik_batch(c, p, residuals, stats, numpy_path, reference=None):
     """:func:`ur3dq.calibrated.ik_batch_calibrated` of flange poses ``c (N, 8)`` through the kernel.
 
-    ``p``: the model's :func:`params`.
+    ``p``: the model's :func:`params`; ``reference``: None or the reference joints (N, 6) (θ6 of a
+    singular wrist seed, as for the nominal solver).
     ``numpy_path(rows)`` solves the poses ``c[rows]`` handed off (returns
     solutions, valid, residual and fills its own stats dict when given one).
     """
@@ -221,8 +223,9 @@ def ik_batch(c, p, residuals, stats, numpy_path):
     sols = np.empty((N, 8, 6))
     status = np.empty((N, 8), dtype=np.int8)
     res = np.empty((N, 8))
-    handed, counts = _calik.solve(p, c, sols, status, res)
-    rows, fast, verdict, fallback, robust = counts[:5]
+    ref = None if reference is None else np.ascontiguousarray(np.broadcast_to(reference, (N, 6)), dtype=float)
+    handed, counts = _calik.solve(p, c, sols, status, res, ref)
+    rows, fast, verdict, fallback, robust = counts[:5]   # (counts[5]: robust results dropped off their layout)
     valid = status == 0
     slow = 0
     if handed:
@@ -237,16 +240,18 @@ def ik_batch(c, p, residuals, stats, numpy_path):
     if stats is not None:
         stats.update(rows=int(rows), fast=int(fast), slow=int(slow), kernel=True, verdict=int(verdict),
                      fallback=int(fallback), robust=int(robust), handoff=int(handed),
-                     handoff_reasons=dict(zip(HANDOFF_REASONS, counts[5:])))
+                     handoff_reasons=dict(zip(HANDOFF_REASONS, counts[6:])))
     if residuals:
         return sols, valid, res
     return sols, valid
 
 
-def solve_one(c, p):
+def solve_one(c, p, reference=None):
     """One flange pose (array (8,)) on the model of the kernel parameters ``p`` (:func:`params`): ``None`` (the numpy path decides) or ``(flat, any_singular, residual)``:
     the distinct valid branches' joints (a flat list of 6k floats, branch order), whether any has
     ``|sin θ5| < 1e-6``, and the smallest residual (``inf`` when every branch was declared unreachable)."""
     if type(c) is not np.ndarray or c.dtype != np.float64 or not c.flags.c_contiguous:
         c = np.ascontiguousarray(c, dtype=float)
-    return _calik.solve_one(p, c)
+    if reference is not None:
+        reference = np.ascontiguousarray(reference, dtype=float)
+    return _calik.solve_one(p, c, reference)
