@@ -36,7 +36,7 @@ class build_py_with_pth(build_py):
 # The compiled kernel of the calibrated IK (ur3dq.calibrated_kernel): a top-level module, so that it is
 # importable both from an installed package and beside a checkout.  Optional: without a compiler the
 # install still works and ur3dq.calibrated uses its numpy path.
-CALIK = Extension("_ur3dq_calik", sources=["src/_ur3dq_calik.c"], extra_compile_args=["-O3", "-std=c99"],
-                  libraries=["m"], optional=True)
+CALIK = Extension("_ur3dq_calik", sources=["src/_ur3dq_calik.c"], extra_compile_args=["-O3", "-std=c99", "-pthread"],
+                  extra_link_args=["-pthread"], libraries=["m"], optional=True)
 
 setup(cmdclass={"build_py": build_py_with_pth}, ext_modules=[CALIK])

@@ -16,7 +16,9 @@
 #define _GNU_SOURCE
 #include <Python.h>
 #include <math.h>
+#include <pthread.h>
 #include <string.h>
+#include <unistd.h>
 
 /* the parameter vector (built by ur3dq/calibrated_kernel.py: keep both in step) */
 enum {
@@ -826,6 +828,75 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
     return 0;
 }
 
+/* ---- the batch on several threads (poses are independent: the results do not depend on the split) ---- */
+
+#define MAX_THREADS 8
+#define BLOCK 16                  /* poses a thread takes at a time */
+#define ROWS_PER_THREAD 64        /* fewer poses per thread than this: fewer threads */
+
+typedef struct {
+    const double *P, *c, *refs;
+    double *sols, *res;
+    signed char *status;
+    Py_ssize_t n, *next;          /* the shared index of the next block */
+    Py_ssize_t handed;
+    stats_t st;
+} work_t;
+
+static void *work_main(void *arg)
+{
+    work_t *w = (work_t *)arg;
+    for (;;) {
+        Py_ssize_t lo = __atomic_fetch_add(w->next, BLOCK, __ATOMIC_RELAXED);
+        if (lo >= w->n) break;
+        Py_ssize_t hi = lo + BLOCK < w->n ? lo + BLOCK : w->n;
+        for (Py_ssize_t i = lo; i < hi; i++)
+            w->handed += solve_pose(w->P, w->c + 8 * i, w->refs ? w->refs + 6 * i : NULL, w->sols + 48 * i,
+                                    w->status + 8 * i, w->res + 8 * i, &w->st);
+    }
+    return NULL;
+}
+
+/* threads to use: the request (0: the online CPUs), at most MAX_THREADS and one per ROWS_PER_THREAD poses */
+static int thread_count(int want, Py_ssize_t n)
+{
+    if (want <= 0) {
+        long cpus = sysconf(_SC_NPROCESSORS_ONLN);
+        want = cpus > 0 ? (int)cpus : 1;
+    }
+    if (want > MAX_THREADS) want = MAX_THREADS;
+    Py_ssize_t cap = n / ROWS_PER_THREAD;
+    if (want > cap) want = cap > 0 ? (int)cap : 1;
+    return want;
+}
+
+static void solve_all(work_t *base, int threads, stats_t *st, Py_ssize_t *handed)
+{
+    work_t w[MAX_THREADS];
+    pthread_t tid[MAX_THREADS];
+    int started[MAX_THREADS] = {0};
+    Py_ssize_t next = 0;
+    for (int k = 0; k < threads; k++) {
+        w[k] = *base;
+        w[k].next = &next;
+        w[k].handed = 0;
+        memset(&w[k].st, 0, sizeof w[k].st);
+    }
+    for (int k = 1; k < threads; k++) started[k] = pthread_create(&tid[k], NULL, work_main, &w[k]) == 0;
+    work_main(&w[0]);            /* this thread works too; a thread that could not start is not waited for */
+    for (int k = 1; k < threads; k++)
+        if (started[k]) pthread_join(tid[k], NULL);
+    memset(st, 0, sizeof *st);
+    *handed = 0;
+    for (int k = 0; k < threads; k++) {
+        *handed += w[k].handed;
+        st->rows += w[k].st.rows; st->fast += w[k].st.fast; st->verdict += w[k].st.verdict;
+        st->fallback += w[k].st.fallback; st->robust += w[k].st.robust; st->dropped += w[k].st.dropped;
+        st->h_special += w[k].st.h_special; st->h_family += w[k].st.h_family;
+        st->h_finish += w[k].st.h_finish; st->h_none += w[k].st.h_none;
+    }
+}
+
 /* ---- Python interface ---- */
 
 static int get_buffer(PyObject *obj, Py_buffer *view, int writable, Py_ssize_t items, const char *name)
@@ -852,18 +923,20 @@ static int check_format(Py_buffer *view, const char *fmt, const char *name)
 }
 
 PyDoc_STRVAR(solve_doc,
-"solve(params, poses, sols, status, res, refs=None) -> (handoff, counts)\n\n"
+"solve(params, poses, sols, status, res, refs=None, threads=0) -> (handoff, counts)\n\n"
 "params: float64 parameter vector (ur3dq.calibrated_kernel); poses: float64 (N*8);\n"
 "sols: writable float64 (N*8*6); status: writable int8 (N*8), 0 valid, 1 none, 2 handoff,\n"
 "3 none by the early verdict;\n"
-"res: writable float64 (N*8); refs: None or float64 (N*6), the reference joints (θ6 of a singular wrist).\n"
+"res: writable float64 (N*8); refs: None or float64 (N*6), the reference joints (θ6 of a singular wrist);\n"
+"threads: how many (0: one per online CPU, at most 8 and one per 64 poses; the results do not depend on it).\n"
 "Returns the number of poses handed off and the counts (rows, fast,\n"
 "verdict, fallback, robust, dropped off their layout; handoff special, family, finish, none).");
 
 static PyObject *calik_solve(PyObject *self, PyObject *args)
 {
     PyObject *po, *co, *so, *sto, *ro, *fo = Py_None;
-    if (!PyArg_ParseTuple(args, "OOOOO|O", &po, &co, &so, &sto, &ro, &fo)) return NULL;
+    int want = 0;
+    if (!PyArg_ParseTuple(args, "OOOOO|Oi", &po, &co, &so, &sto, &ro, &fo, &want)) return NULL;
     Py_buffer pv, cv, sv, stv, rv, fv;
     if (get_buffer(po, &pv, 0, -1, "params") < 0) return NULL;
     if (check_format(&pv, "d", "params") < 0 || pv.len / 8 < P_MIN) {
@@ -910,9 +983,10 @@ static PyObject *calik_solve(PyObject *self, PyObject *args)
     signed char *status = (signed char *)stv.buf;
     stats_t st = {0};
     Py_ssize_t handed = 0;
+    work_t base = {P, c, refs, sols, res, status, n, NULL, 0, {0}};
+    int threads = thread_count(want, n);
     Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t i = 0; i < n; i++)
-        handed += solve_pose(P, c + 8 * i, refs ? refs + 6 * i : NULL, sols + 48 * i, status + 8 * i, res + 8 * i, &st);
+    solve_all(&base, threads, &st, &handed);
     Py_END_ALLOW_THREADS
     PyBuffer_Release(&pv); PyBuffer_Release(&cv); PyBuffer_Release(&sv); PyBuffer_Release(&stv); PyBuffer_Release(&rv);
     if (refs) PyBuffer_Release(&fv);

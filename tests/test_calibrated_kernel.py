@@ -141,6 +141,27 @@ def test_branches_the_kernel_decides_by_its_robust_path_are_the_numpy_paths(name
             assert any(np.abs((ref_sols[k, b] - o + PI) % (2 * PI) - PI).max() < 1e-9 for o in mine), (i, b)
 
 
+def test_the_batch_gives_the_same_bits_on_any_number_of_threads():
+    """The kernel splits a batch over threads in blocks; every pose is solved alone, so one thread and
+    several give bit-identical solutions, statuses, residuals and counts."""
+    import _ur3dq_calik
+
+    cal = physical("UR10", 1)
+    poses = fk_batch_calibrated(np.random.default_rng(3).uniform(-PI, PI, (700, 6)), cal)
+    p = cm._kernel_params(cal)
+    out = []
+    for threads in (1, 2, 3):
+        n = len(poses)
+        sols, status, res = np.empty((n, 8, 6)), np.empty((n, 8), dtype=np.int8), np.empty((n, 8))
+        counts = _ur3dq_calik.solve(p, poses, sols, status, res, None, threads)
+        out.append((sols, status, res, counts))
+    for sols, status, res, counts in out[1:]:
+        assert counts == out[0][3]
+        assert np.array_equal(status, out[0][1])
+        assert np.array_equal(sols, out[0][0], equal_nan=True) and np.array_equal(res, out[0][2])
+    assert (out[0][1] == 0).sum() > 700      # (most poses solved: the comparison is not of empty arrays)
+
+
 def test_kernel_on_a_real_delta_set():
     # metres of d2..d4 and a flange centimetres from nominal: a large deviation bound, few verdicts
     _compare(real_set(), np.random.default_rng(9).uniform(-PI, PI, (25, 6)))

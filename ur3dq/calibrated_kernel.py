@@ -95,7 +95,7 @@ try:  # the optional C extension (setup.py builds it where a compiler exists)
 except ImportError:  # pragma: no cover - exercised only on installs without the build
     _calik = None
 
-__all__ = ["ENABLED", "KERNEL_STEPS", "VERDICT_FACTOR", "available", "deviation_bound", "enabled"]
+__all__ = ["ENABLED", "KERNEL_STEPS", "THREADS", "VERDICT_FACTOR", "available", "deviation_bound", "enabled"]
 
 #: Newton steps per branch at most (the kernel stops at STOP; from the nominal seeds 3–4 usually suffice).
 KERNEL_STEPS = 8
@@ -111,6 +111,10 @@ VERDICT_FACTOR = 2.0
 
 #: Set to False to solve with the numpy path alone (the reference; tests compare the two).
 ENABLED = True
+
+#: Threads of a batch (0: one per online CPU, at most 8, and one per 64 poses).  The poses are
+#: independent, so the results do not depend on it; a single pose always runs on the caller's thread.
+THREADS = 0
 
 _ABI = 3
 
@@ -224,7 +228,7 @@ def ik_batch(c, p, residuals, stats, numpy_path, reference=None):
     status = np.empty((N, 8), dtype=np.int8)
     res = np.empty((N, 8))
     ref = None if reference is None else np.ascontiguousarray(np.broadcast_to(reference, (N, 6)), dtype=float)
-    handed, counts = _calik.solve(p, c, sols, status, res, ref)
+    handed, counts = _calik.solve(p, c, sols, status, res, ref, int(THREADS))
     rows, fast, verdict, fallback, robust = counts[:5]   # (counts[5]: robust results dropped off their layout)
     valid = status == 0
     slow = 0
