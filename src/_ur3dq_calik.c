@@ -43,11 +43,16 @@ enum {
     P_POLISH_RES,      /* _POLISH_RESIDUAL */
     P_TRACE_RES,       /* _TRACE_RESIDUAL */
     P_SNAP_ITER,       /* fixed-point iterations of _snapped_poses */
+    P_FAMILY,          /* _FAMILY_SAMPLES: members of the singular family a failed near-singular branch restarts from */
     /* the singular wrist of the nominal closed form (kinematics._branch_general, singular case) */
     P_TOL,             /* m: DOMAIN_TOLERANCE × reach */
     P_MERGE,           /* m: MERGE_TOLERANCE × reach */
     P_A2A3_2,          /* 2 a2 a3 (signed) */
     P_WSING,           /* WRIST_SINGULAR */
+    P_NSING,           /* NEAR_SINGULAR */
+    P_FALLBACK_TOL,    /* FALLBACK_TOLERANCE: a near-singular family member must reproduce its pose to this */
+    P_NOM,             /* 40: the nominal re-anchored chain, laid out as P_OMEGA, P_LINK, P_MROT */
+    P_NOM_END = P_NOM + 40 - 1,
     P_NFALL,           /* number of fallbacks that follow */
     P_FALL             /* pairs (kind 0 scale / 1 push / 2 snap, value) */
 };
@@ -285,39 +290,106 @@ static double nearest_on_arcs(double x, const double arcs[2][2], int n)
     return best;
 }
 
-/* the two θ3 branches of the singular wrist family member nearest θ6 = ref6 (0 without a reference):
- * ST_VALID with qa (θ3 ≥ 0), qb; ST_NONE when the 3R arm cannot reach; ST_HANDOFF when it reaches
- * only by the domain tolerance (numpy verifies such a seed by its FK) */
-static int singular_pair(const double *P, double t1, double vx, double vz, double Pw, double Mm, double sB,
-                         double cB, int i5, double ref6, double qa[6], double qb[6])
+/* kinematics._planar: the planar 2R part for θ234; 0 when out of the elbow's range (by more than the
+ * domain tolerance); *clamped when inside it only thanks to that tolerance */
+static int planar(const double *P, double vx, double vz, double t234, double pl[4], int *clamped)
 {
-    int near_zero = sB < cB;
-    double B = atan2(sB, cB), t5 = i5 ? -2.0 * B : 2.0 * B, Mi = i5 ? Mm + PI_ : Mm;
-    double fixed = near_zero ? 2.0 * Pw : 2.0 * Mi, t6w = isnan(ref6) ? 0.0 : ref6;
-    double arcs[2][2];
-    int n = feasible_arcs(P, vx, vz, arcs);
-    if (!n) return ST_NONE;
-    double want = near_zero ? fixed - t6w : fixed + t6w;
-    double t234 = nearest_on_arcs(want, arcs, n);
-    double t6 = near_zero ? t6w - (t234 - want) : t6w + (t234 - want);
-    /* _planar */
     double x4 = vx - P[P_D5] * sin(t234), z4 = vz + P[P_D5] * cos(t234), L2 = x4 * x4 + z4 * z4, L = sqrt(L2);
     double S = P[P_S], D = P[P_D], merge = P[P_MERGE];
-    if (L > S + P[P_TOL] || L < D - P[P_TOL]) return ST_NONE;
-    if (L - S > merge || D - L > merge) return ST_HANDOFF;
+    if (L > S + P[P_TOL] || L < D - P[P_TOL]) return 0;
     double one_minus = (P[P_S2] - L2) / P[P_A2A3_2], one_plus = (L2 - P[P_D2]) / P[P_A2A3_2];
+    *clamped = L - S > merge || D - L > merge;
     if (S - L <= merge) one_minus = 0.0;
     if (L - D <= merge) one_plus = 0.0;
-    double c3 = (one_plus - one_minus) * 0.5, s3 = sqrt(one_minus * one_plus);
-    /* _arm */
-    double phi4 = atan2(z4, x4), a2 = P[P_A2], a3 = P[P_A3];
-    if (isnan(ref6)) t6 = wrapa(t6);
+    pl[0] = (one_plus - one_minus) * 0.5;     /* c3 */
+    pl[1] = sqrt(one_minus * one_plus);       /* s3 */
+    pl[2] = x4;
+    pl[3] = z4;
+    return 1;
+}
+
+/* kinematics._arm: the two θ3 branches (qa: θ3 ≥ 0, qb) for one (θ1, θ234, θ5, θ6) */
+static void arm(const double *P, double t1, double t234, double t5, double t6, const double pl[4], double qa[6],
+                double qb[6])
+{
+    double c3 = pl[0], s3 = pl[1], phi4 = atan2(pl[3], pl[2]), a2 = P[P_A2], a3 = P[P_A3];
     for (int k = 0; k < 2; k++) {
         double s3i = k ? -s3 : s3, *q = k ? qb : qa;
         double t3 = atan2(s3i, c3), t2 = wrapa(phi4 - atan2(a3 * s3i, a2 + a3 * c3));
         q[0] = t1; q[1] = t2; q[2] = t3; q[3] = wrapa(t234 - t2 - t3); q[4] = t5; q[5] = t6;
     }
+}
+
+/* kinematics._family: the singular-family member with θ234 on the feasible arcs, θ6 nearest t6w; 0 when none */
+static int family(const double *P, double vx, double vz, double fixed, double t6w, int near_zero, double *t234,
+                  double *t6, double pl[4])
+{
+    double arcs[2][2];
+    int n = feasible_arcs(P, vx, vz, arcs), clamped;
+    if (!n) return 0;
+    double want = near_zero ? fixed - t6w : fixed + t6w;
+    *t234 = nearest_on_arcs(want, arcs, n);
+    *t6 = near_zero ? t6w - (*t234 - want) : t6w + (*t234 - want);
+    return planar(P, vx, vz, *t234, pl, &clamped);
+}
+
+/* the wrist-singular case of kinematics._branch_general: the two θ3 branches of the family member nearest
+ * θ6 = ref6 (0 without a reference): ST_VALID with qa, qb; ST_NONE when the arm cannot reach; ST_HANDOFF
+ * when it reaches only by the domain tolerance (numpy verifies such a seed by its FK) */
+static int singular_pair(const double *P, double t1, double vx, double vz, double Pw, double Mm, double sB,
+                         double cB, int i5, double ref6, double qa[6], double qb[6])
+{
+    int near_zero = sB < cB, clamped;
+    double B = atan2(sB, cB), t5 = i5 ? -2.0 * B : 2.0 * B, Mi = i5 ? Mm + PI_ : Mm;
+    double fixed = near_zero ? 2.0 * Pw : 2.0 * Mi, t6w = isnan(ref6) ? 0.0 : ref6;
+    double arcs[2][2], pl[4];
+    int n = feasible_arcs(P, vx, vz, arcs);
+    if (!n) return ST_NONE;
+    double want = near_zero ? fixed - t6w : fixed + t6w;
+    double t234 = nearest_on_arcs(want, arcs, n);
+    double t6 = near_zero ? t6w - (t234 - want) : t6w + (t234 - want);
+    if (!planar(P, vx, vz, t234, pl, &clamped)) return ST_NONE;
+    if (clamped) return ST_HANDOFF;
+    arm(P, t1, t234, t5, isnan(ref6) ? wrapa(t6) : t6, pl, qa, qb);
     return ST_VALID;
+}
+
+/* the nominal FK error (max of m and rad) of joints q against the pose (r, t): kinematics._fk_error */
+static double nominal_error(const double *P, const double q[6], const double r[4], const double t[3])
+{
+    double hc[6], hs[6], rr[4], tt[3], e[6];
+    halves(q, hc, hs);
+    poe_cs(P + P_NOM, hc, hs, rr, tt, NULL);
+    return pose_err(r, t, rr, tt, e);
+}
+
+/* the near-singular (not singular) case of kinematics._branch_general: the half-angle regular solution,
+ * or, where the numpy solver tries it (a reference θ6, or the regular one out of reach), the member of
+ * the almost singular family, kept only if it reproduces the pose (r, t) to FALLBACK_TOLERANCE */
+static int near_pair(const double *P, const double r[4], const double t[3], double t1, double vx, double vz,
+                     double Pw, double Mm, double sB, double cB, double un, int i5, double ref6, double qa[6],
+                     double qb[6])
+{
+    int near_zero = sB < cB, nearsing = fmin(sB, cB) < P[P_NSING] * un, clamped = 0, found = 0;
+    double B = atan2(sB, cB), t5 = i5 ? -2.0 * B : 2.0 * B, Mi = i5 ? Mm + PI_ : Mm;
+    double fixed = near_zero ? 2.0 * Pw : 2.0 * Mi, pl[4];
+    double t234 = Pw + Mi, t6 = wrapa(Pw - Mi);
+    int ok = planar(P, vx, vz, t234, pl, &clamped);
+    if (ok && clamped) return ST_HANDOFF;      /* numpy verifies a seed inside only by the tolerance */
+    if (ok) { arm(P, t1, t234, t5, t6, pl, qa, qb); found = 1; }
+    if (nearsing && (!isnan(ref6) || !ok)) {
+        double t6w = !isnan(ref6) ? ref6 : (near_zero ? fixed - t234 : t234 - fixed), ft234, ft6, fpl[4];
+        if (family(P, vx, vz, fixed, t6w, near_zero, &ft234, &ft6, fpl)) {
+            double ca[6], cb[6];
+            arm(P, t1, ft234, t5, isnan(ref6) ? wrapa(ft6) : ft6, fpl, ca, cb);
+            if (nominal_error(P, ca, r, t) <= P[P_FALLBACK_TOL] && nominal_error(P, cb, r, t) <= P[P_FALLBACK_TOL]) {
+                memcpy(qa, ca, sizeof ca);
+                memcpy(qb, cb, sizeof cb);
+                found = 1;
+            }
+        }
+    }
+    return found ? ST_VALID : ST_NONE;
 }
 
 /* the nominal closed form of one pose, every branch; ref6: the reference θ6 of the singular wrist (NAN: none) */
@@ -352,15 +424,16 @@ static void nominal_ik(const double *P, const double r[4], const double t[3], do
         double hyp2 = ax * ax + h22 * h22;
         out->sw[i1] = w;
         if (!(hyp2 >= P[P_NEAR2])) {
-            /* at the singular wrist (to WRIST_SINGULAR) the member of the singular family the numpy
-             * solver picks; merely near it, the numpy path decides */
+            /* at or near the singular wrist: the numpy solver's special cases (kinematics._branch_general) */
             double Pw, Mm, sB2, cB2;
             wrist_halves(r, c1, s1, &Pw, &Mm, &sB2, &cB2);
             double sB = sqrt(sB2), cB = sqrt(cB2), un = sqrt(sB2 + cB2);
             for (int i5 = 0; i5 < 2; i5++) {
-                int base = 4 * i1 + 2 * i5, st = ST_HANDOFF;
+                int base = 4 * i1 + 2 * i5, st;
                 if (fmin(sB, cB) <= P[P_WSING] * un)
                     st = singular_pair(P, t1, sw, vz, Pw, Mm, sB, cB, i5, ref6, out->q[base], out->q[base + 1]);
+                else
+                    st = near_pair(P, r, t, t1, sw, vz, Pw, Mm, sB, cB, un, i5, ref6, out->q[base], out->q[base + 1]);
                 out->status[base] = out->status[base + 1] = st;
                 out->viol[base] = out->viol[base + 1] = 0.0;
             }
@@ -656,11 +729,10 @@ static void fallback_pose(const double *P, const double rt[4], const double tt[3
 
 /* counts of the poses decided here: seeded branches refined, accepted by Newton, declared unreachable,
  * seeded by a fallback, finished by the robust path (from the seed or a flipped wrist); and poses handed
- * off because special (near a nominal domain limit, or a wrist near but not at the singularity), near the
- * wrist singularity after a failure (the family restarts), with a failed branch to finish (polish, trace),
+ * off because special (near a nominal domain limit), with a failed branch to finish (polish, trace),
  * without any solution (last resort); robust results dropped by the final check (off the branch's layout) */
 typedef struct {
-    long rows, fast, verdict, fallback, robust, dropped, h_special, h_family, h_finish, h_none;
+    long rows, fast, verdict, fallback, robust, dropped, h_special, h_finish, h_none;
 } stats_t;
 
 #define BR_VERDICT 3   /* internal: declared unreachable early */
@@ -759,17 +831,44 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
         res[b] = rs;
         memcpy(sols + 6 * b, q, sizeof q);
     }
-    /* 2. a failed branch near the wrist singularity: the numpy path restarts it from the singular family */
+    /* 2. a failed branch near the wrist singularity (the pose within BRANCH_BAND of its snapped one):
+     * restarted from the best of P_FAMILY members of the nominal singular family (the nominal IK of the
+     * snapped pose, θ6 from references spread over the turn), by the robust path, as in numpy */
     double snapped[2][4];
-    int have_snap[2] = {0, 0};
-    for (int b = 0; b < 8 && !handoff; b++) {
+    int have_snap[2] = {0, 0}, restart[8] = {0};
+    for (int b = 0; b < 8; b++) {
         if (status[b] == ST_VALID || kind[b] == BR_VERDICT) continue;   /* (a provisional branch is valid) */
         int i1 = b >> 2;
         if (!have_snap[i1]) { snapped_rotation(P, rt, tt, i1, snapped[i1]); have_snap[i1] = 1; }
         double dev = fabs(snapped[i1][0] * rt[0] + snapped[i1][1] * rt[1] + snapped[i1][2] * rt[2]
                           + snapped[i1][3] * rt[3]);
         if (dev > 1.0) dev = 1.0;
-        if (acos(dev) * 2.0 < P[P_BAND]) { handoff = 1; stats->h_family++; }
+        restart[b] = acos(dev) * 2.0 < P[P_BAND];
+    }
+    int ksamp = (int)P[P_FAMILY];
+    for (int b = 0; b < 8 && !handoff; b++) {
+        if (!restart[b]) continue;
+        double best = INFINITY, start[6];
+        for (int k = 0; k < ksamp; k++) {
+            nominal_t fam;
+            nominal_ik(P, snapped[b >> 2], tt, k * (TWO_PI_ / ksamp) - PI_, &fam);
+            if (fam.status[b] == ST_HANDOFF) { handoff = 1; stats->h_special++; break; }
+            if (fam.status[b] != ST_VALID) continue;
+            double hc[6], hs[6], r[4], t[3], e[6];
+            halves(fam.q[b], hc, hs);
+            poe_cs(P, hc, hs, r, t, NULL);
+            double sz = pose_err(rt, tt, r, t, e);
+            if (sz < best) { best = sz; memcpy(start, fam.q[b], sizeof start); }
+        }
+        if (handoff || !(best < INFINITY)) continue;
+        double q[6], rs;
+        int ok = robust(P, rt, tt, start, b, q, &rs);
+        if (rs < res[b]) res[b] = rs;
+        if (!ok) continue;
+        if (ok < 0) prov[b] = 1;
+        else n.robust++;
+        status[b] = ST_VALID;
+        memcpy(sols + 6 * b, q, sizeof q);
     }
     /* 3. a failed branch whose wrist-flipped partner is solved: the robust path from the partner, flipped */
     if (!handoff) {
@@ -892,8 +991,7 @@ static void solve_all(work_t *base, int threads, stats_t *st, Py_ssize_t *handed
         *handed += w[k].handed;
         st->rows += w[k].st.rows; st->fast += w[k].st.fast; st->verdict += w[k].st.verdict;
         st->fallback += w[k].st.fallback; st->robust += w[k].st.robust; st->dropped += w[k].st.dropped;
-        st->h_special += w[k].st.h_special; st->h_family += w[k].st.h_family;
-        st->h_finish += w[k].st.h_finish; st->h_none += w[k].st.h_none;
+        st->h_special += w[k].st.h_special; st->h_finish += w[k].st.h_finish; st->h_none += w[k].st.h_none;
     }
 }
 
@@ -930,7 +1028,7 @@ PyDoc_STRVAR(solve_doc,
 "res: writable float64 (N*8); refs: None or float64 (N*6), the reference joints (θ6 of a singular wrist);\n"
 "threads: how many (0: one per online CPU, at most 8 and one per 64 poses; the results do not depend on it).\n"
 "Returns the number of poses handed off and the counts (rows, fast,\n"
-"verdict, fallback, robust, dropped off their layout; handoff special, family, finish, none).");
+"verdict, fallback, robust, dropped off their layout; handoff special, finish, none).");
 
 static PyObject *calik_solve(PyObject *self, PyObject *args)
 {
@@ -990,8 +1088,8 @@ static PyObject *calik_solve(PyObject *self, PyObject *args)
     Py_END_ALLOW_THREADS
     PyBuffer_Release(&pv); PyBuffer_Release(&cv); PyBuffer_Release(&sv); PyBuffer_Release(&stv); PyBuffer_Release(&rv);
     if (refs) PyBuffer_Release(&fv);
-    return Py_BuildValue("n(llllllllll)", handed, st.rows, st.fast, st.verdict, st.fallback, st.robust,
-                         st.dropped, st.h_special, st.h_family, st.h_finish, st.h_none);
+    return Py_BuildValue("n(lllllllll)", handed, st.rows, st.fast, st.verdict, st.fallback, st.robust,
+                         st.dropped, st.h_special, st.h_finish, st.h_none);
 }
 
 PyDoc_STRVAR(solve_one_doc,
@@ -1073,7 +1171,7 @@ static struct PyModuleDef module = {
 PyMODINIT_FUNC PyInit__ur3dq_calik(void)
 {
     PyObject *m = PyModule_Create(&module);
-    if (m && (PyModule_AddIntConstant(m, "PARAMS_MIN", P_MIN) < 0 || PyModule_AddIntConstant(m, "ABI", 3) < 0)) {
+    if (m && (PyModule_AddIntConstant(m, "PARAMS_MIN", P_MIN) < 0 || PyModule_AddIntConstant(m, "ABI", 5) < 0)) {
         Py_DECREF(m);
         return NULL;
     }

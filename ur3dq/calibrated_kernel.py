@@ -10,36 +10,40 @@ without a compiler the numpy path is used) does, per pose and branch:
 1. the nominal closed-form seed (the regular case of
    :func:`ur3dq.kinematics._ik_core`); a pose within
    ``REGULAR_MARGIN · reach`` of a nominal domain limit (shoulder cylinder,
-   stretched or folded elbow) or with ``(½ sin θ5)² < (2·NEAR_SINGULAR)²``
-   is **handed off**: the numpy path solves the whole pose;
+   stretched or folded elbow) is **handed off**: the numpy path solves the
+   whole pose;
 2. the **early unreachable verdict** (below) for a branch the nominal model
    cannot reach; inside the verdict's margin, the fallback seeds of
    :data:`ur3dq.calibrated._FALLBACKS` in their order (``"scale"``,
    ``"push"``, ``"snap"``: the first that the nominal model can reach is the
-   seed, as in numpy).  At an exactly singular nominal wrist (a snapped pose
-   is one by construction) the seed is the member of the singular family the
-   nominal solver picks (θ6 nearest the reference's, else 0; θ234 on the
-   feasible arcs: :func:`ur3dq.kinematics._branch_general`); a wrist near
-   but not at the singularity hands the pose off;
+   seed, as in numpy).  At or near a singular nominal wrist (a snapped pose
+   is singular by construction) the seed is the one the nominal solver
+   picks (:func:`ur3dq.kinematics._branch_general`: the member of the
+   singular family with θ6 nearest the reference's, else 0, θ234 on the
+   feasible arcs; near it, the half-angle solution or, verified by its
+   nominal FK, the nearest family member);
 3. Newton steps (the analytic spatial Jacobian, LU of the 6×6, at most
    :data:`KERNEL_STEPS`, stopping at :data:`~ur3dq.calibrated.STOP`);
 4. where they fail, the **robust damped path** from the same seed (the
    port of :func:`ur3dq.calibrated._refine`: Levenberg–Marquardt with its
-   constants and its stall rule), then, for a branch still failing whose
-   wrist-flipped partner is solved, the same from the partner flipped
+   constants and its stall rule); a branch still failing near the wrist
+   singularity (within ``BRANCH_BAND`` of its snapped pose) restarts from
+   the best of ``_FAMILY_SAMPLES`` members of the nominal singular family,
+   and one whose wrist-flipped partner is solved from the partner flipped
    (``θ4 + π, −θ5, θ6 + π``), as the numpy path does;
 5. the acceptance of :func:`ur3dq.calibrated.ik_batch_calibrated`: the
    wrapped joints reproduce the pose to :data:`~ur3dq.calibrated.ACCURACY`
    (FK evaluated again on them, as its final check) and keep the seed's
-   configuration (``_branch_kept``, ``_layout_ok``).
+   configuration (``_branch_kept``, ``_layout_ok``; a robust result off the
+   layout counts as found until that final check drops it, as in numpy).
 
 A pose is handed off where the numpy path would do more than this
-(:data:`HANDOFF_REASONS`): a failed branch near the wrist singularity (its
-singular-family restarts), a failed branch close to a solution (polish,
-valley tracing), a pose without any solution (last-resort seeds).  It is
-then solved by the numpy path unchanged, so every result keeps that path's
-guarantees; a pose the kernel finishes has every branch accepted, declared
-unreachable by the verdict, or given up where the numpy path gives it up.
+(:data:`HANDOFF_REASONS`): a failed branch close to a solution (polish,
+valley tracing), a pose without any solution (last-resort seeds), a seed
+that numpy verifies by its FK.  It is then solved by the numpy path
+unchanged, so every result keeps that path's guarantees; a pose the kernel
+finishes has every branch accepted, declared unreachable by the verdict, or
+given up where the numpy path gives it up.
 
 The early verdict (the bound)
 -----------------------------
@@ -116,13 +120,13 @@ ENABLED = True
 #: independent, so the results do not depend on it; a single pose always runs on the caller's thread.
 THREADS = 0
 
-_ABI = 3
+_ABI = 5
 
-#: Why the kernel hands a pose to the numpy path (the counts of ``stats["handoff_reasons"]``): near a
-#: special case of the nominal closed form (a domain limit, a wrist near but not at the singularity); a
-#: failed branch near the wrist singularity (numpy restarts it from the singular family); a failed branch
-#: close to a solution (numpy polishes or traces it); no solution at all (numpy's last-resort seeds).
-HANDOFF_REASONS = ("special", "family", "finish", "none")
+#: Why the kernel hands a pose to the numpy path (the counts of ``stats["handoff_reasons"]``): within
+#: ``REGULAR_MARGIN · reach`` of a nominal domain limit, or a seed inside it only by the domain tolerance
+#: (numpy verifies such seeds by their FK); a failed branch close to a solution (numpy polishes or traces
+#: it); no solution at all (numpy's last-resort seeds).
+HANDOFF_REASONS = ("special", "finish", "none")
 
 
 def available():
@@ -188,7 +192,9 @@ def _build(model, nominal, key):
     head += [d1, a2, a3, d4, d5, rob.d6, g.S, g.D, S2, D2, e0, sk, A2, a3s,
              nk.REGULAR_MARGIN * rob.reach, rob.reach, dp, dq, VERDICT_FACTOR, stop, accuracy, band,
              float(KERNEL_STEPS), float(JACOBIAN_EVERY), (2.0 * nk.NEAR_SINGULAR) ** 2,
-             *map(float, robust), g.tol, g.merge, g.a2a3_2, nk.WRIST_SINGULAR, float(len(falls))]
+             *map(float, robust), g.tol, g.merge, g.a2a3_2, nk.WRIST_SINGULAR, nk.NEAR_SINGULAR,
+             nk.FALLBACK_TOLERANCE, *nominal.omega.reshape(-1), *nominal.link.reshape(-1), *nominal.m_rot,
+             float(len(falls))]
     for kind, value in falls:
         head += [kind, value]
     p = np.array(head, dtype=float)
@@ -202,7 +208,7 @@ def params(model, nominal, constants):
     ``nominal``: the nominal table's re-anchored chain; ``constants``: ``(STOP, ACCURACY,
     BRANCH_BAND, _FALLBACKS, robust)`` of :mod:`ur3dq.calibrated`, with ``robust`` the constants of its
     damped path and the decisions after it: ``(MAX_ITERATIONS, _MU_FIRST, _MU_UP, _MU_DOWN,
-    _STALL_EVERY, _STALL_RATIO, _POLISH_RESIDUAL, _TRACE_RESIDUAL, _SNAP_ITERATIONS)``.
+    _STALL_EVERY, _STALL_RATIO, _POLISH_RESIDUAL, _TRACE_RESIDUAL, _SNAP_ITERATIONS, _FAMILY_SAMPLES)``.
     :mod:`ur3dq.calibrated` passes both (this module does not import it).
     """
     key = (tuple(constants), KERNEL_STEPS, JACOBIAN_EVERY, VERDICT_FACTOR)
