@@ -44,6 +44,7 @@ enum {
     P_TRACE_RES,       /* _TRACE_RESIDUAL */
     P_SNAP_ITER,       /* fixed-point iterations of _snapped_poses */
     P_FAMILY,          /* _FAMILY_SAMPLES: members of the singular family a failed near-singular branch restarts from */
+    P_POLISH_STEPS,    /* min(_POLISH_STEPS, MAX_ITERATIONS) */
     /* the singular wrist of the nominal closed form (kinematics._branch_general, singular case) */
     P_TOL,             /* m: DOMAIN_TOLERANCE × reach */
     P_MERGE,           /* m: MERGE_TOLERANCE × reach */
@@ -674,6 +675,54 @@ static int robust(const double *P, const double rt[4], const double tt[3], const
     return layout_ok(P, q, b) ? 1 : -1;
 }
 
+/* calibrated._polish from q0 (a stalled branch, seed the branch's seed): undamped Gauss–Newton steps that
+ * may raise the error, the best iterate kept; 1 with the wrapped joints in q when they reproduce the pose
+ * to ACCURACY on the seed's branch and layout, 0 when not, -1 when a Jacobian is singular (numpy's
+ * pseudo-inverse step differs there from a solve: the pose is handed off).  *res: the best error. */
+static int polish(const double *P, const double rt[4], const double tt[3], const double q0[6],
+                  const double seed[6], int b, double q[6], double *res)
+{
+    double r[4], t[3], e[6], J[36], x[6], hc[6], hs[6], best_q[6];
+    int piv[6], steps = (int)P[P_POLISH_STEPS];
+    memcpy(q, q0, 6 * sizeof(double));
+    halves(q, hc, hs);
+    poe_cs(P, hc, hs, r, t, J);
+    double size = pose_err(rt, tt, r, t, e), best = size;
+    memcpy(best_q, q, sizeof best_q);
+    for (int k = 0; k < steps; k++) {
+        int finite = 1;
+        for (int i = 0; i < 36; i++) finite &= isfinite(J[i]) != 0;
+        for (int i = 0; i < 6; i++) finite &= isfinite(e[i]) != 0;
+        memset(x, 0, sizeof x);
+        if (finite) {
+            if (!lu6(J, piv)) return -1;
+            memcpy(x, e, sizeof x);
+            lu6_solve(J, piv, x);
+        }
+        for (int i = 0; i < 6; i++) q[i] += x[i];
+        halves(q, hc, hs);
+        poe_cs(P, hc, hs, r, t, J);
+        size = pose_err(rt, tt, r, t, e);
+        if (!(size < INFINITY)) size = INFINITY;
+        if (size < best) { best = size; memcpy(best_q, q, sizeof best_q); }
+        if (best <= P[P_STOP]) break;
+    }
+    *res = best;
+    for (int i = 0; i < 6; i++) q[i] = wrapa(best_q[i]);
+    if (!(best <= P[P_ACCURACY])) return 0;
+    double ls[3], lr[3];
+    halves(seed, hc, hs);
+    labels(P, seed, hc, hs, ls);
+    halves(q, hc, hs);
+    labels(P, q, hc, hs, lr);
+    if (!branch_kept(P, ls, lr) || !layout_ok(P, q, b)) return 0;
+    poe_cs(P, hc, hs, r, t, NULL);
+    double fin = pose_err(rt, tt, r, t, e);
+    if (!(fin <= P[P_ACCURACY])) return 0;
+    *res = fin;
+    return 1;
+}
+
 /* calibrated._snapped_poses for θ1 branch i1: the target rotation turned about the flange origin so that
  * the nominal wrist is exactly singular (the flange axis onto the shoulder axis) */
 static void snapped_rotation(const double *P, const double rt[4], const double tt[3], int i1, double out[4])
@@ -782,7 +831,7 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
     int nfall = (int)P[P_NFALL];
     nominal_t fnom[16];
     int fdone[16] = {0}, seeded[8] = {0}, kind[8], prov[8] = {0};
-    double seeds[8][6];
+    double seeds[8][6], stalled[8][6];   /* the seed, and where the first refinement stopped (wrapped) */
     if (nfall > 16) nfall = 16;
     int handoff = 0;
     /* 1. seeds (nominal, else the fallbacks in order), the early verdict, Newton, then the robust path */
@@ -821,6 +870,7 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
             n.fast++;
         } else {
             int ok = robust(P, rt, tt, seed, b, q, &rs);
+            memcpy(stalled[b], q, sizeof q);
             if (!ok) { res[b] = rs; continue; }
             /* off the branch's layout: valid for what follows (a flip partner, "has a solution"), then
              * dropped by the final check, as in numpy */
@@ -892,18 +942,36 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
             }
         }
     }
-    /* 4. what the numpy path would finish (polish, trace) or try last-resort seeds on: hand off */
+    /* 4. calibrated._finish: a seeded branch that stalled close to a solution (or any, in a pose without
+     * one yet) is polished from where its first refinement stopped; what is then still failing in a pose
+     * without any solution would be traced (numpy), and such a pose would get the last-resort seeds: hand off */
     if (!handoff) {
-        int any = 0, open = 0;
+        int any = 0, open = 0, polished[8] = {0}, okp[8] = {0};
+        double sp[8];
         for (int b = 0; b < 8; b++) {
             any |= status[b] == ST_VALID;
             open |= kind[b] != BR_VERDICT;
         }
         for (int b = 0; b < 8 && !handoff; b++) {
             if (status[b] == ST_VALID || !seeded[b] || !(res[b] <= P[P_TRACE_RES])) continue;
-            if ((res[b] > P[P_ACCURACY] && res[b] <= P[P_POLISH_RES]) || !any) { handoff = 1; stats->h_finish++; }
+            if (!((res[b] > P[P_ACCURACY] && res[b] <= P[P_POLISH_RES]) || !any)) continue;
+            double q[6];
+            int ok = polish(P, rt, tt, stalled[b], seeds[b], b, q, &sp[b]);
+            if (ok < 0) { handoff = 1; stats->h_finish++; break; }
+            polished[b] = 1;
+            if (sp[b] < res[b]) res[b] = sp[b];
+            if (ok) {
+                okp[b] = 1;
+                n.robust++;
+                status[b] = ST_VALID;
+                memcpy(sols + 6 * b, q, sizeof q);
+            }
         }
-        if (!handoff && !any && open) { handoff = 1; stats->h_none++; }
+        int now = 0;
+        for (int b = 0; b < 8; b++) now |= status[b] == ST_VALID;
+        for (int b = 0; b < 8 && !handoff; b++)
+            if (polished[b] && !okp[b] && !now && sp[b] <= P[P_TRACE_RES]) { handoff = 1; stats->h_finish++; }
+        if (!handoff && !now && open) { handoff = 1; stats->h_none++; }
     }
     /* 5. the final check: a provisional branch (off its layout) is not a solution */
     for (int b = 0; b < 8 && !handoff; b++)
@@ -1171,7 +1239,7 @@ static struct PyModuleDef module = {
 PyMODINIT_FUNC PyInit__ur3dq_calik(void)
 {
     PyObject *m = PyModule_Create(&module);
-    if (m && (PyModule_AddIntConstant(m, "PARAMS_MIN", P_MIN) < 0 || PyModule_AddIntConstant(m, "ABI", 5) < 0)) {
+    if (m && (PyModule_AddIntConstant(m, "PARAMS_MIN", P_MIN) < 0 || PyModule_AddIntConstant(m, "ABI", 6) < 0)) {
         Py_DECREF(m);
         return NULL;
     }

@@ -1338,7 +1338,7 @@ def _nominal_chain(robot):
 def _kernel_params(m):
     """The compiled kernel's parameters of model ``m``, with this module's current constants."""
     robust = (MAX_ITERATIONS, _MU_FIRST, _MU_UP, _MU_DOWN, _STALL_EVERY, _STALL_RATIO, _POLISH_RESIDUAL,
-              _TRACE_RESIDUAL, _SNAP_ITERATIONS, _FAMILY_SAMPLES)
+              _TRACE_RESIDUAL, _SNAP_ITERATIONS, _FAMILY_SAMPLES, _POLISH_STEPS)
     return calibrated_kernel.params(m, _nominal_chain(m.robot), (STOP, ACCURACY, BRANCH_BAND, _FALLBACKS, robust))
 
 

@@ -120,7 +120,7 @@ ENABLED = True
 #: independent, so the results do not depend on it; a single pose always runs on the caller's thread.
 THREADS = 0
 
-_ABI = 5
+_ABI = 6
 
 #: Why the kernel hands a pose to the numpy path (the counts of ``stats["handoff_reasons"]``): within
 #: ``REGULAR_MARGIN · reach`` of a nominal domain limit, or a seed inside it only by the domain tolerance
@@ -192,13 +192,15 @@ def _build(model, nominal, key):
     head += [d1, a2, a3, d4, d5, rob.d6, g.S, g.D, S2, D2, e0, sk, A2, a3s,
              nk.REGULAR_MARGIN * rob.reach, rob.reach, dp, dq, VERDICT_FACTOR, stop, accuracy, band,
              float(KERNEL_STEPS), float(JACOBIAN_EVERY), (2.0 * nk.NEAR_SINGULAR) ** 2,
-             *map(float, robust), g.tol, g.merge, g.a2a3_2, nk.WRIST_SINGULAR, nk.NEAR_SINGULAR,
+             *map(float, robust[:10]), float(min(robust[10], robust[0])), g.tol, g.merge, g.a2a3_2, nk.WRIST_SINGULAR, nk.NEAR_SINGULAR,
              nk.FALLBACK_TOLERANCE, *nominal.omega.reshape(-1), *nominal.link.reshape(-1), *nominal.m_rot,
              float(len(falls))]
+    if len(head) != _calik.PARAMS_MIN:   # the layout of src/_ur3dq_calik.c's parameter enum: one slot off is silent
+        raise RuntimeError(f"the kernel expects {_calik.PARAMS_MIN} parameters before its fallback table, "
+                           f"ur3dq.calibrated_kernel built {len(head)}")
     for kind, value in falls:
         head += [kind, value]
     p = np.array(head, dtype=float)
-    assert p.size >= _calik.PARAMS_MIN
     return p
 
 
@@ -208,7 +210,8 @@ def params(model, nominal, constants):
     ``nominal``: the nominal table's re-anchored chain; ``constants``: ``(STOP, ACCURACY,
     BRANCH_BAND, _FALLBACKS, robust)`` of :mod:`ur3dq.calibrated`, with ``robust`` the constants of its
     damped path and the decisions after it: ``(MAX_ITERATIONS, _MU_FIRST, _MU_UP, _MU_DOWN,
-    _STALL_EVERY, _STALL_RATIO, _POLISH_RESIDUAL, _TRACE_RESIDUAL, _SNAP_ITERATIONS, _FAMILY_SAMPLES)``.
+    _STALL_EVERY, _STALL_RATIO, _POLISH_RESIDUAL, _TRACE_RESIDUAL, _SNAP_ITERATIONS, _FAMILY_SAMPLES,
+    _POLISH_STEPS)``.
     :mod:`ur3dq.calibrated` passes both (this module does not import it).
     """
     key = (tuple(constants), KERNEL_STEPS, JACOBIAN_EVERY, VERDICT_FACTOR)
