@@ -595,13 +595,13 @@ static int lm_step(const double *J, const double e[6], double lam, double x[6])
         double bi = 0.0;
         for (int k = 0; k < 6; k++) bi += J[k * 6 + i] * e[k];
         x[i] = bi;
-        for (int j = 0; j < 6; j++) {
+        for (int j = 0; j <= i; j++) {     /* symmetric: the same sums, in the same order, both ways */
             double a = 0.0;
             for (int k = 0; k < 6; k++) a += J[k * 6 + i] * J[k * 6 + j];
-            A[i * 6 + j] = a;
+            A[i * 6 + j] = A[j * 6 + i] = a;
         }
-        A[i * 6 + i] += lam;
     }
+    for (int i = 0; i < 6; i++) A[i * 6 + i] += lam;
     if (!lu6(A, piv)) return 0;
     lu6_solve(A, piv, x);
     for (int i = 0; i < 6; i++)
