@@ -3,11 +3,13 @@
  * One job: for each flange pose (8 dual-quaternion coefficients) and each of the 8 branches of
  * ur3dq.kinematics.ik_batch, the nominal closed-form seed (the regular case of _ik_core), the early
  * unreachable verdict, the fallback seeds of ur3dq.calibrated._FALLBACKS, Newton steps on the calibrated
- * product of exponentials (re-anchored axes, links and M of calibrated._Chain), the robust damped path
- * (calibrated._refine) where Newton fails, the wrist-flip retry, and the acceptance of calibrated.py
- * (FK reproduces the pose to ACCURACY, the configuration is the seed's: _branch_kept and _layout_ok).
- * Where the numpy path would do more (near-special poses, singular-wrist seeds and restarts, polish,
- * trace, last resort) the pose is reported as HANDOFF and solved by the numpy path.
+ * product of exponentials (re-anchored axes, links and M of calibrated._Chain), and where Newton fails
+ * what calibrated._ik_batch_numpy does next: the robust damped path (_refine), the singular-family
+ * restarts, the wrist-flip retry, the polish (_finish); and the acceptance of calibrated.py (FK
+ * reproduces the pose to ACCURACY, the configuration is the seed's: _branch_kept and _layout_ok).  Where
+ * the numpy path would do more (a pose within REGULAR_MARGIN of a nominal domain limit, a seed numpy
+ * verifies by its FK, valley tracing, last-resort seeds) the pose is reported as HANDOFF and solved by
+ * the numpy path.  A batch runs on several threads (poses are independent).
  * ur3dq/calibrated_kernel.py is the Python side and documents the parameter vector.
  *
  * No numpy C API: contiguous float64 buffers in, caller-allocated buffers out.
@@ -35,7 +37,7 @@ enum {
     P_STOP, P_ACCURACY, P_BAND,
     P_MAX_STEPS,       /* Newton steps at most */
     P_JAC_EVERY,       /* Jacobian refreshed every this many steps (1: Newton; more: chord) */
-    P_NEAR2,           /* (sin θ5 / 2)^2 below this: near the wrist singularity (handoff) */
+    P_NEAR2,           /* (sin θ5 / 2)^2 below this: the special wrist cases of the nominal solver */
     /* the robust damped path (calibrated._refine) and the decisions after it (calibrated._ik_batch_numpy) */
     P_LM_ITER,         /* MAX_ITERATIONS */
     P_MU_FIRST, P_MU_UP, P_MU_DOWN,
@@ -653,8 +655,8 @@ static double refine_lm(const double *P, const double rt[4], const double tt[3],
 
 /* The accepted result of the robust path from seed q0 on branch b: 1 and the wrapped joints in q with
  * their error in *res (FK of the wrapped joints at ACCURACY, the seed's branch, its layout); 0 with the
- * error in *res when not accepted; -1 when accepted but not of the branch's layout (the numpy path would
- * accept it, then drop it in its final check: the pose is handed off). */
+ * error in *res when not accepted; -1 when accepted but not of the branch's layout (the numpy path
+ * accepts it, uses it as a solution until its final check, and drops it there: the caller does the same). */
 static int robust(const double *P, const double rt[4], const double tt[3], const double q0[6], int b,
                   double q[6], double *res)
 {
