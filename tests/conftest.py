@@ -28,6 +28,13 @@ from loopback import next_address  # noqa: E402
 for _name in ("COLUMNS", "LINES"):
     os.environ.pop(_name, None)
 
+# The calibrated IK kernel runs a batch on every CPU; the two xdist workers share two CPUs with the mock's
+# real-time streams, whose timing tests a CPU-wide burst of the other worker would starve.  One thread
+# each here (and in every ur3dq the tests start); tests of the threading pass their own count.
+os.environ["UR3DQ_THREADS"] = "1"
+if "ur3dq.calibrated_kernel" in sys.modules:     # imported before this file (the doctests of ur3dq/)
+    sys.modules["ur3dq.calibrated_kernel"].THREADS = 1
+
 # A shell starts background jobs with SIGINT ignored, and an ignored signal stays ignored across exec: the
 # ur3dq processes the Ctrl-C tests spawn would ignore their SIGINT and time out.  A handler (not SIG_IGN)
 # here makes the children start with the default, as from a terminal.

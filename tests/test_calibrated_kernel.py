@@ -202,6 +202,15 @@ def test_the_batch_gives_the_same_bits_on_any_number_of_threads():
     assert (out[0][1] == 0).sum() > 700      # (most poses solved: the comparison is not of empty arrays)
 
 
+def test_threads_come_from_the_environment(monkeypatch):
+    for value, want in (("3", 3), ("", 0), (" 2 ", 2), ("many", 0), ("-2", 0)):
+        monkeypatch.setenv("UR3DQ_THREADS", value)
+        assert ck._threads_from_environment() == want, value
+    monkeypatch.delenv("UR3DQ_THREADS")
+    assert ck._threads_from_environment() == 0
+    assert ck.THREADS == 1            # tests/conftest.py: one per xdist worker
+
+
 def test_kernel_on_a_real_delta_set():
     # metres of d2..d4 and a flange centimetres from nominal: a large deviation bound, few verdicts
     _compare(real_set(), np.random.default_rng(9).uniform(-PI, PI, (25, 6)))

@@ -92,6 +92,8 @@ centimetres to tenths of a metre).
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 try:  # the optional C extension (setup.py builds it where a compiler exists)
@@ -116,9 +118,18 @@ VERDICT_FACTOR = 2.0
 #: Set to False to solve with the numpy path alone (the reference; tests compare the two).
 ENABLED = True
 
-#: Threads of a batch (0: one per online CPU, at most 8, and one per 64 poses).  The poses are
-#: independent, so the results do not depend on it; a single pose always runs on the caller's thread.
-THREADS = 0
+def _threads_from_environment():
+    value = os.environ.get("UR3DQ_THREADS", "").strip()
+    try:
+        return max(0, int(value)) if value else 0
+    except ValueError:
+        return 0
+
+
+#: Threads of a batch (0: one per online CPU, at most 8, and one per 64 poses; the environment variable
+#: ``UR3DQ_THREADS`` sets it at import, e.g. 1 beside timing-sensitive work).  The poses are independent,
+#: so the results do not depend on it; a single pose always runs on the caller's thread.
+THREADS = _threads_from_environment()
 
 _ABI = 6
 
