@@ -323,17 +323,18 @@ static void arm(const double *P, double t1, double t234, double t5, double t6, c
     }
 }
 
-/* kinematics._family: the singular-family member with θ234 on the feasible arcs, θ6 nearest t6w; 0 when none */
+/* kinematics._family: the singular-family member with θ234 on the feasible arcs, θ6 nearest t6w; 0 when none
+ * (*clamped: the 3R arm reaches it only thanks to the domain tolerance) */
 static int family(const double *P, double vx, double vz, double fixed, double t6w, int near_zero, double *t234,
-                  double *t6, double pl[4])
+                  double *t6, double pl[4], int *clamped)
 {
     double arcs[2][2];
-    int n = feasible_arcs(P, vx, vz, arcs), clamped;
+    int n = feasible_arcs(P, vx, vz, arcs);
     if (!n) return 0;
     double want = near_zero ? fixed - t6w : fixed + t6w;
     *t234 = nearest_on_arcs(want, arcs, n);
     *t6 = near_zero ? t6w - (*t234 - want) : t6w + (*t234 - want);
-    return planar(P, vx, vz, *t234, pl, &clamped);
+    return planar(P, vx, vz, *t234, pl, clamped);
 }
 
 /* the wrist-singular case of kinematics._branch_general: the two θ3 branches of the family member nearest
@@ -344,14 +345,8 @@ static int singular_pair(const double *P, double t1, double vx, double vz, doubl
 {
     int near_zero = sB < cB, clamped;
     double B = atan2(sB, cB), t5 = i5 ? -2.0 * B : 2.0 * B, Mi = i5 ? Mm + PI_ : Mm;
-    double fixed = near_zero ? 2.0 * Pw : 2.0 * Mi, t6w = isnan(ref6) ? 0.0 : ref6;
-    double arcs[2][2], pl[4];
-    int n = feasible_arcs(P, vx, vz, arcs);
-    if (!n) return ST_NONE;
-    double want = near_zero ? fixed - t6w : fixed + t6w;
-    double t234 = nearest_on_arcs(want, arcs, n);
-    double t6 = near_zero ? t6w - (t234 - want) : t6w + (t234 - want);
-    if (!planar(P, vx, vz, t234, pl, &clamped)) return ST_NONE;
+    double fixed = near_zero ? 2.0 * Pw : 2.0 * Mi, t234, t6, pl[4];
+    if (!family(P, vx, vz, fixed, isnan(ref6) ? 0.0 : ref6, near_zero, &t234, &t6, pl, &clamped)) return ST_NONE;
     if (clamped) return ST_HANDOFF;
     arm(P, t1, t234, t5, isnan(ref6) ? wrapa(t6) : t6, pl, qa, qb);
     return ST_VALID;
@@ -382,7 +377,8 @@ static int near_pair(const double *P, const double r[4], const double t[3], doub
     if (ok) { arm(P, t1, t234, t5, t6, pl, qa, qb); found = 1; }
     if (nearsing && (!isnan(ref6) || !ok)) {
         double t6w = !isnan(ref6) ? ref6 : (near_zero ? fixed - t234 : t234 - fixed), ft234, ft6, fpl[4];
-        if (family(P, vx, vz, fixed, t6w, near_zero, &ft234, &ft6, fpl)) {
+        int fclamped;      /* (not needed: the member is verified by its FK) */
+        if (family(P, vx, vz, fixed, t6w, near_zero, &ft234, &ft6, fpl, &fclamped)) {
             double ca[6], cb[6];
             arm(P, t1, ft234, t5, isnan(ref6) ? wrapa(ft6) : ft6, fpl, ca, cb);
             if (nominal_error(P, ca, r, t) <= P[P_FALLBACK_TOL] && nominal_error(P, cb, r, t) <= P[P_FALLBACK_TOL]) {

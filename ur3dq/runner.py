@@ -1095,6 +1095,10 @@ def _in_model(core, steps, model, speed, acc, max_joint_move):
     seeds = np.array([step.target for step in steps[:n]], dtype=float).reshape(n, 6)
     sols, valid, residual = ik_batch_calibrated(core.rigid, model, tcp=tcp_arg, reference=seeds, residuals=True)
     replays = _replays_in_model(core.selected, core.rigid, model, tcp_arg)
+    # every step's target moved to its pose's calibrated solution nearest it, in one call
+    ks = np.arange(len(steps)) % n
+    nearest, near_ok = _nearest_rows(sols[ks], valid[ks], np.array([step.target for step in steps], dtype=float)
+                                     .reshape(-1, 6), limits)
     done_segments = {}
 
     def followed(step, pose):
@@ -1125,12 +1129,11 @@ def _in_model(core, steps, model, speed, acc, max_joint_move):
             segment = followed(step, pose)
             target = segment.joints[-1].copy()
         else:
-            target, ok = _nearest_rows(sols[k:k + 1], valid[k:k + 1], step.target.reshape(1, 6), limits)
-            if not ok[0]:
+            if not near_ok[i]:
                 reason = _calibrated_reason(residual[k])
                 raise UnreachableError(f"{_where(path, pose)} is out of reach: {reason}.", pose_name=pose.name,
                                        reason=reason)
-            target = target[0]
+            target = nearest[i].copy()
         recorded = None if pose.joints is None else np.asarray(pose.joints, dtype=float)
         if replays[k] and (segment is None or float(np.max(np.abs(recorded - target))) <= 1e-6):
             target = recorded.copy()      # recorded on this calibration: bit for bit
