@@ -181,9 +181,11 @@ def test_random_bytes_on_any_port_do_not_hurt(make_mock, port):
             junk.sendall(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 5000))))
         watcher = connect(mock.host, 30002)
         try:
+            # 2 s, at least 14 of the 20 states: junk that hurt the stream stops it (0-2 states); a loaded
+            # 2-core CI machine alone once held the mock back 0.3 s (6 and 7 of 10 in a 1 s window)
             w = StreamWatch([watcher])
-            w.run(1.0)
-            assert len(w.times[watcher.fileno()]) >= 8
+            w.run(2.0)
+            assert len(w.times[watcher.fileno()]) >= 14
         finally:
             watcher.close()
     with connect(mock.host, 29999) as d:
