@@ -5,11 +5,12 @@
  * unreachable verdict, the fallback seeds of ur3dq.calibrated._FALLBACKS, Newton steps on the calibrated
  * product of exponentials (re-anchored axes, links and M of calibrated._Chain), and where Newton fails
  * what calibrated._ik_batch_numpy does next: the robust damped path (_refine), the singular-family
- * restarts, the wrist-flip retry, the polish (_finish); and the acceptance of calibrated.py (FK
- * reproduces the pose to ACCURACY, the configuration is the seed's: _branch_kept and _layout_ok).  Where
- * the numpy path would do more (a pose within REGULAR_MARGIN of a nominal domain limit, a seed numpy
- * verifies by its FK, valley tracing, last-resort seeds) the pose is reported as HANDOFF and solved by
- * the numpy path.  A batch runs on several threads (poses are independent).
+ * restarts, the wrist-flip retry, the polish (_finish), the last-resort seeds (_last_resort) and
+ * _place_exact; and the acceptance of calibrated.py (FK reproduces the pose to ACCURACY, the
+ * configuration is the seed's: _branch_kept and _layout_ok).  Where the numpy path would do more (a pose
+ * within REGULAR_MARGIN of a nominal domain limit, a seed numpy verifies by its FK, valley tracing) the
+ * pose is reported as HANDOFF and solved by the numpy path.  A batch runs on several threads (poses are
+ * independent).
  * ur3dq/calibrated_kernel.py is the Python side and documents the parameter vector.
  *
  * No numpy C API: contiguous float64 buffers in, caller-allocated buffers out.
@@ -92,23 +93,25 @@ static inline void qmul(const double a[4], const double b[4], double o[4])
     o[0] = w; o[1] = x; o[2] = y; o[3] = z;
 }
 
+/* where the product of exponentials passes each joint: the rotation before joint i (rr[i]) and the point on
+ * its axis (pt[i], the translation so far); what the Jacobian is made of */
+typedef struct {
+    double rr[6][4], pt[6][3];
+} frames_t;
+
 /* product of exponentials (calibrated._poe) from the half-angle cosines hc and sines hs of the joints:
- * flange rotation r, translation t; with J, the spatial
- * Jacobian (rows position then rotation, J[row * 6 + joint]) */
-static void poe_cs(const double *P, const double hc[6], const double hs[6], double r[4], double t[3], double *J)
+ * flange rotation r, translation t; with f, where it passes each joint (for jacobian()) */
+static void poe_fr(const double *P, const double hc[6], const double hs[6], double r[4], double t[3], frames_t *f)
 {
     const double *om = P + P_OMEGA, *ln = P + P_LINK;
-    double ax[6][3], pt[6][3];
     double s = hs[0], c = hc[0], u[3];
     double rr[4] = {c, s * om[0], s * om[1], s * om[2]};
     rotv(rr, ln[0], ln[1], ln[2], t);
-    ax[0][0] = om[0]; ax[0][1] = om[1]; ax[0][2] = om[2];
-    pt[0][0] = pt[0][1] = pt[0][2] = 0.0;
     for (int i = 1; i < 6; i++) {
         const double *w = om + 3 * i, *l = ln + 3 * i;
-        if (J) {
-            rotv(rr, w[0], w[1], w[2], ax[i]);
-            pt[i][0] = t[0]; pt[i][1] = t[1]; pt[i][2] = t[2];
+        if (f) {
+            memcpy(f->rr[i], rr, sizeof rr);
+            f->pt[i][0] = t[0]; f->pt[i][1] = t[1]; f->pt[i][2] = t[2];
         }
         s = hs[i];
         c = hc[i];
@@ -120,18 +123,39 @@ static void poe_cs(const double *P, const double hc[6], const double hs[6], doub
         }
     }
     qmul(rr, P + P_MROT, r);
-    if (J) {
-        for (int i = 0; i < 6; i++) {
-            double px = t[0] - pt[i][0], py = t[1] - pt[i][1], pz = t[2] - pt[i][2];
-            double wx = ax[i][0], wy = ax[i][1], wz = ax[i][2];
-            J[0 * 6 + i] = wy * pz - wz * py;
-            J[1 * 6 + i] = wz * px - wx * pz;
-            J[2 * 6 + i] = wx * py - wy * px;
-            J[3 * 6 + i] = wx;
-            J[4 * 6 + i] = wy;
-            J[5 * 6 + i] = wz;
+}
+
+/* the spatial Jacobian (rows position then rotation, J[row * 6 + joint]) at flange translation t from the
+ * frames of poe_fr */
+static void jacobian(const double *P, const frames_t *f, const double t[3], double *J)
+{
+    const double *om = P + P_OMEGA;
+    for (int i = 0; i < 6; i++) {
+        double a[3], px, py, pz;
+        if (i == 0) {
+            a[0] = om[0]; a[1] = om[1]; a[2] = om[2];
+            px = t[0] - 0.0; py = t[1] - 0.0; pz = t[2] - 0.0;
+        } else {
+            rotv(f->rr[i], om[3 * i], om[3 * i + 1], om[3 * i + 2], a);
+            px = t[0] - f->pt[i][0]; py = t[1] - f->pt[i][1]; pz = t[2] - f->pt[i][2];
         }
+        double wx = a[0], wy = a[1], wz = a[2];
+        J[0 * 6 + i] = wy * pz - wz * py;
+        J[1 * 6 + i] = wz * px - wx * pz;
+        J[2 * 6 + i] = wx * py - wy * px;
+        J[3 * 6 + i] = wx;
+        J[4 * 6 + i] = wy;
+        J[5 * 6 + i] = wz;
     }
+}
+
+/* poe_fr, and with J the Jacobian */
+static void poe_cs(const double *P, const double hc[6], const double hs[6], double r[4], double t[3], double *J)
+{
+    if (!J) { poe_fr(P, hc, hs, r, t, NULL); return; }
+    frames_t f;
+    poe_fr(P, hc, hs, r, t, &f);
+    jacobian(P, &f, t, J);
 }
 
 /* the half-angle cosines and sines of q */
@@ -584,21 +608,28 @@ static double verdict_margin(const double *P, const nominal_t *nom, int i1)
 
 /* ---- the robust damped path (calibrated._refine), for one branch ---- */
 
-/* (JᵀJ + λI) x = Jᵀe; 0 when singular (the caller treats the step as rejected) */
-static int lm_step(const double *J, const double e[6], double lam, double x[6])
+/* the normal equations of a Jacobian: A = JᵀJ (symmetric: the same sums, in the same order, both ways), g = Jᵀe */
+static void normal_equations(const double *J, const double e[6], double A[36], double g[6])
 {
-    double A[36];
-    int piv[6];
     for (int i = 0; i < 6; i++) {
         double bi = 0.0;
         for (int k = 0; k < 6; k++) bi += J[k * 6 + i] * e[k];
-        x[i] = bi;
-        for (int j = 0; j <= i; j++) {     /* symmetric: the same sums, in the same order, both ways */
+        g[i] = bi;
+        for (int j = 0; j <= i; j++) {
             double a = 0.0;
             for (int k = 0; k < 6; k++) a += J[k * 6 + i] * J[k * 6 + j];
             A[i * 6 + j] = A[j * 6 + i] = a;
         }
     }
+}
+
+/* (A + λI) x = g; 0 when singular (the caller treats the step as rejected) */
+static int damped_step(const double A0[36], const double g[6], double lam, double x[6])
+{
+    double A[36];
+    int piv[6];
+    memcpy(A, A0, sizeof A);
+    memcpy(x, g, 6 * sizeof(double));
     for (int i = 0; i < 6; i++) A[i * 6 + i] += lam;
     if (!lu6(A, piv)) return 0;
     lu6_solve(A, piv, x);
@@ -610,10 +641,14 @@ static int lm_step(const double *J, const double e[6], double lam, double x[6])
 /* Levenberg–Marquardt from q0 (the port of calibrated._refine, one row): the damping μ starts at 0,
  * goes up by MU_UP (at least to MU_FIRST) after a rejected step, down by MU_DOWN after an accepted one;
  * the row stops at STOP, when μ reaches 1e3, or when its error did not drop below STALL_RATIO × its value
- * STALL_EVERY iterations before.  Returns the error size; q holds the best joints (not wrapped). */
+ * STALL_EVERY iterations before.  Returns the error size; q holds the best joints (not wrapped).
+ * Most steps are rejected (72 % on random UR3 poses, mostly of branches that end without a solution):
+ * the normal equations are formed once per accepted point and the trial point's Jacobian only when
+ * it is accepted. */
 static double refine_lm(const double *P, const double rt[4], const double tt[3], const double q0[6], double q[6])
 {
-    double r[4], t[3], e[6], J[36], qn[6], rn[4], tn[3], en[6], Jn[36], x[6], hc[6], hs[6];
+    double r[4], t[3], e[6], J[36], A[36], g[6], qn[6], rn[4], tn[3], en[6], x[6], hc[6], hs[6];
+    frames_t fn;
     int iters = (int)P[P_LM_ITER], every = (int)P[P_STALL_EVERY];
     double stop = P[P_STOP], lam = 0.0;
     if (every < 1) every = 1;
@@ -622,22 +657,24 @@ static double refine_lm(const double *P, const double rt[4], const double tt[3],
     poe_cs(P, hc, hs, r, t, J);
     double size = pose_err(rt, tt, r, t, e), snapshot = size;
     if (!(size > stop)) return size;
+    normal_equations(J, e, A, g);
     for (int it = 0; it < iters; it++) {
         if (it && it % every == 0) {
             if (!(size <= P[P_STALL_RATIO] * snapshot)) break;
             snapshot = size;
         }
         double sn = INFINITY;
-        if (lm_step(J, e, lam, x)) {
+        if (damped_step(A, g, lam, x)) {
             for (int k = 0; k < 6; k++) qn[k] = q[k] + x[k];
             halves(qn, hc, hs);
-            poe_cs(P, hc, hs, rn, tn, Jn);
+            poe_fr(P, hc, hs, rn, tn, &fn);
             sn = pose_err(rt, tt, rn, tn, en);
         }
         if (sn < size) {
             memcpy(q, qn, sizeof qn);
             memcpy(e, en, sizeof en);
-            memcpy(J, Jn, sizeof Jn);
+            jacobian(P, &fn, tn, J);
+            normal_equations(J, e, A, g);
             size = sn;
             lam = lam > 1e-12 ? lam * P[P_MU_DOWN] : 0.0;
         } else {
@@ -748,10 +785,11 @@ static void snapped_rotation(const double *P, const double rt[4], const double t
     out[0] = rw; out[1] = rx; out[2] = ry; out[3] = rz;
 }
 
-/* the flange pose of fallback f (calibrated._fallback_poses: scale, push or snap) as rotation r2, translation t2 */
-static void fallback_pose(const double *P, const double rt[4], const double tt[3], int f, double r2[4], double t2[3])
+/* the flange pose (rt, tt) moved by one fallback (calibrated._fallback_poses: kind 0 scale, 1 push or 2 snap,
+ * and its value) as rotation r2, translation t2 */
+static void moved_pose(const double *P, double kind, double value, const double rt[4], const double tt[3],
+                       double r2[4], double t2[3])
 {
-    double kind = P[P_FALL + 2 * f], value = P[P_FALL + 2 * f + 1];
     memcpy(r2, rt, 4 * sizeof(double));
     memcpy(t2, tt, 3 * sizeof(double));
     if (kind == 0.0) {
@@ -774,15 +812,115 @@ static void fallback_pose(const double *P, const double rt[4], const double tt[3
     }
 }
 
+/* the flange pose of fallback f (the table at P_FALL) */
+static void fallback_pose(const double *P, const double rt[4], const double tt[3], int f, double r2[4], double t2[3])
+{
+    moved_pose(P, P[P_FALL + 2 * f], P[P_FALL + 2 * f + 1], rt, tt, r2, t2);
+}
+
+/* the flange pose of last-resort seed f (calibrated._LAST_RESORT: two fallbacks applied in turn; the table
+ * follows the fallbacks: its length, then kind a, value a, kind b, value b for each) */
+static void last_resort_pose(const double *P, const double rt[4], const double tt[3], int f, double r2[4], double t2[3])
+{
+    const double *L = P + P_FALL + 2 * (int)P[P_NFALL] + 1 + 4 * f;
+    double r1[4], t1[3];
+    moved_pose(P, L[0], L[1], rt, tt, r1, t1);
+    moved_pose(P, L[2], L[3], r1, t1, r2, t2);
+}
+
 /* counts of the poses decided here: seeded branches refined, accepted by Newton, declared unreachable,
- * seeded by a fallback, finished by the robust path (from the seed or a flipped wrist); and poses handed
- * off because special (near a nominal domain limit), with a failed branch to finish (polish, trace),
- * without any solution (last resort); robust results dropped by the final check (off the branch's layout) */
+ * seeded by a fallback, finished by the robust path (from the seed, a family member, a flipped wrist, the
+ * polish or a last-resort seed), robust results dropped by the final check (off the branch's layout); and
+ * poses handed off by reason (WHY_SPECIAL, WHY_SINGULAR, WHY_TRACE) */
 typedef struct {
-    long rows, fast, verdict, fallback, robust, dropped, h_special, h_finish, h_none;
+    long rows, fast, verdict, fallback, robust, dropped, h_special, h_singular, h_trace;
 } stats_t;
 
 #define BR_VERDICT 3   /* internal: declared unreachable early */
+
+/* why a pose is handed off (calibrated_kernel.HANDOFF_REASONS) */
+#define WHY_SPECIAL 1  /* a seed inside a nominal domain limit only by the tolerance (numpy verifies it by its FK) */
+#define WHY_SINGULAR 2 /* a polish met a singular Jacobian (numpy's pseudo-inverse step differs there) */
+#define WHY_TRACE 3    /* no solution after the last resort, with a stalled branch numpy traces */
+
+/* calibrated._place_exact for one pose without any solution: the exact (wrapped) joints q of branch
+ * candidates, put in the column of their own configuration (later ones win, as numpy's assignment) */
+static void place_exact(const double *P, const double rt[4], const double tt[3], double q[][6], const double *size,
+                        const int *cand, signed char *status, double *sols, double *res)
+{
+    int any = 0, col[8];
+    double fin[8];
+    for (int b = 0; b < 8; b++) any |= status[b] == ST_VALID;
+    if (any) return;
+    for (int b = 0; b < 8; b++) {
+        col[b] = -1;
+        if (!cand[b] || !(size[b] <= P[P_ACCURACY])) continue;
+        double hc[6], hs[6], l[3], r[4], t[3], e[6];
+        halves(q[b], hc, hs);
+        labels(P, q[b], hc, hs, l);
+        poe_cs(P, hc, hs, r, t, NULL);
+        fin[b] = pose_err(rt, tt, r, t, e);
+        if (!(fin[b] <= P[P_ACCURACY])) continue;     /* (numpy's final check would drop it) */
+        col[b] = 4 * (l[2] < 0.0) + 2 * (l[1] < 0.0) + (l[0] < 0.0);
+    }
+    for (int b = 0; b < 8; b++) {
+        if (col[b] < 0) continue;
+        status[col[b]] = ST_VALID;
+        res[col[b]] = fin[b];
+        memcpy(sols + 6 * col[b], q[b], 6 * sizeof(double));
+    }
+}
+
+/* calibrated._last_resort with trace "none", for a pose without any solution: for each last-resort seed in turn,
+ * while the pose still has none, the nominal IK of the moved pose seeds the branches it reaches; each is refined
+ * by the robust path (kept on the seed's branch and layout), a failure is polished from where it stopped
+ * (_finish), and an exact result on another configuration is placed in its own column.  Returns 0, or the
+ * reason (WHY_SPECIAL, WHY_SINGULAR) the numpy path must decide; *traceable is set when a polished failure is
+ * within TRACE_RES (numpy traces it when the pose has no solution even then). */
+static int last_resort(const double *P, const double rt[4], const double tt[3], double ref6, signed char *status,
+                       double *sols, double *res, long *robust_count, int *traceable)
+{
+    int nlast = (int)P[P_FALL + 2 * (int)P[P_NFALL]];
+    for (int f = 0; f < nlast; f++) {
+        int any = 0;
+        for (int b = 0; b < 8; b++) any |= status[b] == ST_VALID;
+        if (any) return 0;
+        double r2[4], t2[3];
+        last_resort_pose(P, rt, tt, f, r2, t2);
+        nominal_t nom;
+        nominal_ik(P, r2, t2, ref6, &nom);
+        for (int b = 0; b < 8; b++)
+            if (nom.status[b] == ST_HANDOFF) return WHY_SPECIAL;
+        double q[8][6], size[8];
+        int tried[8] = {0};
+        for (int b = 0; b < 8; b++) {
+            if (nom.status[b] != ST_VALID) continue;
+            tried[b] = 1;
+            int ok = robust(P, rt, tt, nom.q[b], b, q[b], &size[b]);
+            if (size[b] < res[b]) res[b] = size[b];
+            if (ok > 0) {
+                status[b] = ST_VALID;
+                res[b] = size[b];
+                memcpy(sols + 6 * b, q[b], sizeof q[b]);
+                (*robust_count)++;
+                continue;
+            }
+            double qp[6], sp;
+            int okp = polish(P, rt, tt, q[b], nom.q[b], b, qp, &sp);
+            if (okp < 0) return WHY_SINGULAR;
+            if (sp < res[b]) res[b] = sp;
+            if (okp) {
+                status[b] = ST_VALID;
+                memcpy(sols + 6 * b, qp, sizeof qp);
+                (*robust_count)++;
+            } else if (sp <= P[P_TRACE_RES]) {
+                *traceable = 1;
+            }
+        }
+        place_exact(P, rt, tt, q, size, tried, status, sols, res);
+    }
+    return 0;
+}
 
 /* One pose: writes sols (8×6), status (8), res (8).  Returns 1 when the pose is handed off. */
 static int solve_pose(const double *P, const double c[8], const double *ref, double *sols, signed char *status,
@@ -830,6 +968,8 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
     nominal_t fnom[16];
     int fdone[16] = {0}, seeded[8] = {0}, kind[8], prov[8] = {0};
     double seeds[8][6], stalled[8][6];   /* the seed, and where the first refinement stopped (wrapped) */
+    double first[8];                     /* the error where the first refinement stopped */
+    int refined[8] = {0};                /* the first refinement was the robust path's */
     if (nfall > 16) nfall = 16;
     int handoff = 0;
     /* 1. seeds (nominal, else the fallbacks in order), the early verdict, Newton, then the robust path */
@@ -854,7 +994,7 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
                 }
                 int st = fnom[f].status[b];
                 if (st == ST_VALID) seed = fnom[f].q[b];
-                else if (st == ST_HANDOFF) { handoff = 1; stats->h_special++; }
+                else if (st == ST_HANDOFF) handoff = WHY_SPECIAL;
             }
             if (handoff) break;
             if (!seed) continue;   /* no seed: as in numpy, only the wrist flip below may still solve it */
@@ -869,6 +1009,8 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
         } else {
             int ok = robust(P, rt, tt, seed, b, q, &rs);
             memcpy(stalled[b], q, sizeof q);
+            first[b] = rs;
+            refined[b] = 1;
             if (!ok) { res[b] = rs; continue; }
             /* off the branch's layout: valid for what follows (a flip partner, "has a solution"), then
              * dropped by the final check, as in numpy */
@@ -900,7 +1042,7 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
         for (int k = 0; k < ksamp; k++) {
             nominal_t fam;
             nominal_ik(P, snapped[b >> 2], tt, k * (TWO_PI_ / ksamp) - PI_, &fam);
-            if (fam.status[b] == ST_HANDOFF) { handoff = 1; stats->h_special++; break; }
+            if (fam.status[b] == ST_HANDOFF) { handoff = WHY_SPECIAL; break; }
             if (fam.status[b] != ST_VALID) continue;
             double hc[6], hs[6], r[4], t[3], e[6];
             halves(fam.q[b], hc, hs);
@@ -955,7 +1097,7 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
             if (!((res[b] > P[P_ACCURACY] && res[b] <= P[P_POLISH_RES]) || !any)) continue;
             double q[6];
             int ok = polish(P, rt, tt, stalled[b], seeds[b], b, q, &sp[b]);
-            if (ok < 0) { handoff = 1; stats->h_finish++; break; }
+            if (ok < 0) { handoff = WHY_SINGULAR; break; }
             polished[b] = 1;
             if (sp[b] < res[b]) res[b] = sp[b];
             if (ok) {
@@ -965,16 +1107,27 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
                 memcpy(sols + 6 * b, q, sizeof q);
             }
         }
-        int now = 0;
+        int now = 0, traceable = 0;
         for (int b = 0; b < 8; b++) now |= status[b] == ST_VALID;
-        for (int b = 0; b < 8 && !handoff; b++)
-            if (polished[b] && !okp[b] && !now && sp[b] <= P[P_TRACE_RES]) { handoff = 1; stats->h_finish++; }
-        if (!handoff && !now && open) { handoff = 1; stats->h_none++; }
+        for (int b = 0; b < 8; b++) traceable |= polished[b] && !okp[b] && sp[b] <= P[P_TRACE_RES];
+        /* 5. a pose without any solution: the last-resort seeds (calibrated._last_resort, refined and polished);
+         * without a solution even then, numpy traces the valleys of the stalled branches: hand off; with no
+         * branch to trace, numpy's tracing and its second last resort (the same seeds) find nothing either,
+         * and its last step places an exact result of the first refinement on another configuration */
+        if (!handoff && !now && open) {
+            handoff = last_resort(P, rt, tt, ref6, status, sols, res, &n.robust, &traceable);
+            for (int b = 0; b < 8; b++) now |= status[b] == ST_VALID;
+            if (!handoff && !now && traceable) handoff = WHY_TRACE;
+            if (!handoff && !now) place_exact(P, rt, tt, stalled, first, refined, status, sols, res);
+        }
     }
-    /* 5. the final check: a provisional branch (off its layout) is not a solution */
+    /* 6. the final check: a provisional branch (off its layout) is not a solution */
     for (int b = 0; b < 8 && !handoff; b++)
         if (prov[b]) { status[b] = ST_NONE; n.dropped++; }
     if (handoff) {
+        if (handoff == WHY_SPECIAL) stats->h_special++;
+        else if (handoff == WHY_SINGULAR) stats->h_singular++;
+        else stats->h_trace++;
         for (int b = 0; b < 8; b++) {
             status[b] = ST_HANDOFF;
             res[b] = INFINITY;
@@ -1057,7 +1210,7 @@ static void solve_all(work_t *base, int threads, stats_t *st, Py_ssize_t *handed
         *handed += w[k].handed;
         st->rows += w[k].st.rows; st->fast += w[k].st.fast; st->verdict += w[k].st.verdict;
         st->fallback += w[k].st.fallback; st->robust += w[k].st.robust; st->dropped += w[k].st.dropped;
-        st->h_special += w[k].st.h_special; st->h_finish += w[k].st.h_finish; st->h_none += w[k].st.h_none;
+        st->h_special += w[k].st.h_special; st->h_singular += w[k].st.h_singular; st->h_trace += w[k].st.h_trace;
     }
 }
 
@@ -1086,6 +1239,16 @@ static int check_format(Py_buffer *view, const char *fmt, const char *name)
     return 0;
 }
 
+/* the parameter vector holds its fallback and last-resort tables whole (count 8-byte items) */
+static int params_complete(const double *P, Py_ssize_t count)
+{
+    if (count < P_MIN + 1) return 0;
+    Py_ssize_t nfall = (Py_ssize_t)P[P_NFALL], at = P_FALL + 2 * nfall;
+    if (nfall < 0 || nfall > 16 || at + 1 > count) return 0;
+    Py_ssize_t nlast = (Py_ssize_t)P[at];
+    return nlast >= 0 && at + 1 + 4 * nlast <= count;
+}
+
 PyDoc_STRVAR(solve_doc,
 "solve(params, poses, sols, status, res, refs=None, threads=0) -> (handoff, counts)\n\n"
 "params: float64 parameter vector (ur3dq.calibrated_kernel); poses: float64 (N*8);\n"
@@ -1094,7 +1257,7 @@ PyDoc_STRVAR(solve_doc,
 "res: writable float64 (N*8); refs: None or float64 (N*6), the reference joints (θ6 of a singular wrist);\n"
 "threads: how many (0: one per online CPU, at most 8 and one per 64 poses; the results do not depend on it).\n"
 "Returns the number of poses handed off and the counts (rows, fast,\n"
-"verdict, fallback, robust, dropped off their layout; handoff special, finish, none).");
+"verdict, fallback, robust, dropped off their layout; handoff special, singular, trace).");
 
 static PyObject *calik_solve(PyObject *self, PyObject *args)
 {
@@ -1109,8 +1272,8 @@ static PyObject *calik_solve(PyObject *self, PyObject *args)
         return NULL;
     }
     const double *P = (const double *)pv.buf;
-    if ((Py_ssize_t)(P_FALL + 2 * (Py_ssize_t)P[P_NFALL]) * 8 > pv.len) {
-        PyErr_SetString(PyExc_ValueError, "params: fallback table truncated");
+    if (!params_complete(P, pv.len / 8)) {
+        PyErr_SetString(PyExc_ValueError, "params: fallback or last-resort table truncated");
         PyBuffer_Release(&pv);
         return NULL;
     }
@@ -1155,7 +1318,7 @@ static PyObject *calik_solve(PyObject *self, PyObject *args)
     PyBuffer_Release(&pv); PyBuffer_Release(&cv); PyBuffer_Release(&sv); PyBuffer_Release(&stv); PyBuffer_Release(&rv);
     if (refs) PyBuffer_Release(&fv);
     return Py_BuildValue("n(lllllllll)", handed, st.rows, st.fast, st.verdict, st.fallback, st.robust,
-                         st.dropped, st.h_special, st.h_finish, st.h_none);
+                         st.dropped, st.h_special, st.h_singular, st.h_trace);
 }
 
 PyDoc_STRVAR(solve_one_doc,
@@ -1171,7 +1334,7 @@ static PyObject *calik_solve_one(PyObject *self, PyObject *args)
     Py_buffer pv, cv, fv;
     if (get_buffer(po, &pv, 0, -1, "params") < 0) return NULL;
     if (check_format(&pv, "d", "params") < 0 || pv.len / 8 < P_MIN
-        || (Py_ssize_t)(P_FALL + 2 * (Py_ssize_t)((const double *)pv.buf)[P_NFALL]) * 8 > pv.len) {
+        || !params_complete((const double *)pv.buf, pv.len / 8)) {
         if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "params: too short");
         PyBuffer_Release(&pv);
         return NULL;
@@ -1237,7 +1400,7 @@ static struct PyModuleDef module = {
 PyMODINIT_FUNC PyInit__ur3dq_calik(void)
 {
     PyObject *m = PyModule_Create(&module);
-    if (m && (PyModule_AddIntConstant(m, "PARAMS_MIN", P_MIN) < 0 || PyModule_AddIntConstant(m, "ABI", 6) < 0)) {
+    if (m && (PyModule_AddIntConstant(m, "PARAMS_MIN", P_MIN) < 0 || PyModule_AddIntConstant(m, "ABI", 7) < 0)) {
         Py_DECREF(m);
         return NULL;
     }

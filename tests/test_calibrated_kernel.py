@@ -257,6 +257,64 @@ def test_early_verdict_drops_no_solution_the_numpy_path_finds():
     assert verdicts > 0
 
 
+#: Rows of the benchmark's joints (``bench_kinematics.py``: ``default_rng(1)``, 100,000 rows; UR3 with
+#: ``perturbed_calibration(seed=1)`` on the first 20,000) whose poses only the last-resort seeds solve: near the
+#: shoulder singularity (|v_x| of 1-16 mm) or a near-singular wrist at a stretched elbow.  The kernel handed
+#: exactly these four of the 20,000 to the numpy path before it had the last resort (~1 s of numpy time).
+LAST_RESORT_ROWS = (9297, 14086, 16658, 17854)
+
+
+def _bench_joints(rows):
+    return np.random.default_rng(1).uniform(-PI, PI, (100_000, 6))[list(rows)]
+
+
+def test_poses_only_the_last_resort_solves_are_decided_by_the_kernel(monkeypatch):
+    cal = physical("UR3", 1)
+    q = _bench_joints(LAST_RESORT_ROWS)
+    stats = _compare(cal, q)  # exact solutions, the numpy path's
+    assert stats["handoff"] == 0, stats
+    assert ik_batch_calibrated(fk_batch_calibrated(q, cal), cal)[1].any(axis=1).all()
+    # the last resort is what solves them: without it neither path finds a solution for three of them (the
+    # fourth has a stalled branch close to a solution, which the numpy path traces; the kernel hands it over)
+    monkeypatch.setattr(cm, "_LAST_RESORT", ())
+    stats = {}
+    poses = fk_batch_calibrated(q, cal)
+    _, valid = ik_batch_calibrated(poses, cal, stats=stats)
+    _, ref_valid, _ = cm._ik_batch_numpy(poses, cal, None, True)
+    assert np.array_equal(valid, ref_valid)
+    assert valid.any(axis=1).tolist() == [False, False, True, False]
+    assert stats["handoff"] == 1 and stats["handoff_reasons"]["trace"] == 1, stats
+
+
+def _pushed_out(cal, q, metres):
+    """The calibrated FK pose of joints q (1, 6), translated ``metres`` away from the shoulder centre."""
+    p = fk_batch_calibrated(q, cal)
+    (rw, rx, ry, rz), (tx, ty, tz) = cm._target_cols(p)
+    v = np.array([tx[0], ty[0], tz[0] - cal.robot.d1])
+    t = np.array([tx[0], ty[0], tz[0]]) + metres * v / np.linalg.norm(v)
+    return cm._dq_cols((rw, rx, ry, rz), tuple(np.array([x]) for x in t))
+
+
+def test_an_unreachable_pose_near_the_reach_is_decided_by_the_kernel(monkeypatch):
+    # 12 mm beyond the reach of a stretched elbow: inside the early verdict's margin for half the branches,
+    # whose refinements, last-resort seeds and polish all stall far from a solution (nothing to trace):
+    # no solution, decided by the kernel as the numpy path decides it (which took ~0.1 s)
+    cal = physical("UR3", 1)
+    pose = _pushed_out(cal, np.array([[0.3, -0.5, 0.0, -1.0, 1.2, 0.4]]), 0.012)
+    stats = {}
+    _, valid, res = ik_batch_calibrated(pose, cal, residuals=True, stats=stats)
+    assert not valid.any() and stats["handoff"] == 0 and 0 < stats["verdict"] < 8, stats
+    assert np.isfinite(res).any() and np.all(res[np.isfinite(res)] > 1e-3)  # refined, and far from a solution
+    got = solve_calibrated(DualQuaternion.from_coefficients(pose[0], check=False), cal)
+    monkeypatch.setattr(ck, "ENABLED", False)
+    _, ref_valid, ref_res = cm._ik_batch_numpy(pose, cal, None, True)
+    want = solve_calibrated(DualQuaternion.from_coefficients(pose[0], check=False), cal)
+    assert not ref_valid.any()
+    assert len(got) == len(want) == 0
+    assert got.reason.startswith("the inverse kinematics on the calibrated model did not converge")
+    assert want.reason.startswith("the inverse kinematics on the calibrated model did not converge")
+
+
 def test_single_pose_kernel_agrees_with_the_numpy_path(monkeypatch):
     cal = physical("UR5", 3)
     q = np.random.default_rng(4).uniform(-PI, PI, (10, 6))

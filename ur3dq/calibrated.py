@@ -89,16 +89,19 @@ mrad by the calibration) lands in the right basin.  What still fails is **finish
 (:func:`_finish`): a branch that stalled close to a solution (error ≤ 1e-6) and every
 branch of a pose without any solution get non-monotone Gauss–Newton steps
 (:func:`_polish`: at a fold the first full step raises the error, which the damped path
-refuses, and it crawls); the branches of a pose still without a solution are **traced**
-along their valley (:func:`_traced`): near a singularity the pose pins all joints but one
+refuses, and it crawls).  A pose still without a solution is seeded once more from
+compositions of the fallbacks (:data:`_LAST_RESORT`: at the shoulder cylinder *and* at full
+reach, or a near-singular wrist at full reach), refined and polished the same way.  Only the
+branches of a pose without a solution even then are **traced**
+along their valley (:func:`_traced`, tens of milliseconds a pose; the stalled branches of the
+first refinement, then the last-resort seeds again, traced too): near a singularity the pose pins all joints but one
 combination only weakly, so that joint (θ6 near the wrist singularity, the parameter of
 the nominal singular family; else the largest share of the weakest singular vector of the
 Jacobian) is held and stepped over the turn while the other five follow at their
 least-squares point (well conditioned); the signed residual along the valley changes sign
 across each exact solution, which is bracketed (Illinois regula falsi) and finished on all
-six joints.  A pose that has no solution even then is seeded once more from compositions
-of the fallbacks (:data:`_LAST_RESORT`: at the shoulder cylinder *and* at full reach, or a
-near-singular wrist at full reach) and refined and finished the same way.  An exact result
+six joints.  (Until 2026-12 the tracing came before the last-resort seeds; these solve most
+such poses in a fraction of the time, so they now come first.)  An exact result
 on another configuration than its seed's, for a pose that has no solution otherwise, is put in
 the column of its own configuration (:func:`_place_exact`).  A refinement is accepted when FK
 reproduces the pose to :data:`ACCURACY` (1e-12 m and rad) **and** the
@@ -109,10 +112,12 @@ that separates the two labels.  Otherwise the branch is invalid, and the
 residual is returned (``ik_batch_calibrated``) or named in the reason
 (``solve_calibrated``).  The compiled kernel (:mod:`ur3dq.calibrated_kernel`)
 does the same per pose (Newton instead of the fixed FAST_STEPS, with the
-same stop and acceptance) and declares a branch unreachable at once when
+same stop and acceptance, and everything after it but the valley tracing) and
+declares a branch unreachable at once when
 the nominal seed misses the nominal domain by more than the calibration can
-move the arm (a bound derived from the chain, stated there); any pose with
-a branch it does not decide goes to this numpy path whole.
+move the arm (a bound derived from the chain, stated there); a pose it does
+not decide (one to trace, or a seed numpy verifies by its FK) goes to this
+numpy path whole.
 
 Status and known gaps (measured; see ``benchmarks/bench_kinematics.py --no-baselines``)
 ---------------------------------------------------------------------------------------
@@ -1100,13 +1105,14 @@ def _traced(q0, rt, tt, chain):
 
 
 
-def _finish(c, fp, fb, q, seed, chain, rob, sols, valid, res, trace_all=False):
+def _finish(c, fp, fb, q, seed, chain, rob, sols, valid, res, trace="lost"):
     """Finish failed branches ``(fp, fb)`` of poses ``c`` from their stalled joints ``q (k, 6)``.
 
-    Non-monotone Gauss–Newton steps (:func:`_polish`), then, for the branches of a pose without any
-    solution yet (every branch with ``trace_all``), valley tracing (:func:`_traced`).  A result counts
-    only on its own branch (the configuration of ``seed (k, 6)`` and the layout); ``sols, valid, res``
-    are updated in place.  Returns the number of traced branches.
+    Non-monotone Gauss–Newton steps (:func:`_polish`), then valley tracing (:func:`_traced`) of the
+    branches still failing within :data:`_TRACE_RESIDUAL`: ``trace="lost"`` those of a pose without any
+    solution yet, ``"all"`` every one, ``"none"`` none (polish only).  A result counts only on its own
+    branch (the configuration of ``seed (k, 6)`` and the layout); ``sols, valid, res`` are updated in
+    place.  Returns the number of traced branches.
     """
     if fp.size == 0 or MAX_ITERATIONS <= 0:
         return 0
@@ -1118,7 +1124,9 @@ def _finish(c, fp, fb, q, seed, chain, rob, sols, valid, res, trace_all=False):
     valid[fp[okp], fb[okp]] = True
     res[fp, fb] = np.minimum(res[fp, fb], sp)
     # traced (a few hundred numpy calls): the branches of a pose that has no solution yet
-    stalled = ~okp & (trace_all | ~valid[fp].any(axis=1)) & (sp <= _TRACE_RESIDUAL)
+    if trace == "none":
+        return 0
+    stalled = ~okp & ((trace == "all") | ~valid[fp].any(axis=1)) & (sp <= _TRACE_RESIDUAL)
     fp, fb, seed, start = fp[stalled], fb[stalled], seed[stalled], qp[stalled]
     if fp.size == 0:
         return 0
@@ -1154,9 +1162,10 @@ def _place_exact(fp, q, size, rob, sols, valid, res):
         res[fp[sel], col] = size[sel]
 
 
-def _last_resort(c, rows, chain, rob, reference, sols, valid, res):
+def _last_resort(c, rows, chain, rob, reference, sols, valid, res, trace="all"):
     """Poses ``c[rows]`` without any solution: every branch seeded again from :data:`_LAST_RESORT`,
-    refined (:func:`_refine`) and finished (:func:`_finish`); ``sols, valid, res`` updated in place."""
+    refined (:func:`_refine`) and finished (:func:`_finish` with ``trace``); ``sols, valid, res``
+    updated in place."""
     for kind, value in _LAST_RESORT:
         rows = rows[~valid[rows].any(axis=1)]
         if rows.size == 0:
@@ -1175,7 +1184,7 @@ def _last_resort(c, rows, chain, rob, reference, sols, valid, res):
         sols[fp[ok], fb[ok]] = q[ok]
         valid[fp[ok], fb[ok]] = True
         res[fp, fb] = np.minimum(res[fp, fb], size)
-        _finish(c, fp[~ok], fb[~ok], q[~ok], seed[~ok], chain, rob, sols, valid, res, trace_all=True)
+        _finish(c, fp[~ok], fb[~ok], q[~ok], seed[~ok], chain, rob, sols, valid, res, trace=trace)
         _place_exact(fp, q, size, rob, sols, valid, res)
 
 
@@ -1339,7 +1348,8 @@ def _kernel_params(m):
     """The compiled kernel's parameters of model ``m``, with this module's current constants."""
     robust = (MAX_ITERATIONS, _MU_FIRST, _MU_UP, _MU_DOWN, _STALL_EVERY, _STALL_RATIO, _POLISH_RESIDUAL,
               _TRACE_RESIDUAL, _SNAP_ITERATIONS, _FAMILY_SAMPLES, _POLISH_STEPS)
-    return calibrated_kernel.params(m, _nominal_chain(m.robot), (STOP, ACCURACY, BRANCH_BAND, _FALLBACKS, robust))
+    return calibrated_kernel.params(m, _nominal_chain(m.robot),
+                                    (STOP, ACCURACY, BRANCH_BAND, _FALLBACKS, robust, _LAST_RESORT))
 
 
 def _use_kernel():
@@ -1468,10 +1478,12 @@ def _ik_batch_numpy(c, m, reference=None, residuals=False, stats=None):
         valid[fp[ok2], fb[ok2]] = True
         res[fp, fb] = np.minimum(res[fp, fb], size2)
     # What still fails near a singularity has stalled in the valley of the weakly determined joint
-    # combination (or crawls towards a solution at a fold): finish branches that stalled close to a
+    # combination (or crawls towards a solution at a fold): polish branches that stalled close to a
     # solution (error at most _POLISH_RESIDUAL; an exact result of another configuration means the
     # branch is missing, not stalled) and every branch of a pose that has no solution yet (error at
-    # most _TRACE_RESIDUAL); a pose still without one gets the last-resort seeds.
+    # most _TRACE_RESIDUAL).  A pose still without one gets the last-resort seeds (refined and
+    # polished), and only a pose without a solution even then is traced along its valleys (tens of
+    # milliseconds a pose): the stalled branches of the first refinement, then the last-resort ones.
     none_yet = ~valid.any(axis=1)[:, None]
     fp, fb = np.nonzero(~valid & (res <= _TRACE_RESIDUAL)
                         & (((res > ACCURACY) & (res <= _POLISH_RESIDUAL)) | none_yet))
@@ -1479,12 +1491,22 @@ def _ik_batch_numpy(c, m, reference=None, residuals=False, stats=None):
     row_of[pi_, bi_] = np.arange(pi_.size)
     rows_f = row_of[fp, fb]
     keep = rows_f >= 0
-    traced = _finish(c, fp[keep], fb[keep], q[rows_f[keep]], q0[rows_f[keep]], m._chain, rob, sols, valid, res)
-    if stats is not None:
-        stats["traced"] = traced
+    fp, fb, rows_f = fp[keep], fb[keep], rows_f[keep]
+    _finish(c, fp, fb, q[rows_f], q0[rows_f], m._chain, rob, sols, valid, res, trace="none")
+    traced = 0
     lost = np.nonzero(~valid.any(axis=1))[0]
     if lost.size and MAX_ITERATIONS > 0:
-        _last_resort(c, lost, m._chain, rob, reference, sols, valid, res)
+        _last_resort(c, lost, m._chain, rob, reference, sols, valid, res, trace="none")
+        lost = lost[~valid[lost].any(axis=1)]
+        if lost.size:
+            again = np.isin(fp, lost)
+            traced = _finish(c, fp[again], fb[again], q[rows_f[again]], q0[rows_f[again]], m._chain, rob, sols,
+                             valid, res, trace="lost")
+            lost = lost[~valid[lost].any(axis=1)]
+            if lost.size:
+                _last_resort(c, lost, m._chain, rob, reference, sols, valid, res, trace="all")
+    if stats is not None:
+        stats["traced"] = traced
     # a pose still without a solution that a refinement reached exactly on another configuration
     _place_exact(pi_, q, size, rob, sols, valid, res)
     # Final check of every valid branch: the layout (signs of θ3 and θ5 away from their singularities)

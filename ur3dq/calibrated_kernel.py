@@ -31,19 +31,28 @@ without a compiler the numpy path is used) does, per pose and branch:
    the best of ``_FAMILY_SAMPLES`` members of the nominal singular family,
    and one whose wrist-flipped partner is solved from the partner flipped
    (``θ4 + π, −θ5, θ6 + π``), as the numpy path does;
-5. the acceptance of :func:`ur3dq.calibrated.ik_batch_calibrated`: the
+5. the polish of a failed branch close to a solution (or of every branch of
+   a pose without one): non-monotone Gauss–Newton steps
+   (:func:`ur3dq.calibrated._polish`); for a pose still without any
+   solution, the last-resort seeds (:data:`ur3dq.calibrated._LAST_RESORT`,
+   refined and polished) and the placing of an exact result on its own
+   configuration (``_place_exact``), as the numpy path does;
+6. the acceptance of :func:`ur3dq.calibrated.ik_batch_calibrated`: the
    wrapped joints reproduce the pose to :data:`~ur3dq.calibrated.ACCURACY`
    (FK evaluated again on them, as its final check) and keep the seed's
    configuration (``_branch_kept``, ``_layout_ok``; a robust result off the
    layout counts as found until that final check drops it, as in numpy).
 
 A pose is handed off where the numpy path would do more than this
-(:data:`HANDOFF_REASONS`): a failed branch close to a solution (polish,
-valley tracing), a pose without any solution (last-resort seeds), a seed
-that numpy verifies by its FK.  It is then solved by the numpy path
+(:data:`HANDOFF_REASONS`): a pose without any solution even after the last
+resort, with a stalled branch close enough to be traced along its valley
+(:func:`ur3dq.calibrated._traced`); a seed that numpy verifies by its FK; a
+polish that meets a singular Jacobian.  It is then solved by the numpy path
 unchanged, so every result keeps that path's guarantees; a pose the kernel
 finishes has every branch accepted, declared unreachable by the verdict, or
-given up where the numpy path gives it up.
+given up where the numpy path gives it up.  (A pose without a solution and
+without a branch to trace is decided here: the numpy path's tracing and its
+second pass of the last-resort seeds find nothing on it either.)
 
 The early verdict (the bound)
 -----------------------------
@@ -131,13 +140,15 @@ def _threads_from_environment():
 #: so the results do not depend on it; a single pose always runs on the caller's thread.
 THREADS = _threads_from_environment()
 
-_ABI = 6
+_ABI = 7
 
-#: Why the kernel hands a pose to the numpy path (the counts of ``stats["handoff_reasons"]``): within
-#: ``REGULAR_MARGIN · reach`` of a nominal domain limit, or a seed inside it only by the domain tolerance
-#: (numpy verifies such seeds by their FK); a failed branch close to a solution (numpy polishes or traces
-#: it); no solution at all (numpy's last-resort seeds).
-HANDOFF_REASONS = ("special", "finish", "none")
+#: Why the kernel hands a pose to the numpy path (the counts of ``stats["handoff_reasons"]``):
+#: ``"special"``, within ``REGULAR_MARGIN · reach`` of a nominal domain limit, or a seed inside it only by
+#: the domain tolerance (numpy verifies such seeds by their FK); ``"singular"``, a polish met a singular
+#: Jacobian (numpy's pseudo-inverse step differs there from a solve); ``"trace"``, no solution even after
+#: the last-resort seeds, with a stalled branch close enough to be traced along its valley (numpy's
+#: :func:`ur3dq.calibrated._traced`).
+HANDOFF_REASONS = ("special", "singular", "trace")
 
 
 def available():
@@ -189,6 +200,17 @@ def _fallback_table(fallbacks):
     return falls
 
 
+def _last_resort_table(last_resort):
+    """The kernel's last-resort table: ``(kind a, value a, kind b, value b)`` per composition "a+b" it knows."""
+    table = []
+    for kind, values in last_resort:
+        kinds = kind.split("+")
+        if len(kinds) != 2 or not all(k in _FALLBACK_KINDS for k in kinds):
+            break  # the kernel stops at the first composition it does not have (numpy then has more seeds)
+        table.append((_FALLBACK_KINDS[kinds[0]], float(values[0]), _FALLBACK_KINDS[kinds[1]], float(values[1])))
+    return table
+
+
 def _build(model, nominal, key):
     from ur3dq import kinematics as nk
 
@@ -196,8 +218,9 @@ def _build(model, nominal, key):
     ch = model._chain
     g = nk._geometry(rob)
     d1, a2, a3, d4, d5, d6x2, S2, D2, e0, sk, A2, a3s = g.fast[:12]
-    stop, accuracy, band, fallbacks, robust = key
+    stop, accuracy, band, fallbacks, robust, last_resort = key
     falls = _fallback_table(fallbacks)
+    lasts = _last_resort_table(last_resort)
     dp, dq = deviation_bound(ch, nominal)
     head = list(ch.omega.reshape(-1)) + list(ch.link.reshape(-1)) + list(ch.m_rot)
     head += [d1, a2, a3, d4, d5, rob.d6, g.S, g.D, S2, D2, e0, sk, A2, a3s,
@@ -211,6 +234,9 @@ def _build(model, nominal, key):
                            f"ur3dq.calibrated_kernel built {len(head)}")
     for kind, value in falls:
         head += [kind, value]
+    head.append(float(len(lasts)))
+    for entry in lasts:
+        head += list(entry)
     p = np.array(head, dtype=float)
     return p
 
@@ -219,10 +245,10 @@ def params(model, nominal, constants):
     """The kernel's parameter vector of a calibrated model (float64, cached on the model).
 
     ``nominal``: the nominal table's re-anchored chain; ``constants``: ``(STOP, ACCURACY,
-    BRANCH_BAND, _FALLBACKS, robust)`` of :mod:`ur3dq.calibrated`, with ``robust`` the constants of its
-    damped path and the decisions after it: ``(MAX_ITERATIONS, _MU_FIRST, _MU_UP, _MU_DOWN,
-    _STALL_EVERY, _STALL_RATIO, _POLISH_RESIDUAL, _TRACE_RESIDUAL, _SNAP_ITERATIONS, _FAMILY_SAMPLES,
-    _POLISH_STEPS)``.
+    BRANCH_BAND, _FALLBACKS, robust, _LAST_RESORT)`` of :mod:`ur3dq.calibrated`, with ``robust`` the
+    constants of its damped path and the decisions after it: ``(MAX_ITERATIONS, _MU_FIRST, _MU_UP,
+    _MU_DOWN, _STALL_EVERY, _STALL_RATIO, _POLISH_RESIDUAL, _TRACE_RESIDUAL, _SNAP_ITERATIONS,
+    _FAMILY_SAMPLES, _POLISH_STEPS)``.
     :mod:`ur3dq.calibrated` passes both (this module does not import it).
     """
     key = (tuple(constants), KERNEL_STEPS, JACOBIAN_EVERY, VERDICT_FACTOR)
