@@ -5,12 +5,12 @@
  * unreachable verdict, the fallback seeds of ur3dq.calibrated._FALLBACKS, Newton steps on the calibrated
  * product of exponentials (re-anchored axes, links and M of calibrated._Chain), and where Newton fails
  * what calibrated._ik_batch_numpy does next: the robust damped path (_refine), the singular-family
- * restarts, the wrist-flip retry, the polish (_finish), the last-resort seeds (_last_resort) and
- * _place_exact; and the acceptance of calibrated.py (FK reproduces the pose to ACCURACY, the
- * configuration is the seed's: _branch_kept and _layout_ok).  Where the numpy path would do more (a pose
- * within REGULAR_MARGIN of a nominal domain limit, a seed numpy verifies by its FK, valley tracing) the
- * pose is reported as HANDOFF and solved by the numpy path.  A batch runs on several threads (poses are
- * independent).
+ * restarts, the wrist-flip retry, the polish (_finish), the last-resort seeds (_last_resort), valley
+ * tracing (_traced) and _place_exact; and the acceptance of calibrated.py (FK reproduces the pose to
+ * ACCURACY, the configuration is the seed's: _branch_kept and _layout_ok).  Where the numpy path would
+ * decide otherwise (a pose within REGULAR_MARGIN of a nominal domain limit, a seed numpy verifies by its
+ * FK, a polish at a singular Jacobian) the pose is reported as HANDOFF and solved by the numpy path.  A
+ * batch runs on several threads (poses are independent).
  * ur3dq/calibrated_kernel.py is the Python side and documents the parameter vector.
  *
  * No numpy C API: contiguous float64 buffers in, caller-allocated buffers out.
@@ -20,6 +20,7 @@
 #include <Python.h>
 #include <math.h>
 #include <pthread.h>
+#include <stdlib.h>
 #include <string.h>
 #include <unistd.h>
 
@@ -48,6 +49,12 @@ enum {
     P_SNAP_ITER,       /* fixed-point iterations of _snapped_poses */
     P_FAMILY,          /* _FAMILY_SAMPLES: members of the singular family a failed near-singular branch restarts from */
     P_POLISH_STEPS,    /* min(_POLISH_STEPS, MAX_ITERATIONS) */
+    /* valley tracing (calibrated._traced) */
+    P_TRACE_STEPS,     /* _TRACE_STEPS: held-joint steps per turn */
+    P_TRACE_INNER,     /* _TRACE_INNER: LM iterations on the other five joints per step */
+    P_TRACE_ROOT,      /* _TRACE_ROOT: root-bracketing iterations */
+    P_WRIST_NEAR,      /* _WRIST_NEAR: |sin θ5| below this, the traced joint is θ6 */
+    P_TRACE_POLISH,    /* _POLISH_STEPS: the polish of the traced candidates */
     /* the singular wrist of the nominal closed form (kinematics._branch_general, singular case) */
     P_TOL,             /* m: DOMAIN_TOLERANCE × reach */
     P_MERGE,           /* m: MERGE_TOLERANCE × reach */
@@ -715,10 +722,10 @@ static int robust(const double *P, const double rt[4], const double tt[3], const
  * to ACCURACY on the seed's branch and layout, 0 when not, -1 when a Jacobian is singular (numpy's
  * pseudo-inverse step differs there from a solve: the pose is handed off).  *res: the best error. */
 static int polish(const double *P, const double rt[4], const double tt[3], const double q0[6],
-                  const double seed[6], int b, double q[6], double *res)
+                  const double seed[6], int b, int steps, double q[6], double *res)
 {
     double r[4], t[3], e[6], J[36], x[6], hc[6], hs[6], best_q[6];
-    int piv[6], steps = (int)P[P_POLISH_STEPS];
+    int piv[6];
     memcpy(q, q0, 6 * sizeof(double));
     halves(q, hc, hs);
     poe_cs(P, hc, hs, r, t, J);
@@ -831,9 +838,9 @@ static void last_resort_pose(const double *P, const double rt[4], const double t
 /* counts of the poses decided here: seeded branches refined, accepted by Newton, declared unreachable,
  * seeded by a fallback, finished by the robust path (from the seed, a family member, a flipped wrist, the
  * polish or a last-resort seed), robust results dropped by the final check (off the branch's layout); and
- * poses handed off by reason (WHY_SPECIAL, WHY_SINGULAR, WHY_TRACE) */
+ * poses handed off by reason (WHY_SPECIAL, WHY_SINGULAR) */
 typedef struct {
-    long rows, fast, verdict, fallback, robust, dropped, h_special, h_singular, h_trace;
+    long rows, fast, verdict, fallback, robust, dropped, h_special, h_singular;
 } stats_t;
 
 #define BR_VERDICT 3   /* internal: declared unreachable early */
@@ -841,44 +848,335 @@ typedef struct {
 /* why a pose is handed off (calibrated_kernel.HANDOFF_REASONS) */
 #define WHY_SPECIAL 1  /* a seed inside a nominal domain limit only by the tolerance (numpy verifies it by its FK) */
 #define WHY_SINGULAR 2 /* a polish met a singular Jacobian (numpy's pseudo-inverse step differs there) */
-#define WHY_TRACE 3    /* no solution after the last resort, with a stalled branch numpy traces */
 
-/* calibrated._place_exact for one pose without any solution: the exact (wrapped) joints q of branch
- * candidates, put in the column of their own configuration (later ones win, as numpy's assignment) */
-static void place_exact(const double *P, const double rt[4], const double tt[3], double q[][6], const double *size,
-                        const int *cand, signed char *status, double *sols, double *res)
+/* calibrated._place_exact for one pose without any solution: the exact (wrapped) joints q[k] of n candidates
+ * (those with cand[k], or all when cand is NULL), put in the column of their own configuration (later ones
+ * win, as numpy's assignment) */
+static void place_exact(const double *P, const double rt[4], const double tt[3], int n, double q[][6],
+                        const double *size, const int *cand, signed char *status, double *sols, double *res)
 {
-    int any = 0, col[8];
-    double fin[8];
+    int any = 0;
     for (int b = 0; b < 8; b++) any |= status[b] == ST_VALID;
     if (any) return;
-    for (int b = 0; b < 8; b++) {
-        col[b] = -1;
-        if (!cand[b] || !(size[b] <= P[P_ACCURACY])) continue;
+    int placed[8] = {0};
+    double fin[8], at[8][6];
+    for (int k = 0; k < n; k++) {
+        if ((cand && !cand[k]) || !(size[k] <= P[P_ACCURACY])) continue;
         double hc[6], hs[6], l[3], r[4], t[3], e[6];
-        halves(q[b], hc, hs);
-        labels(P, q[b], hc, hs, l);
+        halves(q[k], hc, hs);
+        labels(P, q[k], hc, hs, l);
         poe_cs(P, hc, hs, r, t, NULL);
-        fin[b] = pose_err(rt, tt, r, t, e);
-        if (!(fin[b] <= P[P_ACCURACY])) continue;     /* (numpy's final check would drop it) */
-        col[b] = 4 * (l[2] < 0.0) + 2 * (l[1] < 0.0) + (l[0] < 0.0);
+        double f = pose_err(rt, tt, r, t, e);
+        if (!(f <= P[P_ACCURACY])) continue;     /* (numpy's final check would drop it) */
+        int col = 4 * (l[2] < 0.0) + 2 * (l[1] < 0.0) + (l[0] < 0.0);
+        placed[col] = 1;
+        fin[col] = f;
+        memcpy(at[col], q[k], sizeof at[col]);
     }
     for (int b = 0; b < 8; b++) {
-        if (col[b] < 0) continue;
-        status[col[b]] = ST_VALID;
-        res[col[b]] = fin[b];
-        memcpy(sols + 6 * col[b], q[b], 6 * sizeof(double));
+        if (!placed[b]) continue;
+        status[b] = ST_VALID;
+        res[b] = fin[b];
+        memcpy(sols + 6 * b, at[b], 6 * sizeof(double));
     }
 }
 
-/* calibrated._last_resort with trace "none", for a pose without any solution: for each last-resort seed in turn,
- * while the pose still has none, the nominal IK of the moved pose seeds the branches it reaches; each is refined
- * by the robust path (kept on the seed's branch and layout), a failure is polished from where it stopped
- * (_finish), and an exact result on another configuration is placed in its own column.  Returns 0, or the
- * reason (WHY_SPECIAL, WHY_SINGULAR) the numpy path must decide; *traceable is set when a polished failure is
- * within TRACE_RES (numpy traces it when the pose has no solution even then). */
-static int last_resort(const double *P, const double rt[4], const double tt[3], double ref6, signed char *status,
-                       double *sols, double *res, long *robust_count, int *traceable)
+/* ---- valley tracing (calibrated._held_lm, _weak_joint, _traced and the tracing part of _finish) ---- */
+
+static inline double dot6(const double *a, const double *b)
+{
+    double s = 0.0;
+    for (int i = 0; i < 6; i++) s += a[i] * b[i];
+    return s;
+}
+
+/* the determinant of a 5×5 (row-major, overwritten), by LU with partial pivoting */
+static double det5(double *A)
+{
+    double det = 1.0;
+    for (int k = 0; k < 5; k++) {
+        int p = k;
+        for (int i = k + 1; i < 5; i++)
+            if (fabs(A[i * 5 + k]) > fabs(A[p * 5 + k])) p = i;
+        if (A[p * 5 + k] == 0.0) return 0.0;
+        if (p != k) {
+            for (int j = 0; j < 5; j++) { double t = A[k * 5 + j]; A[k * 5 + j] = A[p * 5 + j]; A[p * 5 + j] = t; }
+            det = -det;
+        }
+        det *= A[k * 5 + k];
+        for (int i = k + 1; i < 5; i++) {
+            double f = A[i * 5 + k] / A[k * 5 + k];
+            for (int j = k + 1; j < 5; j++) A[i * 5 + j] -= f * A[k * 5 + j];
+        }
+    }
+    return det;
+}
+
+/* the unit left null vector u of the Jacobian J without its column h (six rows, five columns):
+ * u_i = (−1)^i × the 5×5 minor without row i, normalised.  numpy takes the last left singular vector of J
+ * with that column zeroed: the same vector up to its sign, which does not matter (the residual s = u·e is
+ * oriented along the trace, and only its sign changes are used) */
+static void left_null(const double *J, int h, double u[6])
+{
+    double n2 = 0.0;
+    for (int i = 0; i < 6; i++) {
+        double A[25];
+        int k = 0;
+        for (int r = 0; r < 6; r++) {
+            if (r == i) continue;
+            for (int c = 0; c < 6; c++)
+                if (c != h) A[k++] = J[r * 6 + c];
+        }
+        u[i] = ((i & 1) ? -1.0 : 1.0) * det5(A);
+        n2 += u[i] * u[i];
+    }
+    double n = sqrt(n2);
+    if (n > 0.0)
+        for (int i = 0; i < 6; i++) u[i] /= n;
+}
+
+/* calibrated._held_lm for one row: Levenberg–Marquardt on the five joints other than h (held at its value),
+ * from q (updated in place); the error e, its size, and the left null vector u of the five-column Jacobian
+ * (at the least-squares point e = s u, and s = u·e is zero exactly where the pose is reached) */
+static void held_lm(const double *P, const double rt[4], const double tt[3], double q[6], int h, int iters,
+                    double e[6], double *size, double u[6])
+{
+    double hc[6], hs[6], r[4], t[3], J[36], Jn[36], Jh[36], A[36], g[6], x[6], qn[6], rn[4], tn[3], en[6];
+    int piv[6];
+    halves(q, hc, hs);
+    poe_cs(P, hc, hs, r, t, J);
+    *size = pose_err(rt, tt, r, t, e);
+    double e2 = dot6(e, e), lam = 1e-10;        /* numpy's first damping, floor and factor: 1e-10, 1e-12, 10 */
+    for (int it = 0; it < iters; it++) {
+        memcpy(Jh, J, sizeof Jh);
+        for (int k = 0; k < 6; k++) Jh[k * 6 + h] = 0.0;
+        normal_equations(Jh, e, A, g);
+        A[h * 6 + h] += 1.0;
+        for (int i = 0; i < 6; i++) A[i * 6 + i] += lam;
+        memcpy(x, g, sizeof x);
+        if (lu6(A, piv)) lu6_solve(A, piv, x);
+        else memset(x, 0, sizeof x);
+        for (int k = 0; k < 6; k++) qn[k] = q[k] + (isfinite(x[k]) ? x[k] : 0.0);
+        halves(qn, hc, hs);
+        poe_cs(P, hc, hs, rn, tn, Jn);
+        double sn = pose_err(rt, tt, rn, tn, en), en2 = dot6(en, en);
+        if (en2 <= e2) {
+            memcpy(q, qn, sizeof qn);
+            memcpy(e, en, sizeof en);
+            memcpy(J, Jn, sizeof Jn);
+            *size = sn;
+            e2 = en2;
+            lam = fmax(lam * P[P_MU_DOWN], 1e-12);
+        } else {
+            lam *= 10.0;
+        }
+    }
+    left_null(J, h, u);
+}
+
+/* the unit eigenvector of the smallest eigenvalue of a symmetric 6×6 A (overwritten): cyclic Jacobi */
+static void smallest_eigenvector(double A[36], double v[6])
+{
+    double V[36] = {0};
+    for (int i = 0; i < 6; i++) V[i * 6 + i] = 1.0;
+    for (int sweep = 0; sweep < 60; sweep++) {
+        double off = 0.0, diag = 0.0;
+        for (int i = 0; i < 6; i++) {
+            diag += A[i * 6 + i] * A[i * 6 + i];
+            for (int j = i + 1; j < 6; j++) off += A[i * 6 + j] * A[i * 6 + j];
+        }
+        if (!(off > 1e-32 * diag)) break;
+        for (int p = 0; p < 6; p++)
+            for (int q = p + 1; q < 6; q++) {
+                double apq = A[p * 6 + q];
+                if (apq == 0.0) continue;
+                double theta = (A[q * 6 + q] - A[p * 6 + p]) / (2.0 * apq);
+                double t = (theta >= 0.0 ? 1.0 : -1.0) / (fabs(theta) + sqrt(theta * theta + 1.0));
+                double c = 1.0 / sqrt(t * t + 1.0), sn = t * c;
+                for (int k = 0; k < 6; k++) {     /* A ← Gᵀ A G */
+                    double akp = A[k * 6 + p], akq = A[k * 6 + q];
+                    A[k * 6 + p] = c * akp - sn * akq;
+                    A[k * 6 + q] = sn * akp + c * akq;
+                }
+                for (int k = 0; k < 6; k++) {
+                    double apk = A[p * 6 + k], aqk = A[q * 6 + k];
+                    A[p * 6 + k] = c * apk - sn * aqk;
+                    A[q * 6 + k] = sn * apk + c * aqk;
+                }
+                for (int k = 0; k < 6; k++) {
+                    double vkp = V[k * 6 + p], vkq = V[k * 6 + q];
+                    V[k * 6 + p] = c * vkp - sn * vkq;
+                    V[k * 6 + q] = sn * vkp + c * vkq;
+                }
+            }
+    }
+    int m = 0;
+    for (int i = 1; i < 6; i++)
+        if (A[i * 6 + i] < A[m * 6 + m]) m = i;
+    for (int k = 0; k < 6; k++) v[k] = V[k * 6 + m];
+}
+
+/* calibrated._weak_joint: θ6 (index 5) near the wrist singularity, else the joint with the largest share of
+ * the weakest right singular vector of the Jacobian at q (the eigenvector of JᵀJ's smallest eigenvalue) */
+static int weak_joint(const double *P, const double q[6])
+{
+    if (fabs(sin(q[4])) < P[P_WRIST_NEAR]) return 5;
+    double hc[6], hs[6], r[4], t[3], J[36], A[36], g[6], e[6] = {0}, v[6];
+    halves(q, hc, hs);
+    poe_cs(P, hc, hs, r, t, J);
+    normal_equations(J, e, A, g);
+    smallest_eigenvector(A, v);
+    int m = 0;
+    double best = -1.0;
+    for (int k = 0; k < 6; k++) {
+        double a = isfinite(v[k]) ? fabs(v[k]) : 0.0;
+        if (a > best) { best = a; m = k; }
+    }
+    return m;
+}
+
+typedef struct {
+    double q[6];
+    int row;
+} cand_t;
+
+/* calibrated._traced for the n rows (failed branches) of one pose, from start[k]: candidate joints in numpy's
+ * order (the local minima of |s| along the traces, by step, direction and row; then the brackets of the sign
+ * changes, likewise), unpolished.  Returns their number (at most max), written to out. */
+static int traced(const double *P, const double rt[4], const double tt[3], int n, double (*start)[6],
+                  cand_t *out, int max)
+{
+    int half = (int)P[P_TRACE_STEPS] / 2, K = half + 1, inner = (int)P[P_TRACE_INNER], nc = 0;
+    double hstep = TWO_PI_ / P[P_TRACE_STEPS];
+    int held[8];
+    /* the trace points: qs, s and the error size, [k][direction][row] */
+    double (*qs)[2][8][6] = malloc(sizeof(double[2][8][6]) * K);
+    double (*ss)[2][8] = malloc(sizeof(double[2][8]) * K), (*zs)[2][8] = malloc(sizeof(double[2][8]) * K);
+    if (!qs || !ss || !zs) { free(qs); free(ss); free(zs); return 0; }
+    for (int j = 0; j < n; j++) held[j] = weak_joint(P, start[j]);
+    for (int d = 0; d < 2; d++)
+        for (int j = 0; j < n; j++) {
+            double q[6], e[6], z, u[6], un[6];
+            memcpy(q, start[j], sizeof q);
+            held_lm(P, rt, tt, q, held[j], 3 * inner, e, &z, u);
+            memcpy(qs[0][d][j], q, sizeof q);
+            ss[0][d][j] = dot6(u, e);
+            zs[0][d][j] = z;
+            for (int k = 1; k < K; k++) {
+                q[held[j]] += d ? -hstep : hstep;
+                held_lm(P, rt, tt, q, held[j], inner, e, &z, un);
+                if (dot6(un, u) < 0.0)
+                    for (int i = 0; i < 6; i++) un[i] = -un[i];
+                memcpy(u, un, sizeof u);
+                memcpy(qs[k][d][j], q, sizeof q);
+                ss[k][d][j] = dot6(u, e);
+                zs[k][d][j] = z;
+            }
+        }
+    double lim = P[P_TRACE_RES];
+    /* local minima of |s| inside the trace, close to the pose */
+    for (int k = 1; k + 1 < K; k++)
+        for (int d = 0; d < 2; d++)
+            for (int j = 0; j < n; j++) {
+                double a = fabs(ss[k][d][j]);
+                if (a <= fabs(ss[k - 1][d][j]) && a <= fabs(ss[k + 1][d][j]) && zs[k][d][j] < lim && nc < max) {
+                    memcpy(out[nc].q, qs[k][d][j], sizeof out[nc].q);
+                    out[nc++].row = j;
+                }
+            }
+    /* sign changes between two points close to the pose: bracketed on the held joint (Illinois regula falsi) */
+    for (int k = 0; k + 1 < K; k++)
+        for (int d = 0; d < 2; d++)
+            for (int j = 0; j < n; j++) {
+                double sa = ss[k][d][j], sb = ss[k + 1][d][j];
+                int sga = (sa > 0.0) - (sa < 0.0), sgb = (sb > 0.0) - (sb < 0.0);
+                if (sga == sgb || !(zs[k][d][j] < lim) || !(zs[k + 1][d][j] < lim) || nc >= max) continue;
+                int H = held[j], side = 0;
+                double a[6], b[6], qm[6], ea[6], za, ua[6];
+                memcpy(a, qs[k][d][j], sizeof a);
+                memcpy(b, qs[k + 1][d][j], sizeof b);
+                memcpy(qm, a, sizeof qm);
+                {
+                    double tmp[6];
+                    memcpy(tmp, a, sizeof tmp);
+                    held_lm(P, rt, tt, tmp, H, 0, ea, &za, ua);
+                }
+                if (dot6(ua, ea) * sa < 0.0)
+                    for (int i = 0; i < 6; i++) ua[i] = -ua[i];
+                for (int it = 0; it < (int)P[P_TRACE_ROOT]; it++) {
+                    double ta = a[H], tb = b[H], tm = ta - sa * (tb - ta) / (sb - sa);
+                    if (!(isfinite(tm) && (tm - ta) * (tm - tb) <= 0.0)) tm = 0.5 * (ta + tb);
+                    double qa[6], em[6], zm, um[6];
+                    memcpy(qa, fabs(sa) <= fabs(sb) ? a : b, sizeof qa);
+                    qa[H] = tm;
+                    held_lm(P, rt, tt, qa, H, inner, em, &zm, um);
+                    double sm = (dot6(um, ua) < 0.0 ? -1.0 : 1.0) * dot6(um, em);
+                    int sgm = (sm > 0.0) - (sm < 0.0), sgs = (sa > 0.0) - (sa < 0.0), left = sgm == sgs;
+                    if (left && side == 1) sb *= 0.5;
+                    if (!left && side == -1) sa *= 0.5;
+                    side = left ? 1 : -1;
+                    if (left) { memcpy(a, qa, sizeof a); sa = sm; }
+                    else { memcpy(b, qa, sizeof b); sb = sm; }
+                    memcpy(qm, qa, sizeof qm);
+                    if (!(zm > P[P_STOP] && fabs(tb - ta) > 1e-15)) break;
+                }
+                memcpy(out[nc].q, qm, sizeof out[nc].q);
+                out[nc++].row = j;
+            }
+    free(qs); free(ss); free(zs);
+    return nc;
+}
+
+/* the tracing part of calibrated._finish for one pose: the n failed branches rows[k], traced from start[k]
+ * (their configuration is seed[k]'s); the candidates are polished, an accepted one nearest to its start
+ * becomes its branch's solution, and the exact ones are placed on their own configuration when the pose
+ * still has no solution.  Returns 0, or WHY_SINGULAR when a polish meets a singular Jacobian. */
+static int finish_traced(const double *P, const double rt[4], const double tt[3], int n, const int *rows,
+                         double (*start)[6], double (*seed)[6], signed char *status, double *sols, double *res)
+{
+    if (n <= 0) return 0;
+    int max = 8 * 4 * ((int)P[P_TRACE_STEPS] / 2 + 1);
+    cand_t *cand = malloc(sizeof(cand_t) * max);
+    double (*cq)[6] = malloc(sizeof(double[6]) * max), *cz = malloc(sizeof(double) * max);
+    int *ok = malloc(sizeof(int) * max), why = 0;
+    if (!cand || !cq || !cz || !ok) { free(cand); free(cq); free(cz); free(ok); return WHY_SINGULAR; }
+    int nc = traced(P, rt, tt, n, start, cand, max);
+    for (int c = 0; c < nc && !why; c++) {
+        int k = cand[c].row, b = rows[k];
+        ok[c] = polish(P, rt, tt, cand[c].q, seed[k], b, (int)P[P_TRACE_POLISH], cq[c], &cz[c]);
+        if (ok[c] < 0) why = WHY_SINGULAR;
+        else if (cz[c] < res[b]) res[b] = cz[c];
+    }
+    if (!why) {
+        for (int k = 0; k < n; k++) {
+            int pick = -1;
+            double best = INFINITY;
+            for (int c = 0; c < nc; c++) {
+                if (cand[c].row != k || ok[c] != 1) continue;
+                double dist = 0.0;
+                for (int i = 0; i < 6; i++) dist = fmax(dist, fabs(wrapa(cq[c][i] - start[k][i])));
+                if (dist < best) { best = dist; pick = c; }
+            }
+            if (pick >= 0) {
+                status[rows[k]] = ST_VALID;
+                memcpy(sols + 6 * rows[k], cq[pick], sizeof cq[pick]);
+            }
+        }
+        place_exact(P, rt, tt, nc, cq, cz, NULL, status, sols, res);
+    }
+    free(cand); free(cq); free(cz); free(ok);
+    return why;
+}
+
+/* calibrated._last_resort for a pose without any solution: for each last-resort seed in turn, while the pose
+ * still has none, the nominal IK of the moved pose seeds the branches it reaches; each is refined by the
+ * robust path (kept on the seed's branch and layout), a failure is polished from where it stopped and, with
+ * trace, traced when the polish stalls within TRACE_RES (_finish with trace "all"); then an exact result of
+ * the robust path on another configuration is placed in its own column.  Returns 0, or the reason
+ * (WHY_SPECIAL, WHY_SINGULAR) the numpy path must decide; *traceable is set when a polished failure is
+ * within TRACE_RES (without trace: the numpy path would trace it if the pose has no solution even then). */
+static int last_resort(const double *P, const double rt[4], const double tt[3], double ref6, int trace,
+                       signed char *status, double *sols, double *res, long *robust_count, int *traceable)
 {
     int nlast = (int)P[P_FALL + 2 * (int)P[P_NFALL]];
     for (int f = 0; f < nlast; f++) {
@@ -891,8 +1189,8 @@ static int last_resort(const double *P, const double rt[4], const double tt[3], 
         nominal_ik(P, r2, t2, ref6, &nom);
         for (int b = 0; b < 8; b++)
             if (nom.status[b] == ST_HANDOFF) return WHY_SPECIAL;
-        double q[8][6], size[8];
-        int tried[8] = {0};
+        double q[8][6], size[8], start[8][6], seed[8][6];
+        int tried[8] = {0}, rows[8], nt = 0;
         for (int b = 0; b < 8; b++) {
             if (nom.status[b] != ST_VALID) continue;
             tried[b] = 1;
@@ -906,7 +1204,7 @@ static int last_resort(const double *P, const double rt[4], const double tt[3], 
                 continue;
             }
             double qp[6], sp;
-            int okp = polish(P, rt, tt, q[b], nom.q[b], b, qp, &sp);
+            int okp = polish(P, rt, tt, q[b], nom.q[b], b, (int)P[P_POLISH_STEPS], qp, &sp);
             if (okp < 0) return WHY_SINGULAR;
             if (sp < res[b]) res[b] = sp;
             if (okp) {
@@ -915,9 +1213,17 @@ static int last_resort(const double *P, const double rt[4], const double tt[3], 
                 (*robust_count)++;
             } else if (sp <= P[P_TRACE_RES]) {
                 *traceable = 1;
+                rows[nt] = b;
+                memcpy(start[nt], qp, sizeof qp);
+                memcpy(seed[nt], nom.q[b], sizeof seed[nt]);
+                nt++;
             }
         }
-        place_exact(P, rt, tt, q, size, tried, status, sols, res);
+        if (trace) {
+            int why = finish_traced(P, rt, tt, nt, rows, start, seed, status, sols, res);
+            if (why) return why;
+        }
+        place_exact(P, rt, tt, 8, q, size, tried, status, sols, res);
     }
     return 0;
 }
@@ -1087,7 +1393,7 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
      * without any solution would be traced (numpy), and such a pose would get the last-resort seeds: hand off */
     if (!handoff) {
         int any = 0, open = 0, polished[8] = {0}, okp[8] = {0};
-        double sp[8];
+        double sp[8], polq[8][6];
         for (int b = 0; b < 8; b++) {
             any |= status[b] == ST_VALID;
             open |= kind[b] != BR_VERDICT;
@@ -1096,8 +1402,9 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
             if (status[b] == ST_VALID || !seeded[b] || !(res[b] <= P[P_TRACE_RES])) continue;
             if (!((res[b] > P[P_ACCURACY] && res[b] <= P[P_POLISH_RES]) || !any)) continue;
             double q[6];
-            int ok = polish(P, rt, tt, stalled[b], seeds[b], b, q, &sp[b]);
+            int ok = polish(P, rt, tt, stalled[b], seeds[b], b, (int)P[P_POLISH_STEPS], q, &sp[b]);
             if (ok < 0) { handoff = WHY_SINGULAR; break; }
+            memcpy(polq[b], q, sizeof q);
             polished[b] = 1;
             if (sp[b] < res[b]) res[b] = sp[b];
             if (ok) {
@@ -1107,18 +1414,33 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
                 memcpy(sols + 6 * b, q, sizeof q);
             }
         }
-        int now = 0, traceable = 0;
+        int now = 0, traceable = 0, rows[8], nt = 0;
+        double start[8][6], seed[8][6];
         for (int b = 0; b < 8; b++) now |= status[b] == ST_VALID;
-        for (int b = 0; b < 8; b++) traceable |= polished[b] && !okp[b] && sp[b] <= P[P_TRACE_RES];
+        for (int b = 0; b < 8; b++)
+            if (polished[b] && !okp[b] && sp[b] <= P[P_TRACE_RES]) {
+                traceable = 1;
+                rows[nt] = b;
+                memcpy(start[nt], polq[b], sizeof start[nt]);
+                memcpy(seed[nt], seeds[b], sizeof seed[nt]);
+                nt++;
+            }
         /* 5. a pose without any solution: the last-resort seeds (calibrated._last_resort, refined and polished);
-         * without a solution even then, numpy traces the valleys of the stalled branches: hand off; with no
-         * branch to trace, numpy's tracing and its second last resort (the same seeds) find nothing either,
-         * and its last step places an exact result of the first refinement on another configuration */
+         * without a solution even then, the stalled branches of the first refinement are traced along their
+         * valleys, then the last-resort seeds are tried again with their failures traced too.  (With no
+         * branch to trace that second pass would repeat the first exactly.)  Last, an exact result of the
+         * first refinement on another configuration is placed in its own column. */
         if (!handoff && !now && open) {
-            handoff = last_resort(P, rt, tt, ref6, status, sols, res, &n.robust, &traceable);
+            handoff = last_resort(P, rt, tt, ref6, 0, status, sols, res, &n.robust, &traceable);
             for (int b = 0; b < 8; b++) now |= status[b] == ST_VALID;
-            if (!handoff && !now && traceable) handoff = WHY_TRACE;
-            if (!handoff && !now) place_exact(P, rt, tt, stalled, first, refined, status, sols, res);
+            if (!handoff && !now && traceable) {
+                handoff = finish_traced(P, rt, tt, nt, rows, start, seed, status, sols, res);
+                for (int b = 0; b < 8; b++) now |= status[b] == ST_VALID;
+                if (!handoff && !now)
+                    handoff = last_resort(P, rt, tt, ref6, 1, status, sols, res, &n.robust, &traceable);
+                for (int b = 0; b < 8; b++) now |= status[b] == ST_VALID;
+            }
+            if (!handoff && !now) place_exact(P, rt, tt, 8, stalled, first, refined, status, sols, res);
         }
     }
     /* 6. the final check: a provisional branch (off its layout) is not a solution */
@@ -1126,8 +1448,7 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
         if (prov[b]) { status[b] = ST_NONE; n.dropped++; }
     if (handoff) {
         if (handoff == WHY_SPECIAL) stats->h_special++;
-        else if (handoff == WHY_SINGULAR) stats->h_singular++;
-        else stats->h_trace++;
+        else stats->h_singular++;
         for (int b = 0; b < 8; b++) {
             status[b] = ST_HANDOFF;
             res[b] = INFINITY;
@@ -1210,7 +1531,7 @@ static void solve_all(work_t *base, int threads, stats_t *st, Py_ssize_t *handed
         *handed += w[k].handed;
         st->rows += w[k].st.rows; st->fast += w[k].st.fast; st->verdict += w[k].st.verdict;
         st->fallback += w[k].st.fallback; st->robust += w[k].st.robust; st->dropped += w[k].st.dropped;
-        st->h_special += w[k].st.h_special; st->h_singular += w[k].st.h_singular; st->h_trace += w[k].st.h_trace;
+        st->h_special += w[k].st.h_special; st->h_singular += w[k].st.h_singular;
     }
 }
 
@@ -1257,7 +1578,7 @@ PyDoc_STRVAR(solve_doc,
 "res: writable float64 (N*8); refs: None or float64 (N*6), the reference joints (θ6 of a singular wrist);\n"
 "threads: how many (0: one per online CPU, at most 8 and one per 64 poses; the results do not depend on it).\n"
 "Returns the number of poses handed off and the counts (rows, fast,\n"
-"verdict, fallback, robust, dropped off their layout; handoff special, singular, trace).");
+"verdict, fallback, robust, dropped off their layout; handoff special, singular).");
 
 static PyObject *calik_solve(PyObject *self, PyObject *args)
 {
@@ -1317,8 +1638,8 @@ static PyObject *calik_solve(PyObject *self, PyObject *args)
     Py_END_ALLOW_THREADS
     PyBuffer_Release(&pv); PyBuffer_Release(&cv); PyBuffer_Release(&sv); PyBuffer_Release(&stv); PyBuffer_Release(&rv);
     if (refs) PyBuffer_Release(&fv);
-    return Py_BuildValue("n(lllllllll)", handed, st.rows, st.fast, st.verdict, st.fallback, st.robust,
-                         st.dropped, st.h_special, st.h_singular, st.h_trace);
+    return Py_BuildValue("n(llllllll)", handed, st.rows, st.fast, st.verdict, st.fallback, st.robust,
+                         st.dropped, st.h_special, st.h_singular);
 }
 
 PyDoc_STRVAR(solve_one_doc,
@@ -1386,9 +1707,69 @@ static PyObject *calik_solve_one(PyObject *self, PyObject *args)
     return Py_BuildValue("(Nid)", flat, singular, best);
 }
 
+PyDoc_STRVAR(trace_doc,
+"trace(params, pose, starts) -> None or list of (row, joints, error)\n\n"
+"calibrated._traced of one flange pose (a float64 buffer of 8) from the n failed-branch joints starts\n"
+"(float64, n*6, n <= 8): the polished candidates in numpy's order, each the index of its start row, its\n"
+"six wrapped joints and its error size.  None when a polish meets a singular Jacobian.  For the tests.");
+
+static PyObject *calik_trace(PyObject *self, PyObject *args)
+{
+    PyObject *po, *co, *so;
+    if (!PyArg_ParseTuple(args, "OOO", &po, &co, &so)) return NULL;
+    Py_buffer pv, cv, sv;
+    if (get_buffer(po, &pv, 0, -1, "params") < 0) return NULL;
+    if (check_format(&pv, "d", "params") < 0 || !params_complete((const double *)pv.buf, pv.len / 8)) {
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "params: too short");
+        PyBuffer_Release(&pv);
+        return NULL;
+    }
+    if (get_buffer(co, &cv, 0, 8, "pose") < 0) { PyBuffer_Release(&pv); return NULL; }
+    if (get_buffer(so, &sv, 0, -1, "starts") < 0) { PyBuffer_Release(&pv); PyBuffer_Release(&cv); return NULL; }
+    Py_ssize_t n = sv.len / 48;
+    if (check_format(&cv, "d", "pose") < 0 || check_format(&sv, "d", "starts") < 0 || sv.len % 48 || n < 1 || n > 8) {
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "starts: expected 1 to 8 rows of 6 float64");
+        PyBuffer_Release(&pv); PyBuffer_Release(&cv); PyBuffer_Release(&sv);
+        return NULL;
+    }
+    const double *P = (const double *)pv.buf, *c = (const double *)cv.buf;
+    double start[8][6], n2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + c[3] * c[3], inv = 1.0 / sqrt(n2);
+    memcpy(start, sv.buf, n * 48);
+    double rt[4] = {c[0] * inv, c[1] * inv, c[2] * inv, c[3] * inv};
+    double dw = c[4] * inv, dx = c[5] * inv, dy = c[6] * inv, dz = c[7] * inv;
+    double tt[3] = {2.0 * (-dw * rt[1] + dx * rt[0] - dy * rt[3] + dz * rt[2]),
+                    2.0 * (-dw * rt[2] + dx * rt[3] + dy * rt[0] - dz * rt[1]),
+                    2.0 * (-dw * rt[3] - dx * rt[2] + dy * rt[1] + dz * rt[0])};
+    int max = 8 * 4 * ((int)P[P_TRACE_STEPS] / 2 + 1), nc, singular = 0;
+    cand_t *cand = malloc(sizeof(cand_t) * max);
+    double (*cq)[6] = malloc(sizeof(double[6]) * max), *cz = malloc(sizeof(double) * max);
+    if (!cand || !cq || !cz) {
+        free(cand); free(cq); free(cz);
+        PyBuffer_Release(&pv); PyBuffer_Release(&cv); PyBuffer_Release(&sv);
+        return PyErr_NoMemory();
+    }
+    Py_BEGIN_ALLOW_THREADS
+    nc = traced(P, rt, tt, (int)n, start, cand, max);
+    for (int k = 0; k < nc && !singular; k++)
+        singular = polish(P, rt, tt, cand[k].q, cand[k].q, 0, (int)P[P_TRACE_POLISH], cq[k], &cz[k]) < 0;
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&pv); PyBuffer_Release(&cv); PyBuffer_Release(&sv);
+    PyObject *out = singular ? Py_None : PyList_New(nc);
+    if (singular) Py_INCREF(out);
+    for (int k = 0; out && !singular && k < nc; k++) {
+        PyObject *item = Py_BuildValue("(i(dddddd)d)", cand[k].row, cq[k][0], cq[k][1], cq[k][2], cq[k][3],
+                                       cq[k][4], cq[k][5], cz[k]);
+        if (!item) { Py_DECREF(out); out = NULL; break; }
+        PyList_SET_ITEM(out, k, item);
+    }
+    free(cand); free(cq); free(cz);
+    return out;
+}
+
 static PyMethodDef methods[] = {
     {"solve", calik_solve, METH_VARARGS, solve_doc},
     {"solve_one", calik_solve_one, METH_VARARGS, solve_one_doc},
+    {"trace", calik_trace, METH_VARARGS, trace_doc},
     {NULL, NULL, 0, NULL},
 };
 
@@ -1400,7 +1781,7 @@ static struct PyModuleDef module = {
 PyMODINIT_FUNC PyInit__ur3dq_calik(void)
 {
     PyObject *m = PyModule_Create(&module);
-    if (m && (PyModule_AddIntConstant(m, "PARAMS_MIN", P_MIN) < 0 || PyModule_AddIntConstant(m, "ABI", 7) < 0)) {
+    if (m && (PyModule_AddIntConstant(m, "PARAMS_MIN", P_MIN) < 0 || PyModule_AddIntConstant(m, "ABI", 8) < 0)) {
         Py_DECREF(m);
         return NULL;
     }

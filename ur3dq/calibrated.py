@@ -112,12 +112,12 @@ that separates the two labels.  Otherwise the branch is invalid, and the
 residual is returned (``ik_batch_calibrated``) or named in the reason
 (``solve_calibrated``).  The compiled kernel (:mod:`ur3dq.calibrated_kernel`)
 does the same per pose (Newton instead of the fixed FAST_STEPS, with the
-same stop and acceptance, and everything after it but the valley tracing) and
+same stop and acceptance, and everything after it, valley tracing included) and
 declares a branch unreachable at once when
 the nominal seed misses the nominal domain by more than the calibration can
 move the arm (a bound derived from the chain, stated there); a pose it does
-not decide (one to trace, or a seed numpy verifies by its FK) goes to this
-numpy path whole.
+not decide (a seed numpy verifies by its FK, a polish at a singular Jacobian)
+goes to this numpy path whole.
 
 Status and known gaps (measured; see ``benchmarks/bench_kinematics.py --no-baselines``)
 ---------------------------------------------------------------------------------------
@@ -159,41 +159,23 @@ Status and known gaps (measured; see ``benchmarks/bench_kinematics.py --no-basel
   Cost: random-pose throughput unchanged (A/B in one run, UR3, 2,000 poses, loaded
   machine: 1,102 vs 1,121 poses/s batch, 118 vs 114 ms single pose).
 * Speed: **the compiled kernel** (:mod:`ur3dq.calibrated_kernel`, the top-level C
-  extension ``_ur3dq_calik`` built by ``setup.py``) does nominal seed, early
-  unreachable verdict, scale/push fallback seeds, Newton steps and the
-  acceptance per pose and hands the poses it does not decide to the numpy path
-  above (unchanged; without the extension everything takes it).  Measured on
-  the shared 2-core machine (load ~2–4: the nominal ``ik_batch`` ran at
-  250,000–450,000 poses/s in the same runs against its 1e6 target, and runs
-  differ by up to 2×), 20,000 random poses made by the calibrated FK,
-  ``perturbed_calibration(seed=1)``, 300 single poses, kernel vs the numpy
-  path alone in one run (``bench_kinematics.py --no-baselines --no-robust-row
-  --robot UR3|UR10``; UR5e with ``--no-numpy-row``): ``ik_batch_calibrated``
-  UR3 2,753 vs 1,609 poses/s, UR10 4,600 vs 2,259, UR5e 6,571; single pose,
-  median over the poses, UR3 57.3 µs, UR10 57.3 µs, UR5e 34.0 µs (the poses
-  the kernel decides: 51.1 / 55.6 / 32.8 µs; an earlier UR10 run 35.8 µs);
-  single pose, mean: 32 / 15 / 20 ms vs 62 / 52 ms.  Every returned branch
-  reproduces the pose to ≤ 1.7e-13.  **Not met**: the batch target (200,000
-  poses/s: 1–3 % of it) and the single-pose target (40 µs: met as a median
-  on UR5e, 1.4× off on UR3 / UR10 in this run; the mean is ~400–800× off).
-  The cause is the hand-off: the raw kernel runs at 36,000–59,000 poses/s,
-  but it hands 12–22 % of the poses to numpy (UR3: 21.5 %; of 20,000 poses
-  2,060 have a branch inside the verdict margin that no scale/push seed
-  reaches, 1,623 a fallback-seeded branch that Newton does not finish (more
-  steps do not help: 8, 16, 40 steps hand off 618, 613, 613 of 3,000), 437 a
-  wrist point within δ5 ≈ 5 mm inside the shoulder cylinder, where the
-  calibrated arm still reaches), and the numpy path spends ~2 ms per such
-  pose in batch and ~0.1 s alone (its robust damped iterations, mostly on
-  branches that end without a solution): ~95 % of the time.  What would close it:
-  (1) the robust path (damped steps with the stall test, snap and family
-  restarts, the flipped-wrist retry) in the kernel too, once the
-  singular-pose fix of those functions is settled, so that no pose leaves
-  the kernel; (2) then the kernel itself (~1 µs per Newton step on this
-  machine: FK + Jacobian + 6×6 LU; ~40 µs per pose): several rows at once in
-  SIMD form, and a sharper verdict (the margin is ~30 mm on a UR3; a bound
-  of the deviation near the branch's joints rather than over all joints, or
-  a UR-shaped reference model fitted to the calibration instead of the
-  nominal one) so that fewer branches need fallback seeds.
+  extension ``_ur3dq_calik`` built by ``setup.py``) does every step above per pose, on
+  one thread per CPU; without the extension everything takes this numpy path (~2,000
+  poses/s, tens of milliseconds a pose alone, up to a second for a pose it traces).
+  Measured 2026-12-18 on the shared 2-core machine, UR3, ``perturbed_calibration(seed=1)``,
+  the benchmark's 20,000 poses (``bench_kinematics.py --no-baselines --no-robust-row``;
+  the figures of one run, the nominal rows of the same run beside them): see the
+  closing notes of issue 14 and ``benchmarks/bench_kinematics.py``.  **Not met**: the
+  batch target (200,000 poses/s) and the single-pose target (40 µs).  Where the time
+  goes (instrumented copy, 20,000 poses, one thread): about half in the damped path
+  (595,000 iterations, 72 % of its steps rejected), mostly on branches inside the early
+  verdict's margin that end without a solution, and on wrist-flip retries (7,866 runs,
+  83 accepted; restricting them to near-singular wrists loses distinct solutions: 1–16
+  per 12,000 poses, measured); about a third in Newton (466,000 iterations).  Shorter
+  stall windows lose solutions too (10 iterations at ratio 0.9: ~110 distinct solutions
+  per 12,000 poses).  What would close it: a sharper verdict (a bound of the deviation
+  near the branch's joints, or a UR-shaped model fitted to the calibration) and a
+  vectorised kernel (several branches per SIMD lane).
 """
 
 from __future__ import annotations
@@ -1347,7 +1329,8 @@ def _nominal_chain(robot):
 def _kernel_params(m):
     """The compiled kernel's parameters of model ``m``, with this module's current constants."""
     robust = (MAX_ITERATIONS, _MU_FIRST, _MU_UP, _MU_DOWN, _STALL_EVERY, _STALL_RATIO, _POLISH_RESIDUAL,
-              _TRACE_RESIDUAL, _SNAP_ITERATIONS, _FAMILY_SAMPLES, _POLISH_STEPS)
+              _TRACE_RESIDUAL, _SNAP_ITERATIONS, _FAMILY_SAMPLES, _POLISH_STEPS, _TRACE_STEPS, _TRACE_INNER,
+              _TRACE_ROOT, _WRIST_NEAR)
     return calibrated_kernel.params(m, _nominal_chain(m.robot),
                                     (STOP, ACCURACY, BRANCH_BAND, _FALLBACKS, robust, _LAST_RESORT))
 

@@ -35,24 +35,31 @@ without a compiler the numpy path is used) does, per pose and branch:
    a pose without one): non-monotone Gauss–Newton steps
    (:func:`ur3dq.calibrated._polish`); for a pose still without any
    solution, the last-resort seeds (:data:`ur3dq.calibrated._LAST_RESORT`,
-   refined and polished) and the placing of an exact result on its own
-   configuration (``_place_exact``), as the numpy path does;
+   refined and polished), then valley tracing of the stalled branches
+   (:func:`ur3dq.calibrated._traced`: the weak joint held and stepped, the
+   other five solved by Levenberg–Marquardt, the signed residual along the
+   left null vector of their Jacobian bracketed by Illinois regula falsi)
+   and the last-resort seeds again with their failures traced, and the
+   placing of an exact result on its own configuration (``_place_exact``),
+   as the numpy path does;
 6. the acceptance of :func:`ur3dq.calibrated.ik_batch_calibrated`: the
    wrapped joints reproduce the pose to :data:`~ur3dq.calibrated.ACCURACY`
    (FK evaluated again on them, as its final check) and keep the seed's
    configuration (``_branch_kept``, ``_layout_ok``; a robust result off the
    layout counts as found until that final check drops it, as in numpy).
 
-A pose is handed off where the numpy path would do more than this
-(:data:`HANDOFF_REASONS`): a pose without any solution even after the last
-resort, with a stalled branch close enough to be traced along its valley
-(:func:`ur3dq.calibrated._traced`); a seed that numpy verifies by its FK; a
-polish that meets a singular Jacobian.  It is then solved by the numpy path
-unchanged, so every result keeps that path's guarantees; a pose the kernel
-finishes has every branch accepted, declared unreachable by the verdict, or
-given up where the numpy path gives it up.  (A pose without a solution and
-without a branch to trace is decided here: the numpy path's tracing and its
-second pass of the last-resort seeds find nothing on it either.)
+A pose is handed off where the numpy path would decide otherwise
+(:data:`HANDOFF_REASONS`): a seed that numpy verifies by its FK, a polish
+that meets a singular Jacobian (numpy's pseudo-inverse step differs there).
+It is then solved by the numpy path unchanged, so every result keeps that
+path's guarantees; a pose the kernel finishes has every branch accepted,
+declared unreachable by the verdict, or given up where the numpy path
+gives it up.  Near singularities the two paths can end on different exact
+solutions of a branch, or one on none: their undamped polish steps follow
+different rounding there (measured on the same trace starts: 88 of 90
+traces give the same candidates).  A pose without a solution and without a
+branch to trace is decided without tracing: the numpy path's tracing and
+its second pass of the last-resort seeds find nothing on it either.
 
 The early verdict (the bound)
 -----------------------------
@@ -140,15 +147,13 @@ def _threads_from_environment():
 #: so the results do not depend on it; a single pose always runs on the caller's thread.
 THREADS = _threads_from_environment()
 
-_ABI = 7
+_ABI = 8
 
 #: Why the kernel hands a pose to the numpy path (the counts of ``stats["handoff_reasons"]``):
 #: ``"special"``, within ``REGULAR_MARGIN · reach`` of a nominal domain limit, or a seed inside it only by
 #: the domain tolerance (numpy verifies such seeds by their FK); ``"singular"``, a polish met a singular
-#: Jacobian (numpy's pseudo-inverse step differs there from a solve); ``"trace"``, no solution even after
-#: the last-resort seeds, with a stalled branch close enough to be traced along its valley (numpy's
-#: :func:`ur3dq.calibrated._traced`).
-HANDOFF_REASONS = ("special", "singular", "trace")
+#: Jacobian (numpy's pseudo-inverse step differs there from a solve).
+HANDOFF_REASONS = ("special", "singular")
 
 
 def available():
@@ -226,7 +231,8 @@ def _build(model, nominal, key):
     head += [d1, a2, a3, d4, d5, rob.d6, g.S, g.D, S2, D2, e0, sk, A2, a3s,
              nk.REGULAR_MARGIN * rob.reach, rob.reach, dp, dq, VERDICT_FACTOR, stop, accuracy, band,
              float(KERNEL_STEPS), float(JACOBIAN_EVERY), (2.0 * nk.NEAR_SINGULAR) ** 2,
-             *map(float, robust[:10]), float(min(robust[10], robust[0])), g.tol, g.merge, g.a2a3_2, nk.WRIST_SINGULAR, nk.NEAR_SINGULAR,
+             *map(float, robust[:10]), float(min(robust[10], robust[0])), *map(float, robust[11:15]),
+             float(robust[10]), g.tol, g.merge, g.a2a3_2, nk.WRIST_SINGULAR, nk.NEAR_SINGULAR,
              nk.FALLBACK_TOLERANCE, *nominal.omega.reshape(-1), *nominal.link.reshape(-1), *nominal.m_rot,
              float(len(falls))]
     if len(head) != _calik.PARAMS_MIN:   # the layout of src/_ur3dq_calik.c's parameter enum: one slot off is silent
@@ -248,7 +254,7 @@ def params(model, nominal, constants):
     BRANCH_BAND, _FALLBACKS, robust, _LAST_RESORT)`` of :mod:`ur3dq.calibrated`, with ``robust`` the
     constants of its damped path and the decisions after it: ``(MAX_ITERATIONS, _MU_FIRST, _MU_UP,
     _MU_DOWN, _STALL_EVERY, _STALL_RATIO, _POLISH_RESIDUAL, _TRACE_RESIDUAL, _SNAP_ITERATIONS,
-    _FAMILY_SAMPLES, _POLISH_STEPS)``.
+    _FAMILY_SAMPLES, _POLISH_STEPS, _TRACE_STEPS, _TRACE_INNER, _TRACE_ROOT, _WRIST_NEAR)``.
     :mod:`ur3dq.calibrated` passes both (this module does not import it).
     """
     key = (tuple(constants), KERNEL_STEPS, JACOBIAN_EVERY, VERDICT_FACTOR)
