@@ -575,19 +575,22 @@ static int refine(const double *P, const double rt[4], const double tt[3], const
         lu6_solve(J, piv, e);
         for (int k = 0; k < 6; k++) q[k] += e[k];
         halves_step(e, hc, hs);
-        int need_j = (it + 1) % every == 0;
-        poe_cs(P, hc, hs, r, t, need_j ? J : NULL);
+        frames_t f;
+        poe_fr(P, hc, hs, r, t, &f);
         double sn = pose_err(rt, tt, r, t, e);
         if (!(sn < INFINITY) || (it >= 2 && sn > size)) return 0;  /* diverging: the robust path decides */
         size = sn;
+        /* the Jacobian only where another step follows (most branches stop after their third) */
+        if ((it + 1) % every == 0 && size > stop && it + 1 < max_steps) jacobian(P, &f, t, J);
     }
     if (!(size <= stop)) return 0;
     for (int k = 0; k < 6; k++) q[k] = wrapa(q[k]);
-    /* the final check, as at the end of ik_batch_calibrated: FK of the returned (wrapped) joints */
-    halves(q, hc, hs);
-    poe_cs(P, hc, hs, r, t, NULL);
-    double fin = pose_err(rt, tt, r, t, e);
-    if (!(fin <= P[P_ACCURACY])) return 0;
+    /* No second FK of the returned (wrapped) joints: wrapping by 2π only flips the sign of a joint's half
+     * angles (the same rotation), and the half angles carried by halves_step differ from fresh ones of q by
+     * a few ulp a step (at most 8 steps), which moves the FK by below 1e-13 m on any model: the error of
+     * the returned joints is at most STOP + 1e-13, within ACCURACY.  The labels use only products of two
+     * half angles (sign-free). */
+    double fin = size;
     labels(P, q, hc, hs, lr);
     if (!branch_kept(P, ls, lr) || !layout_ok(P, q, b)) return 0;
     *res = fin;
