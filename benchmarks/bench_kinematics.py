@@ -21,9 +21,10 @@ Rows:
   ``ik_batch_calibrated`` ≥ 200,000 poses/s.
   With the compiled kernel (``_ur3dq_calik``, ``ur3dq.calibrated_kernel``)
   importable, these calls use it and hand the poses it does not decide to
-  the numpy path; the lines below the table give the per-pose median of
-  the single-pose IK, the raw kernel's throughput and why poses were
-  handed off.
+  the numpy path; the lines below the table give the per-pose median and
+  the slowest of the single-pose IK, the time of the slowest kind of pose
+  (2 mm beyond reach: no solution, its valleys traced; beside the numpy
+  path's), the raw kernel's throughput and why poses were handed off.
 * ``ur3dq calibrated, numpy path``: the same with the kernel off
   (``calibrated_kernel.ENABLED = False``, the numpy fast and robust paths,
   the reference); ``--no-numpy-row`` skips it.
@@ -170,6 +171,35 @@ def singular_sets(robot, n, rng):
     return sh, wr
 
 
+def near_reach_times(model, with_numpy):
+    """Single-pose IK time (ms, median of 3) of a pose 2 mm beyond the reach of a stretched elbow on ``model``
+    (no solution; its stalled branches are traced along their valleys: the slowest kind of pose), with the
+    kernel and, if ``with_numpy``, with the numpy path alone."""
+    q = np.array([[0.3, -0.5, 0.0, -1.0, 1.2, 0.4]])
+    pose = DualQuaternion.from_coefficients(fk_batch_calibrated(q, model)[0], check=False)
+    centre = np.array([0.0, 0.0, model.robot.d1])
+    t = np.asarray(pose.translation)
+    pushed = DualQuaternion.from_rotation_translation(pose.rotation, t + 0.002 * (t - centre) / np.linalg.norm(t - centre))
+
+    def timed():
+        runs = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            inverse_kinematics_calibrated(pushed, model)
+            runs.append((time.perf_counter() - t0) * 1e3)
+        return statistics.median(runs)
+
+    kernel_ms = timed()
+    numpy_ms = None
+    if with_numpy and calibrated_kernel.enabled():
+        calibrated_kernel.ENABLED = False
+        try:
+            numpy_ms = timed()
+        finally:
+            calibrated_kernel.ENABLED = True
+    return kernel_ms, numpy_ms
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=100_000, help="poses for the batch rows (default 100000)")
@@ -282,7 +312,7 @@ def main(argv=None):
         finally:
             calibrated.FAST_STEPS = saved
         rows.append(("ur3dq calibrated, robust path only", rb_single_us, len(qc) / t_rb_ik, args.n / t_cal_fk, rb_err, rb_unreach))
-    cal_rows = cal_rows + (cal_stats,)
+    cal_rows = cal_rows + (cal_stats, max(per_pose), near_reach_times(cal, not args.no_numpy_row))
     if args.no_baselines:
         _print(args, robot, rows, shoulder_q, wrist_q, None, None, None, t_ik, t_fk, cal_rows, cal)
         return
@@ -372,9 +402,11 @@ def _print(args, robot, rows, shoulder_q, wrist_q, m, ua_single, single_us, t_ik
           f"{cal_rows[0] / nominal_single:.1f} x nominal)")
     print(f"  calibrated ik_batch: {cal_rows[1]:,.0f} poses/s ({cal_rows[1] / 2e5:.2f} x target, "
           f"{cal_rows[1] / (args.n / t_ik):.3f} x nominal)")
-    median_single, kernel_info, st = cal_rows[2], cal_rows[3], cal_rows[4]
+    median_single, kernel_info, st, slowest, (near_k, near_np) = cal_rows[2:7]
     print(f"  calibrated single-pose IK, median over the {args.single_cal} poses: {median_single:.1f} us "
-          f"({median_single / 40:.2f} x target)")
+          f"({median_single / 40:.2f} x target); slowest of them {slowest:.0f} us")
+    near = f"{near_k:.2f} ms" + ("" if near_np is None else f" (numpy path alone: {near_np:.1f} ms, {near_np / near_k:.0f} x)")
+    print(f"  a pose 2 mm beyond reach (no solution, valleys traced): {near}")
     if kernel_info is not None:
         k_ps, k_handed, k_n, k_single, k_decided = kernel_info
         print(f"  compiled kernel: {k_decided} of {args.single_cal} single poses decided by it (median {k_single:.1f} us); "

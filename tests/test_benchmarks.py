@@ -25,6 +25,7 @@ def test_bench_kinematics_runs_and_reports_its_calibrated_rows():
     assert r.returncode == 0, r.stderr[-2000:]
     out = r.stdout
     assert re.search(r"calibrated ik_batch: [\d,]+ poses/s", out), out[-2000:]
+    assert re.search(r"slowest of them \d+ us", out) and re.search(r"a pose 2 mm beyond reach .*: [\d.]+ ms", out), out[-2000:]
     kernel = re.search(r"raw batch kernel [\d,]+ poses/s, ([\d,]+) of 100 poses", out)
     assert kernel and int(kernel.group(1).replace(",", "")) < 100, out[-2000:]
     # the worst FK(IK) error of the calibrated row is within the 1e-12
