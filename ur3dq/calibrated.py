@@ -162,11 +162,16 @@ Status and known gaps (measured; see ``benchmarks/bench_kinematics.py --no-basel
   extension ``_ur3dq_calik`` built by ``setup.py``) does every step above per pose, on
   one thread per CPU; without the extension everything takes this numpy path (~2,000
   poses/s, tens of milliseconds a pose alone, up to a second for a pose it traces).
-  Measured 2026-12-18 on the shared 2-core machine, UR3, ``perturbed_calibration(seed=1)``,
-  the benchmark's 20,000 poses (``bench_kinematics.py --no-baselines --no-robust-row``;
-  the figures of one run, the nominal rows of the same run beside them): see the
-  closing notes of issue 14 and ``benchmarks/bench_kinematics.py``.  **Not met**: the
-  batch target (200,000 poses/s) and the single-pose target (40 µs).  Where the time
+  Measured 2026-12-18 on the shared 2-core machine (its speed varied by up to 2× within
+  minutes: compare rows of one run), ``perturbed_calibration(seed=1)``, the benchmark's
+  20,000 poses, ``ik_batch_calibrated``: UR3 34,000–43,000 poses/s (0.10–0.13 × the
+  nominal ``ik_batch`` of the same run; 17,000–18,000 before the last resort and the
+  tracing were in the kernel, when 4 poses took the numpy path ~0.9 s), UR10
+  48,000–63,000, UR5e 60,000; no pose handed to numpy.  Single pose: mean 43–82 µs
+  (1.7–2.5 × nominal), median 20–50 µs; the slowest of 300 poses ~0.4 ms; a pose 2 mm
+  beyond reach (no solution, its valleys traced) 1.4–2.4 ms, the numpy path 0.6–1.1 s.
+  **Not met**: the batch target (200,000 poses/s) and the single-pose target (40 µs,
+  met by the median, not the mean).  Where the time
   goes (instrumented copy, 20,000 poses, one thread): about half in the damped path
   (595,000 iterations, 72 % of its steps rejected), mostly on branches inside the early
   verdict's margin that end without a solution, and on wrist-flip retries (7,866 runs,
