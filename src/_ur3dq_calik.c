@@ -700,16 +700,18 @@ static double refine_lm(const double *P, const double rt[4], const double tt[3],
  * their error in *res (FK of the wrapped joints at ACCURACY, the seed's branch, its layout); 0 with the
  * error in *res when not accepted; -1 when accepted but not of the branch's layout (the numpy path
  * accepts it, uses it as a solution until its final check, and drops it there: the caller does the same). */
-static int robust(const double *P, const double rt[4], const double tt[3], const double q0[6], int b,
-                  double q[6], double *res)
+/* the acceptance of a refined branch (the final check of calibrated.py): the wrapped joints q, whose
+ * refinement ended at error size, reproduce the pose to ACCURACY (FK evaluated again on q) on the branch of
+ * seed.  Returns 1 on branch b's layout, -1 off it, 0 when not accepted; *res is size, or the error of the
+ * FK evaluated again when it passed. */
+static int accepted(const double *P, const double rt[4], const double tt[3], const double seed[6],
+                    const double q[6], int b, double size, double *res)
 {
     double hc[6], hs[6], ls[3], lr[3], r[4], t[3], e[6];
-    double size = refine_lm(P, rt, tt, q0, q);
-    for (int k = 0; k < 6; k++) q[k] = wrapa(q[k]);
     *res = size;
     if (!(size <= P[P_ACCURACY])) return 0;
-    halves(q0, hc, hs);
-    labels(P, q0, hc, hs, ls);
+    halves(seed, hc, hs);
+    labels(P, seed, hc, hs, ls);
     halves(q, hc, hs);
     labels(P, q, hc, hs, lr);
     if (!branch_kept(P, ls, lr)) return 0;
@@ -718,6 +720,14 @@ static int robust(const double *P, const double rt[4], const double tt[3], const
     if (!(fin <= P[P_ACCURACY])) return 0;
     *res = fin;
     return layout_ok(P, q, b) ? 1 : -1;
+}
+
+static int robust(const double *P, const double rt[4], const double tt[3], const double q0[6], int b,
+                  double q[6], double *res)
+{
+    double size = refine_lm(P, rt, tt, q0, q);
+    for (int k = 0; k < 6; k++) q[k] = wrapa(q[k]);
+    return accepted(P, rt, tt, q0, q, b, size, res);
 }
 
 /* calibrated._polish from q0 (a stalled branch, seed the branch's seed): undamped Gauss–Newton steps that
@@ -752,20 +762,10 @@ static int polish(const double *P, const double rt[4], const double tt[3], const
         if (size < best) { best = size; memcpy(best_q, q, sizeof best_q); }
         if (best <= P[P_STOP]) break;
     }
-    *res = best;
     for (int i = 0; i < 6; i++) q[i] = wrapa(best_q[i]);
-    if (!(best <= P[P_ACCURACY])) return 0;
-    double ls[3], lr[3];
-    halves(seed, hc, hs);
-    labels(P, seed, hc, hs, ls);
-    halves(q, hc, hs);
-    labels(P, q, hc, hs, lr);
-    if (!branch_kept(P, ls, lr) || !layout_ok(P, q, b)) return 0;
-    poe_cs(P, hc, hs, r, t, NULL);
-    double fin = pose_err(rt, tt, r, t, e);
-    if (!(fin <= P[P_ACCURACY])) return 0;
-    *res = fin;
-    return 1;
+    int ok = accepted(P, rt, tt, seed, q, b, best, res);
+    if (ok < 0) *res = best;                       /* off the layout: not a solution here */
+    return ok > 0;
 }
 
 /* calibrated._snapped_poses for θ1 branch i1: the target rotation turned about the flange origin so that

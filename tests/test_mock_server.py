@@ -451,9 +451,17 @@ def test_a_stopj_sent_just_before_a_reset_is_still_received(make_mock):
     held, release = threading.Event(), threading.Event()
     mock._server.call(lambda: (held.set(), release.wait(5)))
     assert held.wait(2)
-    mock._server.send(next(c.id for c in mock._server.clients.values() if c.port == 30002), b"x" * 64)
+    client = next(c for c in mock._server.clients.values() if c.port == 30002)
+    mock._server.send(client.id, b"x" * 64)
     s.sendall(b"stopj(2.0)\n")
-    time.sleep(0.05)                              # the bytes reach the mock's socket before the reset
+
+    def arrived():                                # the bytes reach the mock's socket before the reset
+        try:
+            return client.sock.recv(64, socket.MSG_PEEK | socket.MSG_DONTWAIT) == b"stopj(2.0)\n"
+        except BlockingIOError:
+            return False
+
+    assert mock.wait_for(arrived, timeout=2)
     s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
     s.close()
     release.set()

@@ -1092,13 +1092,12 @@ def _in_model(core, steps, model, speed, acc, max_joint_move):
     path = core.path
     tcp_arg = None if not np.any(core.tcp) else core.tcp
     limits = np.asarray(core.robot.joint_limits, dtype=float)
-    seeds = np.array([step.target for step in steps[:n]], dtype=float).reshape(n, 6)
-    sols, valid, residual = ik_batch_calibrated(core.rigid, model, tcp=tcp_arg, reference=seeds, residuals=True)
+    targets = np.array([step.target for step in steps], dtype=float).reshape(-1, 6)
+    sols, valid, residual = ik_batch_calibrated(core.rigid, model, tcp=tcp_arg, reference=targets[:n], residuals=True)
     replays = _replays_in_model(core.selected, core.rigid, model, tcp_arg)
     # every step's target moved to its pose's calibrated solution nearest it, in one call
     ks = np.arange(len(steps)) % n
-    nearest, near_ok = _nearest_rows(sols[ks], valid[ks], np.array([step.target for step in steps], dtype=float)
-                                     .reshape(-1, 6), limits)
+    nearest, near_ok = _nearest_rows(sols[ks], valid[ks], targets, limits)
     done_segments = {}
 
     def followed(step, pose):
