@@ -7,7 +7,9 @@
  * what calibrated._ik_batch_numpy does next: the robust damped path (_refine), the singular-family
  * restarts, the wrist-flip retry, the polish (_finish), the last-resort seeds (_last_resort), valley
  * tracing (_traced) and _place_exact; and the acceptance of calibrated.py (FK reproduces the pose to
- * ACCURACY, the configuration is the seed's: _branch_kept and _layout_ok).  Where the numpy path would
+ * ACCURACY, the configuration is the seed's: _branch_kept and _layout_ok).  Before any of it, a branch
+ * the nominal model misses is declared unreachable at once where the calibrated chain's exact elbow
+ * geometry (calibrated_kernel.elbow_geometry) or the first-order bound of its deviation shows it is.  Where the numpy path would
  * decide otherwise (a pose within REGULAR_MARGIN of a nominal domain limit, a seed numpy verifies by its
  * FK, a polish at a singular Jacobian) the pose is reported as HANDOFF and solved by the numpy path.  A
  * batch runs on several threads (poses are independent).
@@ -62,6 +64,18 @@ enum {
     P_WSING,           /* WRIST_SINGULAR */
     P_NSING,           /* NEAR_SINGULAR */
     P_FALLBACK_TOL,    /* FALLBACK_TOLERANCE: a near-singular family member must reproduce its pose to this */
+    /* the exact elbow verdict (calibrated_kernel.elbow_geometry, in its _GEOMETRY_LAYOUT order) */
+    P_GEO_C1,                      /* 3: the foot on A1 of the common normal of A1 and A2 */
+    P_GEO_W1 = P_GEO_C1 + 3,       /* 3: ω1 */
+    P_GEO_W2 = P_GEO_W1 + 3,       /* 3: ω2 */
+    P_GEO_W12 = P_GEO_W2 + 3,      /* ω1·ω2 */
+    P_GEO_W1X2,                    /* 3: ω1 × ω2 */
+    P_GEO_G5LO = P_GEO_W1X2 + 3, P_GEO_G5HI, P_GEO_GLO, P_GEO_GHI, P_GEO_HLO, P_GEO_HHI,
+    P_GEO_Z,                       /* 3: Z (on A6 nearest A5), flange coordinates */
+    P_GEO_XC = P_GEO_Z + 3,        /* 3: the centre of the circle of X(θ6), flange coordinates */
+    P_GEO_A = P_GEO_XC + 3,        /* 3, 3: its unit radii a, b (X = xc + rho6 (a cos θ6 − b sin θ6)) */
+    P_GEO_B = P_GEO_A + 3,
+    P_GEO_RHO6 = P_GEO_B + 3,
     P_NOM,             /* 40: the nominal re-anchored chain, laid out as P_OMEGA, P_LINK, P_MROT */
     P_NOM_END = P_NOM + 40 - 1,
     P_NFALL,           /* number of fallbacks that follow */
@@ -267,6 +281,8 @@ typedef struct {
     double sin5[2];     /* |sin θ5| of each θ1 root */
     double sw[2];       /* |sw|: horizontal distance of the wrist point in the arm plane */
     int cylinder;       /* the wrist point is inside the shoulder cylinder (every branch ST_NONE) */
+    int regular[2];     /* θ1 root away from the singular wrist: t1 and t6 below are its closed form's */
+    double t1[2], t6[2];    /* θ1 of each root, θ6 of its θ5 ≥ 0 branch (the other: θ6 ± π) */
 } nominal_t;
 
 /* ---- the singular wrist (kinematics._wrist_halves, _feasible_arcs, _nearest_on_arcs, _planar, _arm,
@@ -437,6 +453,7 @@ static void nominal_ik(const double *P, const double r[4], const double t[3], do
     out->sin5[0] = out->sin5[1] = 0.0;
     out->sw[0] = out->sw[1] = 0.0;
     out->cylinder = 0;
+    out->regular[0] = out->regular[1] = 0;
     if (!(rho - d4 > m)) {
         int st = rho < d4 - m ? ST_NONE : ST_HANDOFF;
         out->cylinder = st == ST_NONE;
@@ -479,6 +496,9 @@ static void nominal_ik(const double *P, const double r[4], const double t[3], do
         else t6 = t234 - atan2(-h20 - e1, h21 - e2);
         if (t6 >= PI_) t6 -= TWO_PI_;
         else if (t6 < -PI_) t6 += TWO_PI_;
+        out->regular[i1] = 1;
+        out->t1[i1] = t1;
+        out->t6[i1] = t6;
         double k = d5 / hyp, ds = k * h22, dc = k * ax;
         for (int i5 = 0; i5 < 2; i5++) {
             int base = 4 * i1 + 2 * i5;
@@ -614,6 +634,127 @@ static double verdict_margin(const double *P, const nominal_t *nom, int i1)
     double du5 = asin(eps / s5) + dth1;                     /* the wrist-2 axis, in the turning arm plane */
     double dl = dsw + d5v + d5 * du5;                       /* L = |(sw, vz) + d5 (in-plane axis 5)| */
     return P[P_VERDICT] * dl;
+}
+
+/* ---- the exact elbow verdict (calibrated_kernel.elbow_geometry; see its module docstring) ---- */
+
+static inline double dot3(const double *a, const double *b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+
+/* The hull, relative to c, of {x in [c - W, c + W] : A cos x + B sin x + C in [lo, hi]} (W < π/2): 1 with
+ * [*rlo, *rhi], 0 when empty.  The set is x - phi in ±[alo, ahi]; each of its two arcs is cut by the window
+ * (in all three 2π shifts) and the pieces are joined, a superset of the true set. */
+static int window_set(double A, double B, double C, double lo, double hi, double c, double W,
+                      double *rlo, double *rhi)
+{
+    double R = hypot(A, B);
+    if (!(R > 1e-300)) {
+        if (!(C >= lo && C <= hi)) return 0;
+        *rlo = -W; *rhi = W;
+        return 1;
+    }
+    double ulo = (lo - C) / R, uhi = (hi - C) / R;
+    if (ulo > 1.0 || uhi < -1.0) return 0;
+    if (!(ulo == ulo && uhi == uhi)) { *rlo = -W; *rhi = W; return 1; }
+    double phi = atan2(B, A), alo = acos(fmin(1.0, fmax(-1.0, uhi))), ahi = acos(fmin(1.0, fmax(-1.0, ulo)));
+    double best_lo = INFINITY, best_hi = -INFINITY;
+    for (int sgn = -1; sgn <= 1; sgn += 2) {
+        double a = sgn > 0 ? phi + alo : phi - ahi, b = sgn > 0 ? phi + ahi : phi - alo;
+        double mid = wrapa(0.5 * (a + b) - c), half = 0.5 * (b - a);
+        for (int k = -1; k <= 1; k++) {
+            double l = fmax(mid - half + k * TWO_PI_, -W), h = fmin(mid + half + k * TWO_PI_, W);
+            if (l <= h) { best_lo = fmin(best_lo, l); best_hi = fmax(best_hi, h); }
+        }
+    }
+    if (!(best_lo <= best_hi)) return 0;
+    *rlo = best_lo; *rhi = best_hi;
+    return 1;
+}
+
+/* the largest and smallest of cos(x - phi) over x in [a, b] (b - a < 2π) */
+static void cos_range(double phi, double a, double b, double *cmin, double *cmax)
+{
+    double half = 0.5 * (b - a), ca = cos(a - phi), cb = cos(b - phi);
+    *cmax = fabs(wrapa(phi - 0.5 * (a + b))) <= half ? 1.0 : fmax(ca, cb);
+    *cmin = fabs(wrapa(phi + PI_ - 0.5 * (a + b))) <= half ? -1.0 : fmin(ca, cb);
+}
+
+/* Which branches of the flange pose (rt, tt) have no calibrated solution by the exact elbow geometry:
+ * out[b] = 1 (else 0).  Every solution has θ1 with (G(Z) - c1)·n1(θ1) in [g5lo, g5hi]: none, and the pose
+ * has no solution.  For a θ1 root away from the shoulder and wrist singularities (where the first-order
+ * bounds of the early verdict give the root's θ1 and each wrist's θ6 to within the windows W1, W6, with
+ * the factor VERDICT: a solution on a branch of the root has its θ1 and θ6 there, and its configuration
+ * labels cannot be the other root's or wrist's), θ1 is in the window's part of that set, θ6 where the
+ * plane condition (X(θ6) - c1)·n1 in [glo, ghi] holds for some such θ1 (n1 turns by at most the θ1
+ * interval's half-width), and the elbow |X(θ6) - c1| must be in [hlo, hhi] there: when it is not, the
+ * root's branches of that wrist are unreachable (both elbows).  Returns 1 when some branch is marked. */
+static int elbow_verdict(const double *P, const double rt[4], const double tt[3], const nominal_t *nom, int out[8])
+{
+    const double *c1 = P + P_GEO_C1, *w1 = P + P_GEO_W1, *w2 = P + P_GEO_W2, *w1x2 = P + P_GEO_W1X2;
+    double w12 = P[P_GEO_W12], rho6 = P[P_GEO_RHO6], band = P[P_BAND];
+    double p5[3], xc[3], aw[3], bw[3], d[3], dx[3];
+    int any = 0;
+    for (int b = 0; b < 8; b++) out[b] = 0;
+    rotv(rt, P[P_GEO_Z], P[P_GEO_Z + 1], P[P_GEO_Z + 2], p5);
+    rotv(rt, P[P_GEO_XC], P[P_GEO_XC + 1], P[P_GEO_XC + 2], xc);
+    rotv(rt, P[P_GEO_A], P[P_GEO_A + 1], P[P_GEO_A + 2], aw);
+    rotv(rt, P[P_GEO_B], P[P_GEO_B + 1], P[P_GEO_B + 2], bw);
+    for (int k = 0; k < 3; k++) {
+        d[k] = p5[k] + tt[k] - c1[k];
+        dx[k] = xc[k] + tt[k] - c1[k];
+    }
+    /* f(θ1) = (G(Z) - c1)·R(ω1, θ1) ω2 = C1 + A1 cos θ1 + B1 sin θ1 */
+    double dw1 = dot3(d, w1), A1 = dot3(d, w2) - dw1 * w12, B1 = dot3(d, w1x2), C1 = dw1 * w12;
+    double g5lo = P[P_GEO_G5LO], g5hi = P[P_GEO_G5HI], R1 = hypot(A1, B1);
+    if (R1 + C1 < g5lo || C1 - R1 > g5hi) {
+        for (int b = 0; b < 8; b++) out[b] = 1;
+        return 1;
+    }
+    if (nom->cylinder) return 0;
+    double dp = P[P_DELTA_P], dq = P[P_DELTA_Q], d4 = P[P_D4], f = P[P_VERDICT];
+    double d5v = dp + 2.0 * dq * P[P_D6], sw = nom->sw[0];
+    if (!(sw > 4.0 * d5v)) return 0;
+    double rho = sqrt(sw * sw + d4 * d4);
+    double dsw = d5v * rho / sw, dth1 = d5v * (sw + d4) / (rho * sw), eps = dth1 + 2.0 * dq;
+    if (!(sw - f * dsw > band * P[P_REACH])) return 0;      /* the shoulder label |v_x| is not near 0 */
+    double W1 = f * dth1;
+    if (!(W1 < 1.5)) return 0;
+    double ndx = sqrt(dot3(dx, dx));
+    double E0 = dot3(dx, dx) + rho6 * rho6, EA = 2.0 * rho6 * dot3(dx, aw), EB = -2.0 * rho6 * dot3(dx, bw);
+    double ER = hypot(EA, EB), ephi = atan2(EB, EA);
+    double hlo2 = P[P_GEO_HLO] * P[P_GEO_HLO], hhi2 = P[P_GEO_HHI] * P[P_GEO_HHI];
+    for (int i1 = 0; i1 < 2; i1++) {
+        if (!nom->regular[i1]) continue;
+        double s5 = nom->sin5[i1];
+        double lo1, hi1;
+        if (!window_set(A1, B1, C1, g5lo, g5hi, nom->t1[i1], W1, &lo1, &hi1)) {
+            for (int k = 0; k < 4; k++) out[4 * i1 + k] = 1;   /* no θ1 of this root */
+            any = 1;
+            continue;
+        }
+        if (!(s5 > 4.0 * eps && s5 > band + f * eps)) continue;  /* the wrist label θ5 is not near 0 or π */
+        double W6 = f * (2.0 * dq + asin(fmin(1.0, eps / s5)));
+        if (!(W6 < 1.5)) continue;
+        double tc = nom->t1[i1] + 0.5 * (lo1 + hi1), hw = 0.5 * (hi1 - lo1);
+        double ct = cos(tc), st = sin(tc), n[3];
+        for (int k = 0; k < 3; k++) n[k] = w2[k] * ct + w1x2[k] * st + w1[k] * w12 * (1.0 - ct);
+        double kap = (ndx + rho6) * hw;
+        double A6 = rho6 * dot3(aw, n), B6 = -rho6 * dot3(bw, n), C6 = dot3(dx, n);
+        for (int i5 = 0; i5 < 2; i5++) {
+            double t6 = nom->t6[i1];
+            if (i5) t6 = t6 >= 0.0 ? t6 - PI_ : t6 + PI_;
+            double lo6, hi6, cmin, cmax;
+            int reach = window_set(A6, B6, C6, P[P_GEO_GLO] - kap, P[P_GEO_GHI] + kap, t6, W6, &lo6, &hi6);
+            if (reach) {
+                cos_range(ephi, t6 + lo6, t6 + hi6, &cmin, &cmax);
+                reach = E0 + ER * cmax >= hlo2 && E0 + ER * cmin <= hhi2;
+            }
+            if (!reach) {
+                out[4 * i1 + 2 * i5] = out[4 * i1 + 2 * i5 + 1] = 1;
+                any = 1;
+            }
+        }
+    }
+    return any;
 }
 
 /* ---- the robust damped path (calibrated._refine), for one branch ---- */
@@ -1272,6 +1413,19 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
         }
         /* within that: every branch gets the fallback seeds (no verdict), as in numpy */
     }
+    /* the exact elbow verdict, where the nominal model misses a branch */
+    int geo[8] = {0};
+    int open_nominal = 0;
+    for (int b = 0; b < 8; b++) open_nominal |= nom.status[b] != ST_VALID;
+    if (open_nominal && elbow_verdict(P, rt, tt, &nom, geo)) {
+        int all = 1;
+        for (int b = 0; b < 8; b++) all &= geo[b];
+        if (all) {   /* no θ1 reaches the wrist: no solution at all */
+            for (int b = 0; b < 8; b++) status[b] = ST_VERDICT;
+            stats->verdict += 8;
+            return 0;
+        }
+    }
     stats_t n = {0};                /* counted only when the pose is decided here */
     int nfall = (int)P[P_NFALL];
     nominal_t fnom[16];
@@ -1288,7 +1442,7 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
         if (nom.status[b] == ST_VALID) {
             seed = nom.q[b];
         } else {
-            if (!nom.cylinder && nom.viol[b] > verdict_margin(P, &nom, b >> 2)) {
+            if (geo[b] || (!nom.cylinder && nom.viol[b] > verdict_margin(P, &nom, b >> 2))) {
                 n.verdict++;
                 kind[b] = BR_VERDICT;
                 status[b] = ST_VERDICT;
@@ -1784,7 +1938,7 @@ static struct PyModuleDef module = {
 PyMODINIT_FUNC PyInit__ur3dq_calik(void)
 {
     PyObject *m = PyModule_Create(&module);
-    if (m && (PyModule_AddIntConstant(m, "PARAMS_MIN", P_MIN) < 0 || PyModule_AddIntConstant(m, "ABI", 8) < 0)) {
+    if (m && (PyModule_AddIntConstant(m, "PARAMS_MIN", P_MIN) < 0 || PyModule_AddIntConstant(m, "ABI", 9) < 0)) {
         Py_DECREF(m);
         return NULL;
     }

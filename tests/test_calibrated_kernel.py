@@ -30,9 +30,9 @@ from ur3dq.calibrated import (
     perturbed_calibration,
     solve_calibrated,
 )
-from ur3dq.dualquat import DualQuaternion
+from ur3dq.dualquat import DualQuaternion, dq_to_matrix
 from ur3dq.errors import UsageError
-from ur3dq.kinematics import fk_batch, pose_error
+from ur3dq.kinematics import fk_batch, pose_error, solve
 from ur3dq.robots import ROBOTS, get_robot
 
 PI = math.pi
@@ -234,6 +234,62 @@ def test_deviation_bound_holds(cal):
     assert dp <= 4 * ep.max()
 
 
+def _elbow_relations(cal, q):
+    """The three quantities of the exact elbow verdict at the calibrated FK pose of joints q (n, 6): the
+    wrist slab f = (G(Z) − c1)·n1(θ1), the plane C = (X(θ6) − c1)·n1(θ1) and the elbow E = |X(θ6) − c1|,
+    computed here from the flange pose with 3×3 matrices (not the kernel's code)."""
+    g = ck.elbow_geometry(cal._chain)
+    pose = fk_batch_calibrated(q, cal)
+    mats = dq_to_matrix(pose)
+    R, t = mats[:, :3, :3], mats[:, :3, 3]
+    th1, th6 = q[:, 0], q[:, 5]
+    w1, w2 = g["w1"], g["w2"]
+    n1 = (np.cos(th1)[:, None] * w2 + np.sin(th1)[:, None] * np.cross(w1, w2)
+          + (1.0 - np.cos(th1))[:, None] * (w1 @ w2) * w1)
+    wrist = R @ g["z"] + t
+    x_f = g["xc"] + g["rho6"] * (np.cos(th6)[:, None] * g["a"] - np.sin(th6)[:, None] * g["b"])
+    X = np.einsum("nij,nj->ni", R, x_f) + t
+    f = np.einsum("ni,ni->n", wrist - g["c1"], n1)
+    C = np.einsum("ni,ni->n", X - g["c1"], n1)
+    E = np.linalg.norm(X - g["c1"], axis=1)
+    return g, f, C, E
+
+
+@settings(max_examples=60, deadline=None)
+@given(name=st.sampled_from(["UR3", "UR5", "UR10", "UR3e", "UR10e", "UR16e"]), cal_seed=st.integers(0, 9),
+       q=st.lists(st.floats(-2 * PI, 2 * PI), min_size=6, max_size=6))
+def test_the_exact_elbow_geometry_holds_at_every_joint_vector(name, cal_seed, q):
+    # the relations behind the exact elbow verdict hold for any joints of a calibrated model with
+    # ill-conditioned d2…d4 (so a pose missing them has no solution)
+    g, f, C, E = _elbow_relations(physical(name, cal_seed), np.array([q]))
+    tol = 1e-12
+    assert g["g5lo"] - tol <= f[0] <= g["g5hi"] + tol
+    assert g["glo"] - tol <= C[0] <= g["ghi"] + tol
+    assert g["hlo"] - tol <= E[0] <= g["hhi"] + tol
+
+
+@pytest.mark.parametrize("cal", [physical("UR3", 1), physical("UR10", 2), real_set()], ids=["UR3", "UR10", "real"])
+def test_the_exact_elbow_geometry_is_sharp(cal):
+    # the elbow bound is within 0.2 mm of the reach random joints show (the first-order verdict's margin is
+    # tens of mm), and the wrist slab (θ1's) within 3 times the width they show
+    g, f, C, E = _elbow_relations(cal, np.random.default_rng(3).uniform(-PI, PI, (20000, 6)))
+    assert g["g5lo"] <= f.min() and f.max() <= g["g5hi"] and g["glo"] <= C.min() and C.max() <= g["ghi"]
+    assert g["hlo"] <= E.min() and E.max() <= g["hhi"]
+    assert g["hhi"] - E.max() < 2e-4 and E.min() - g["hlo"] < 2e-3
+    assert g["g5hi"] - g["g5lo"] < 3 * (f.max() - f.min())
+
+
+@pytest.mark.parametrize("name, cal_seed", [("UR3", 1), ("UR10e", 4), ("UR16e", 0)])
+def test_kernel_gives_the_numpy_path_solutions_at_a_stretched_elbow(name, cal_seed):
+    # where the exact elbow verdict decides most: poses of a nearly stretched elbow (|θ3| < 0.1), whose
+    # other branches miss the reach by millimetres.  The kernel declares them unreachable at once and
+    # still finds every distinct solution the numpy path finds
+    q = np.random.default_rng(11).uniform(-PI, PI, (30, 6))
+    q[:, 2] = np.random.default_rng(12).uniform(-0.1, 0.1, 30)
+    stats = _compare(physical(name, cal_seed), q)
+    assert stats["verdict"] > 0 and stats["handoff"] == 0, stats
+
+
 def test_early_verdict_drops_no_solution_the_numpy_path_finds():
     # the branches the kernel declares unreachable at once (status 3) have no distinct numpy solution,
     # and far-out branches are declared so (no fallback seeds for them)
@@ -297,24 +353,32 @@ def _pushed_out(cal, q, metres):
 
 @pytest.mark.parametrize("beyond", [0.002, 0.012])
 def test_an_unreachable_pose_near_the_reach_is_decided_by_the_kernel(monkeypatch, beyond):
-    # 2 or 12 mm beyond the reach of a stretched elbow: inside the early verdict's margin for half the
-    # branches, whose refinements, last-resort seeds and polish stall away from a solution (at 2 mm within
-    # the trace limit: the valleys are traced, twice, as in numpy).  No solution, decided by the kernel as the
-    # numpy path decides it (which took 0.7 s and 0.1 s; the kernel 3 ms and 0.2 ms)
+    # 2 or 12 mm beyond the reach of a stretched elbow.  At 2 mm, within the slack of the exact elbow verdict
+    # for some branches: their refinements, last-resort seeds and polish stall away from a solution, within
+    # the trace limit, so the valleys are traced, twice, as in numpy.  At 12 mm the exact elbow verdict
+    # declares every branch unreachable at once (before it: half the branches refined, numpy's way).  No
+    # solution either way, as the numpy path decides (which took 0.7 s and 0.1 s; the kernel 3 ms and 0.01 ms)
     cal = physical("UR3", 1)
     pose = _pushed_out(cal, np.array([[0.3, -0.5, 0.0, -1.0, 1.2, 0.4]]), beyond)
     stats = {}
     _, valid, res = ik_batch_calibrated(pose, cal, residuals=True, stats=stats)
-    assert not valid.any() and stats["handoff"] == 0 and 0 < stats["verdict"] < 8, stats
-    assert np.isfinite(res).any() and np.all(res[np.isfinite(res)] > 1e-3)  # refined, and far from a solution
+    assert not valid.any() and stats["handoff"] == 0, stats
+    if beyond < 0.01:
+        assert 0 < stats["verdict"] < 8, stats
+        assert np.isfinite(res).any() and np.all(res[np.isfinite(res)] > 1e-3)  # refined, far from a solution
+    else:
+        assert stats["verdict"] == 8 and stats["rows"] == 0 and np.all(np.isinf(res)), stats
     got = solve_calibrated(DualQuaternion.from_coefficients(pose[0], check=False), cal)
     monkeypatch.setattr(ck, "ENABLED", False)
     _, ref_valid, ref_res = cm._ik_batch_numpy(pose, cal, None, True)
     want = solve_calibrated(DualQuaternion.from_coefficients(pose[0], check=False), cal)
     assert not ref_valid.any()
     assert len(got) == len(want) == 0
-    assert got.reason.startswith("the inverse kinematics on the calibrated model did not converge")
     assert want.reason.startswith("the inverse kinematics on the calibrated model did not converge")
+    if beyond < 0.01:
+        assert got.reason.startswith("the inverse kinematics on the calibrated model did not converge")
+    else:   # declared at once: the nominal model's reason (it misses the pose too, by about as much)
+        assert got.reason == solve(pose[0], cal.robot).reason and "reach" in got.reason, got.reason
 
 
 def test_the_kernel_traces_a_valley_as_the_numpy_path_does():

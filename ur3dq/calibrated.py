@@ -1557,7 +1557,10 @@ def solve_calibrated(pose, model, reference=None, tcp=None):
         any_singular = True
     if sol is None:
         if not finite:
-            reason = nk.solve(c, m.robot, tcp=tcp).reason or "no branch of the nominal inverse kinematics seeds the pose"
+            # every branch declared unreachable at once (the early verdicts): the nominal model's reason,
+            # or, where only the calibrated model misses the pose, that
+            reason = nk.solve(c, m.robot, tcp=tcp).reason or (
+                "the pose is out of reach of the calibrated model (the nominal model reaches it)")
         else:
             reason = (f"the inverse kinematics on the calibrated model did not converge "
                       f"(smallest residual {min(finite):.3g} m/rad after refinement)")

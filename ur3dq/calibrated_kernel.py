@@ -12,8 +12,9 @@ without a compiler the numpy path is used) does, per pose and branch:
    ``REGULAR_MARGIN · reach`` of a nominal domain limit (shoulder cylinder,
    stretched or folded elbow) is **handed off**: the numpy path solves the
    whole pose;
-2. the **early unreachable verdict** (below) for a branch the nominal model
-   cannot reach; inside the verdict's margin, the fallback seeds of
+2. the **early unreachable verdicts** (below: the calibrated chain's exact
+   elbow geometry, and a first-order bound of its deviation from the nominal
+   one) for a branch the nominal model cannot reach; where neither decides, the fallback seeds of
    :data:`ur3dq.calibrated._FALLBACKS` in their order (``"scale"``,
    ``"push"``, ``"snap"``: the first that the nominal model can reach is the
    seed, as in numpy).  At or near a singular nominal wrist (a snapped pose
@@ -104,10 +105,52 @@ the deviation; it is used only where ``s_w > 4 δ5`` and ``|sin θ5| > 4 ε``
 orders are at most about a third of it, and the factor 2 covers them.  Typical margins:
 ~30 mm on a UR3 (most unreachable branches miss the nominal domain by
 centimetres to tenths of a metre).
+
+The exact elbow verdict (the calibrated model's own geometry)
+------------------------------------------------------------
+The bound above compares two models at the same joints, so it carries every
+difference between them (joint offsets, link lengths: 5 mm on a UR3).  The
+calibrated chain alone gives sharper facts.  Joint ``k`` turns about the line
+``A_k`` (``E_k``, a rotation about it), and a flange pose ``T`` is reached by
+``q`` when ``E1 ⋯ E6 = G = T M̂⁻¹``.  Take ``P`` on ``A2`` nearest ``A1``
+(``c1`` its foot on ``A1``, so ``P − c1`` is perpendicular to both axes),
+``Q`` on ``A4`` nearest ``A5`` (``c45`` its foot on ``A5``, ``|Q − c45| =
+r45``) and ``Z`` on ``A6`` nearest ``A5``.  A rotation fixes the points of its
+axis and keeps distances, and a rotation about ``A2`` keeps the ``ω2``
+component of any point relative to ``P``.  Hence, with ``n1 = R(ω1, θ1) ω2``:
+
+* ``E6`` fixes ``Z``: ``(G(Z) − c1)·n1 = (E3 E4 E5 Z − P)·ω2``, which lies in
+  ``[g5lo, g5hi]`` (``E5`` moves ``Z`` by ``r56`` at most; ``E4`` and ``E3`` turn
+  ``ω2`` by twice the sine of their axes' tilt from it);
+* ``E4`` fixes ``Q`` and ``E5`` fixes ``c45``: ``E1E2E3 Q = X(θ6) + u`` with
+  ``|u| = r45`` and ``X(θ6) = G(E6(−θ6) c45)``, a circle of radius ≈ d5 about
+  the flange axis;
+* the elbow: ``|E1E2E3 Q − E1 P| = |E3 Q − P|``, whose range over θ3 is exact
+  (a point on a circle about ``A3``), so ``|X(θ6) − c1| ∈ [hlo, hhi]``
+  (widened by ``r12 + r45``);
+* the arm plane: ``(X(θ6) − c1)·n1 = (E3 Q − P)·ω2 − u·n1 ∈ [glo, ghi]``.
+
+:func:`elbow_geometry` gives these constants; on a UR3 the elbow bound is
+within 0.04 mm of the reach random joints show.  The kernel uses them for a
+pose the nominal model misses on some branch: when no θ1 satisfies the first
+(a sinusoid in θ1), the pose has no solution.  Else, for a θ1 root away from
+the singularities (the conditions and, with the same factor, the windows of
+the bound above: ``θ1`` within ``2 δθ1`` of the root's nominal value and
+``θ6`` within ``2 (2 δq + asin(ε / |sin θ5|))`` of each wrist's, so that the
+configuration labels of a solution are the root's and the wrist's), θ1 lies
+in the window's part of the wrist slab, θ6 where the plane condition holds
+for such θ1 (``n1`` turns by at most that interval's half-width), and when
+the elbow condition fails on all of those θ6 the root's two branches of that
+wrist are unreachable.  Measured (``perturbed_calibration`` 0–2, 10,000 random
+poses each of UR3, UR10, UR5e and UR16e): 30–41 % more branches declared
+unreachable at once, no distinct solution lost; the columns it empties held
+duplicates of another column's solution (the other shoulder, reached by a
+wrist flip).
 """
 
 from __future__ import annotations
 
+import math
 import os
 
 import numpy as np
@@ -147,7 +190,7 @@ def _threads_from_environment():
 #: so the results do not depend on it; a single pose always runs on the caller's thread.
 THREADS = _threads_from_environment()
 
-_ABI = 8
+_ABI = 9
 
 #: Why the kernel hands a pose to the numpy path (the counts of ``stats["handoff_reasons"]``):
 #: ``"special"``, within ``REGULAR_MARGIN · reach`` of a nominal domain limit, or a seed inside it only by
@@ -193,6 +236,85 @@ def deviation_bound(chain, nominal):
     return dp, float(e[-1] + dm)
 
 
+def _closest_points(o1, w1, o2, w2):
+    """The points of two non-parallel lines (point o, unit direction w) nearest each other: (on line 1, on line 2)."""
+    r = o1 - o2
+    b, d, e = w1 @ w2, w1 @ r, w2 @ r
+    den = 1.0 - b * b
+    return o1 + (b * e - d) / den * w1, o2 + (e - b * d) / den * w2
+
+
+def _foot(p, o, w):
+    """The point of the line (o, w) nearest p."""
+    return o + ((p - o) @ w) * w
+
+
+def elbow_geometry(chain):
+    """The constants of the exact elbow verdict of a re-anchored chain (see the module docstring), a dict.
+
+    Joint ``k`` (1…6) turns about the line ``A_k`` through ``s_k = link_1 + … + link_(k-1)`` along
+    ``omega_k`` (the zero pose, base frame); the flange is at ``s_7`` with rotation ``M``.  With ``P`` the
+    point of ``A2`` nearest ``A1`` (``c1`` its foot on ``A1``), ``Q`` the point of ``A4`` nearest ``A5``
+    (``c45`` on ``A5``) and ``Z`` the point of ``A6`` nearest ``A5``, every solution of a flange pose
+    ``T`` satisfies, for ``G = T M̂⁻¹`` and ``n1 = R(ω1, θ1) ω2``:
+
+    * ``(G(Z) − c1) · n1 ∈ [g5lo, g5hi]`` (θ1 alone),
+    * ``(X(θ6) − c1) · n1 ∈ [glo, ghi]`` and ``|X(θ6) − c1| ∈ [hlo, hhi]``, where ``X(θ6) = G(E6(−θ6) c45)``
+      runs on a circle about the flange axis: ``xc + rho6 (a cos θ6 − b sin θ6)`` in flange coordinates.
+
+    >>> from ur3dq import calibrated as cm
+    >>> g = elbow_geometry(cm.perturbed_calibration("UR3", seed=1)._chain)
+    >>> round(g["hhi"] - g["hlo"], 3), round(g["rho6"], 4)      # the elbow's range (m), about d5
+    (0.357, 0.0856)
+    """
+    om = np.asarray(chain.omega, dtype=float)
+    s = np.vstack([np.zeros(3), np.cumsum(chain.link, axis=0)])
+    axis = [(s[k], om[k]) for k in range(6)]
+    c1, P = _closest_points(*axis[0], *axis[1])
+    Q, c45 = _closest_points(*axis[3], *axis[4])
+    Z, c56 = _closest_points(*axis[5], *axis[4])
+    r12, r45, r56 = (float(np.linalg.norm(u - v)) for u, v in ((P, c1), (Q, c45), (Z, c56)))
+    w1, w2, w3, w4, w6 = om[0], om[1], om[2], om[3], om[5]
+    s23, s24 = float(np.linalg.norm(np.cross(w2, w3))), float(np.linalg.norm(np.cross(w2, w4)))
+    # h(θ3) = |E3 Q − P|: Q on a circle about A3 (centre o3q, radius rho3), P at axial ap, radial rp
+    o3q = _foot(Q, *axis[2])
+    rho3 = float(np.linalg.norm(Q - o3q))
+    v = P - o3q
+    ap = float(v @ w3)
+    rp = float(np.linalg.norm(v - ap * w3))
+    hmin, hmax = math.hypot(rho3 - rp, ap), math.hypot(rho3 + rp, ap)
+    # g(θ3) = (E3 Q − P)·ω2 exactly in g0 ± rho3 s23; the u term of X adds r45
+    g0 = float((o3q - P) @ w2)
+    # g5 = (E3 E4 E5 Z − P)·ω2: E5 moves Z by r56 about c56; E4, E3 tilt ω2 by 2 s24, 2 s23 at most
+    o4 = _foot(c56, *axis[3])
+    rho4 = float(np.linalg.norm(c56 - o4))
+    o3 = _foot(o4, *axis[2])
+    dg5 = r56 + 2.0 * s24 * (rho4 + r56) + 2.0 * s23 * (float(np.linalg.norm(o4 - o3)) + rho4 + r56)
+    g50 = float((c56 - P) @ w2)
+    m = np.asarray(chain.m_rot, dtype=float)
+    mw, mx, my, mz = m / np.linalg.norm(m)
+    Mt = np.array([[1 - 2 * (my * my + mz * mz), 2 * (mx * my - mw * mz), 2 * (mx * mz + mw * my)],
+                   [2 * (mx * my + mw * mz), 1 - 2 * (mx * mx + mz * mz), 2 * (my * mz - mw * mx)],
+                   [2 * (mx * mz - mw * my), 2 * (my * mz + mw * mx), 1 - 2 * (mx * mx + my * my)]]).T
+    o6 = _foot(c45, *axis[5])
+    rho6 = float(np.linalg.norm(c45 - o6))
+    a = (c45 - o6) / rho6
+    return {"c1": c1, "w1": w1, "w2": w2, "w12": float(w1 @ w2), "w1x2": np.cross(w1, w2),
+            "g5lo": g50 - dg5, "g5hi": g50 + dg5, "glo": g0 - rho3 * s23 - r45, "ghi": g0 + rho3 * s23 + r45,
+            "hlo": max(0.0, hmin - r12 - r45), "hhi": hmax + r12 + r45,
+            "z": Mt @ (Z - s[6]), "xc": Mt @ (o6 - s[6]), "a": Mt @ a, "b": Mt @ np.cross(w6, a), "rho6": rho6}
+
+
+#: The order of :func:`elbow_geometry`'s values in the kernel's parameters (P_GEO…).
+_GEOMETRY_LAYOUT = ("c1", "w1", "w2", "w12", "w1x2", "g5lo", "g5hi", "glo", "ghi", "hlo", "hhi", "z", "xc", "a",
+                    "b", "rho6")
+
+
+def _geometry_values(chain):
+    g = elbow_geometry(chain)
+    return [float(x) for k in _GEOMETRY_LAYOUT for x in np.atleast_1d(g[k])]
+
+
 _FALLBACK_KINDS = {"scale": 0.0, "push": 1.0, "snap": 2.0}
 
 
@@ -233,7 +355,8 @@ def _build(model, nominal, key):
              float(KERNEL_STEPS), float(JACOBIAN_EVERY), (2.0 * nk.NEAR_SINGULAR) ** 2,
              *map(float, robust[:10]), float(min(robust[10], robust[0])), *map(float, robust[11:15]),
              float(robust[10]), g.tol, g.merge, g.a2a3_2, nk.WRIST_SINGULAR, nk.NEAR_SINGULAR,
-             nk.FALLBACK_TOLERANCE, *nominal.omega.reshape(-1), *nominal.link.reshape(-1), *nominal.m_rot,
+             nk.FALLBACK_TOLERANCE, *_geometry_values(ch),
+             *nominal.omega.reshape(-1), *nominal.link.reshape(-1), *nominal.m_rot,
              float(len(falls))]
     if len(head) != _calik.PARAMS_MIN:   # the layout of src/_ur3dq_calik.c's parameter enum: one slot off is silent
         raise RuntimeError(f"the kernel expects {_calik.PARAMS_MIN} parameters before its fallback table, "
