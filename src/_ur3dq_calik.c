@@ -1891,14 +1891,11 @@ static PyObject *calik_solve_one(PyObject *self, PyObject *args)
         keep[k++] = b;
         if (fabs(sin(sols[6 * b + 4])) < 1e-6) singular = 1;
     }
-    PyObject *flat = PyList_New(6 * k);
+    /* their joints as the bytes of a (k, 6) float64 array (numpy wraps a bytearray without copying) */
+    double packed[48];
+    for (int j = 0; j < k; j++) memcpy(packed + 6 * j, sols + 6 * keep[j], 6 * sizeof(double));
+    PyObject *flat = PyByteArray_FromStringAndSize((const char *)packed, (Py_ssize_t)(6 * k * sizeof(double)));
     if (!flat) return NULL;
-    for (int j = 0; j < k; j++)
-        for (int i = 0; i < 6; i++) {
-            PyObject *v = PyFloat_FromDouble(sols[6 * keep[j] + i]);
-            if (!v) { Py_DECREF(flat); return NULL; }
-            PyList_SET_ITEM(flat, 6 * j + i, v);
-        }
     return Py_BuildValue("(Nid)", flat, singular, best);
 }
 

@@ -426,7 +426,7 @@ def test_single_pose_kernel_agrees_with_the_numpy_path(monkeypatch):
     got = [solve_calibrated(DualQuaternion.from_coefficients(p, check=False), cal, reference=r) for p, r in zip(poses, q)]
     decided = [ck.solve_one(p, cm._kernel_params(cal)) for p in poses]
     assert sum(d is not None for d in decided) >= len(poses) // 2
-    assert all(d is None or len(d[0]) >= 6 for d in decided)
+    assert all(d is None or (d[0].ndim == 2 and d[0].shape[1] == 6 and len(d[0]) >= 1) for d in decided)
     monkeypatch.setattr(ck, "ENABLED", False)
     want = [solve_calibrated(p, cal, reference=r) for p, r in zip(poses, q)]
     for g, w in zip(got, want):
@@ -435,11 +435,25 @@ def test_single_pose_kernel_agrees_with_the_numpy_path(monkeypatch):
             assert np.abs(g.solutions - w.solutions).max() < 1e-9  # the same order (by distance to the reference)
 
 
+def test_the_single_pose_fast_path_returns_what_solve_calibrated_returns():
+    # inverse_kinematics_calibrated without a reference or TCP calls the kernel straight (no IKResult):
+    # the same solutions, in the same order, as solve_calibrated gives; an unreachable pose gives none
+    cal = physical("UR10e", 2)
+    q = np.random.default_rng(9).uniform(-PI, PI, (12, 6))
+    for p in fk_batch_calibrated(q, cal):
+        dq = DualQuaternion.from_coefficients(p, check=False)
+        fast, full = cm.inverse_kinematics_calibrated(dq, cal), solve_calibrated(dq, cal).solutions
+        assert fast.shape == full.shape and fast.shape[0] >= 1 and np.array_equal(fast, full)
+    far = DualQuaternion.from_pose_vector([3.0, 0, 0.3, 0, 0, 0])
+    assert cm.inverse_kinematics_calibrated(far, cal).shape == (0, 6)
+
+
 def test_unreachable_single_poses_give_the_nominal_reason():
     cal = physical("UR3", 1)
     far = DualQuaternion.from_pose_vector([1.0, 0, 0.3, 0, 0, 0])
     # decided by the verdict, no refinement
-    assert ck.solve_one(far.coefficients, cm._kernel_params(cal)) == ([], 0, math.inf)
+    sols, singular, best = ck.solve_one(far.coefficients, cm._kernel_params(cal))
+    assert sols.shape == (0, 6) and singular == 0 and best == math.inf
     assert solve_calibrated(far, cal).reason.startswith("beyond reach by")
     inside = DualQuaternion.from_pose_vector([0.02, 0.0, 0.3, PI / 2, 0, 0])
     res = solve_calibrated(inside, cal)

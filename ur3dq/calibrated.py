@@ -1541,8 +1541,8 @@ def solve_calibrated(pose, model, reference=None, tcp=None):
     flange = c if tcp is None else nk._flange_coefficients(c, tcp)
     kernel = calibrated_kernel.solve_one(flange, _kernel_params(m), ref) if _use_kernel() else None
     if kernel is not None:
-        flat, any_singular, best = kernel  # distinct solutions (within 1e-11 rad), branch order
-        sol = nk._as_solutions(flat) if flat else None
+        sol, any_singular, best = kernel  # distinct solutions (within 1e-11 rad), branch order
+        sol = sol if len(sol) else None
         finite = [best] if math.isfinite(best) else []
     else:
         sols, valid, res = ik_batch_calibrated(c[None, :], m, tcp=tcp, reference=ref, residuals=True)
@@ -1574,4 +1574,10 @@ def solve_calibrated(pose, model, reference=None, tcp=None):
 
 def inverse_kinematics_calibrated(pose, model, near=None, tcp=None):
     """Every joint vector reaching a pose on a calibrated model: ndarray (k, 6), k ≤ 8."""
+    if near is None and tcp is None and type(pose) is DualQuaternion and type(model) is CalibratedRobot \
+            and model._chain is not None and _use_kernel():
+        # the fast path (what solve_calibrated returns without a reference): the kernel straight on the pose
+        kernel = calibrated_kernel.solve_one(pose._c, _kernel_params(model))
+        if kernel is not None and len(kernel[0]):
+            return kernel[0]
     return solve_calibrated(pose, model, reference=near, tcp=tcp).solutions

@@ -199,9 +199,12 @@ _ABI = 9
 HANDOFF_REASONS = ("special", "singular")
 
 
+_AVAILABLE = _calik is not None and getattr(_calik, "ABI", None) == _ABI
+
+
 def available():
     """True when the compiled kernel ``_ur3dq_calik`` is importable (and of this version)."""
-    return _calik is not None and getattr(_calik, "ABI", None) == _ABI
+    return _AVAILABLE
 
 
 def enabled():
@@ -425,12 +428,21 @@ def ik_batch(c, p, residuals, stats, numpy_path, reference=None):
     return sols, valid
 
 
+_ROW6 = np.dtype((np.float64, (6,)))  # numpy expands the sub-array: frombuffer gives shape (k, 6)
+_frombuffer = np.frombuffer           # (positional arguments: half the call's cost)
+
+
 def solve_one(c, p, reference=None):
-    """One flange pose (array (8,)) on the model of the kernel parameters ``p`` (:func:`params`): ``None`` (the numpy path decides) or ``(flat, any_singular, residual)``:
-    the distinct valid branches' joints (a flat list of 6k floats, branch order), whether any has
-    ``|sin θ5| < 1e-6``, and the smallest residual (``inf`` when every branch was declared unreachable)."""
+    """One flange pose (array (8,)) on the model of the kernel parameters ``p`` (:func:`params`): ``None``
+    (the numpy path decides) or ``(solutions, any_singular, residual)``: the distinct valid branches'
+    joints (a writable ndarray (k, 6), branch order; k may be 0), whether any has ``|sin θ5| < 1e-6``, and
+    the smallest residual (``inf`` when every branch was declared unreachable)."""
     if type(c) is not np.ndarray or c.dtype != np.float64 or not c.flags.c_contiguous:
         c = np.ascontiguousarray(c, dtype=float)
     if reference is not None:
         reference = np.ascontiguousarray(reference, dtype=float)
-    return _calik.solve_one(p, c, reference)
+    out = _calik.solve_one(p, c, reference)
+    if out is None:
+        return None
+    packed, any_singular, best = out
+    return _frombuffer(packed, _ROW6), any_singular, best
