@@ -781,7 +781,10 @@ static int elbow_verdict(const double *P, const double rt[4], const double tt[3]
         double tc = nom->t1[i1] + 0.5 * (lo1 + hi1), hw = 0.5 * (hi1 - lo1);
         double ct = cos(tc), st = sin(tc), n[3];
         for (int k = 0; k < 3; k++) n[k] = w2[k] * ct + w1x2[k] * st + w1[k] * w12 * (1.0 - ct);
-        double kap = (ndx + rho6) * hw;
+        /* over the θ1 interval n1 = R(ω1, δ) nc, |δ| ≤ hw: y·n1 moves by at most (1 − cos hw)|y| + sin hw |y·m|,
+         * m = ω1 × nc, for y = X(θ6) − c1 = dx + rho6 (aw cos θ6 − bw sin θ6) */
+        double m[3] = {w1[1] * n[2] - w1[2] * n[1], w1[2] * n[0] - w1[0] * n[2], w1[0] * n[1] - w1[1] * n[0]};
+        double kap = (1.0 - cos(hw)) * (ndx + rho6) + sin(hw) * (fabs(dot3(dx, m)) + rho6 * hypot(dot3(aw, m), dot3(bw, m)));
         double A6 = rho6 * dot3(aw, n), B6 = -rho6 * dot3(bw, n), C6 = dot3(dx, n);
         for (int i5 = 0; i5 < 2; i5++) {
             double t6 = nom->t6[i1];

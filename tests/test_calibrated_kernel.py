@@ -271,12 +271,12 @@ def test_the_exact_elbow_geometry_holds_at_every_joint_vector(name, cal_seed, q)
 @pytest.mark.parametrize("cal", [physical("UR3", 1), physical("UR10", 2), real_set()], ids=["UR3", "UR10", "real"])
 def test_the_exact_elbow_geometry_is_sharp(cal):
     # the elbow bound is within 0.2 mm of the reach random joints show (the first-order verdict's margin is
-    # tens of mm), and the wrist slab (θ1's) within 3 times the width they show
+    # tens of mm), and the wrist slab (θ1's) and the arm plane's within 3 times the widths they show
     g, f, C, E = _elbow_relations(cal, np.random.default_rng(3).uniform(-PI, PI, (20000, 6)))
     assert g["g5lo"] <= f.min() and f.max() <= g["g5hi"] and g["glo"] <= C.min() and C.max() <= g["ghi"]
     assert g["hlo"] <= E.min() and E.max() <= g["hhi"]
     assert g["hhi"] - E.max() < 2e-4 and E.min() - g["hlo"] < 2e-3
-    assert g["g5hi"] - g["g5lo"] < 3 * (f.max() - f.min())
+    assert g["g5hi"] - g["g5lo"] < 3 * (f.max() - f.min()) and g["ghi"] - g["glo"] < 3 * (C.max() - C.min())
 
 
 @pytest.mark.parametrize("name, cal_seed", [("UR3", 1), ("UR10e", 4), ("UR16e", 0)])

@@ -128,7 +128,9 @@ component of any point relative to ``P``.  Hence, with ``n1 = R(ω1, θ1) ω2``:
 * the elbow: ``|E1E2E3 Q − E1 P| = |E3 Q − P|``, whose range over θ3 is exact
   (a point on a circle about ``A3``), so ``|X(θ6) − c1| ∈ [hlo, hhi]``
   (widened by ``r12 + r45``);
-* the arm plane: ``(X(θ6) − c1)·n1 = (E3 Q − P)·ω2 − u·n1 ∈ [glo, ghi]``.
+* the arm plane: ``(X(θ6) − c1)·n1 = (E3 Q − P)·ω2 − u·n1 ∈ [glo, ghi]``
+  (``u`` is perpendicular to axis 4's direction ``R1R2R3 ω4``, which is within
+  ``|ω2 − ω4| + 2 sin(ω2, ω3)`` of ``n1``: ``|u·n1|`` is microns).
 
 :func:`elbow_geometry` gives these constants; on a UR3 the elbow bound is
 within 0.04 mm of the reach random joints show.  The kernel uses them for a
@@ -142,7 +144,7 @@ in the window's part of the wrist slab, θ6 where the plane condition holds
 for such θ1 (``n1`` turns by at most that interval's half-width), and when
 the elbow condition fails on all of those θ6 the root's two branches of that
 wrist are unreachable.  Measured (``perturbed_calibration`` 0–2, 10,000 random
-poses each of UR3, UR10, UR5e and UR16e): 30–41 % more branches declared
+poses each of UR3, UR10, UR5e and UR16e): 32–44 % more branches declared
 unreachable at once, no distinct solution lost; the columns it empties held
 duplicates of another column's solution (the other shoulder, reached by a
 wrist flip).
@@ -286,8 +288,10 @@ def elbow_geometry(chain):
     ap = float(v @ w3)
     rp = float(np.linalg.norm(v - ap * w3))
     hmin, hmax = math.hypot(rho3 - rp, ap), math.hypot(rho3 + rp, ap)
-    # g(θ3) = (E3 Q − P)·ω2 exactly in g0 ± rho3 s23; the u term of X adds r45
+    # g(θ3) = (E3 Q − P)·ω2 exactly in g0 ± rho3 s23; the u term of X adds |u·n1| ≤ r45 |ω2 − R2R3 ω4|
+    # (u = R1⋯R4 (Q − c45) is perpendicular to R1R2R3 ω4, and R2 fixes ω2)
     g0 = float((o3q - P) @ w2)
+    u_n1 = r45 * (float(np.linalg.norm(w2 - w4)) + 2.0 * s23)
     # g5 = (E3 E4 E5 Z − P)·ω2: E5 moves Z by r56 about c56; E4, E3 tilt ω2 by 2 s24, 2 s23 at most
     o4 = _foot(c56, *axis[3])
     rho4 = float(np.linalg.norm(c56 - o4))
@@ -303,7 +307,7 @@ def elbow_geometry(chain):
     rho6 = float(np.linalg.norm(c45 - o6))
     a = (c45 - o6) / rho6
     return {"c1": c1, "w1": w1, "w2": w2, "w12": float(w1 @ w2), "w1x2": np.cross(w1, w2),
-            "g5lo": g50 - dg5, "g5hi": g50 + dg5, "glo": g0 - rho3 * s23 - r45, "ghi": g0 + rho3 * s23 + r45,
+            "g5lo": g50 - dg5, "g5hi": g50 + dg5, "glo": g0 - rho3 * s23 - u_n1, "ghi": g0 + rho3 * s23 + u_n1,
             "hlo": max(0.0, hmin - r12 - r45), "hhi": hmax + r12 + r45,
             "z": Mt @ (Z - s[6]), "xc": Mt @ (o6 - s[6]), "a": Mt @ a, "b": Mt @ np.cross(w6, a), "rho6": rho6}
 
