@@ -162,25 +162,30 @@ Status and known gaps (measured; see ``benchmarks/bench_kinematics.py --no-basel
   extension ``_ur3dq_calik`` built by ``setup.py``) does every step above per pose, on
   one thread per CPU; without the extension everything takes this numpy path (~2,000
   poses/s, tens of milliseconds a pose alone, up to a second for a pose it traces).
-  Measured 2026-12-18 on the shared 2-core machine (its speed varied by up to 2× within
+  Before any refinement, a branch the nominal model misses is declared unreachable where
+  the calibrated chain's exact elbow geometry shows it (:func:`calibrated_kernel.elbow_geometry`:
+  within 0.04 mm of the reach on a UR3, where the first-order bound's margin is ~30 mm).
+  Measured 2026-12-18 on the shared 2-core machine (its speed varies by up to 2× within
   minutes: compare rows of one run), ``perturbed_calibration(seed=1)``, the benchmark's
-  20,000 poses, ``ik_batch_calibrated``: UR3 34,000–43,000 poses/s (0.10–0.13 × the
-  nominal ``ik_batch`` of the same run; 17,000–18,000 before the last resort and the
-  tracing were in the kernel, when 4 poses took the numpy path ~0.9 s), UR10
-  48,000–63,000, UR5e 60,000; no pose handed to numpy.  Single pose: mean 43–82 µs
-  (1.7–2.5 × nominal), median 20–50 µs; the slowest of 300 poses ~0.4 ms; a pose 2 mm
-  beyond reach (no solution, its valleys traced) 1.4–2.4 ms, the numpy path 0.6–1.1 s.
-  **Not met**: the batch target (200,000 poses/s) and the single-pose target (40 µs,
-  met by the median, not the mean).  Where the time
-  goes (instrumented copy, 20,000 poses, one thread): about half in the damped path
-  (595,000 iterations, 72 % of its steps rejected), mostly on branches inside the early
-  verdict's margin that end without a solution, and on wrist-flip retries (7,866 runs,
-  83 accepted; restricting them to near-singular wrists loses distinct solutions: 1–16
-  per 12,000 poses, measured); about a third in Newton (466,000 iterations).  Shorter
-  stall windows lose solutions too (10 iterations at ratio 0.9: ~110 distinct solutions
-  per 12,000 poses).  What would close it: a sharper verdict (a bound of the deviation
-  near the branch's joints, or a UR-shaped model fitted to the calibration) and a
-  vectorised kernel (several branches per SIMD lane).
+  20,000 poses, ``ik_batch_calibrated``: UR3 77,000–81,000 poses/s (0.15–0.16 × the
+  nominal ``ik_batch`` of the same run; 34,000–43,000 before the exact elbow verdict),
+  UR10 98,000, UR5e 91,000; no pose handed to numpy.  Single pose: mean 25–37 µs
+  (1.2–1.7 × nominal), median 21–29 µs; the slowest of 300 poses ~0.3 ms; a pose 2 mm
+  beyond reach (no solution, its valleys traced) 1–4 ms, the numpy path 0.6 s.
+  **Met**: the single-pose target (40 µs).  **Not met**: the batch target (200,000
+  poses/s, 2–2.5 × away).  Where the time goes (UR3, one thread, ~24 µs a pose): the
+  two thirds of the poses whose 8 branches all have solutions take ~16 µs each, nearly all
+  Newton (3 steps a branch from the nominal seeds' ~1e-3 error: 1e-3 → 6e-6 → 2e-10 →
+  5e-16; the 6×6 solve is a quarter of the time); the others ~41 µs, a third of it in the
+  damped path on branches near the shoulder cylinder, the shoulder or the wrist
+  singularity (where no verdict can tell the branches apart) that end without a solution,
+  and on their wrist-flip retries.  Tried and measured without gain: a UR-shaped model
+  fitted to the calibration as the seed (joint offsets, link lengths, base and tool
+  frames: the seeds' error only drops from 1.3e-3 to 1.0e-3, the rest is the axes'
+  tilts); a chord step (the previous Jacobian) below 1e-8 (≤ 3 %, and more branches
+  need the damped path); two branches' Newton steps interleaved (1 %, the same bits).
+  What would close it: fewer Newton steps (a seed of ~2e-4 error makes it 2 steps) or a
+  cheaper step than a 6×6 solve, and a verdict for the near-singular branches.
 """
 
 from __future__ import annotations
