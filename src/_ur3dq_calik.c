@@ -235,8 +235,8 @@ static double pose_err(const double rt[4], const double tt[3], const double r[4]
     return sz == sz ? sz : INFINITY;
 }
 
-/* the loops of the 6×6 solves fully unrolled (constant trip counts once k is known: 1.4× faster, the same
- * operations in the same order) */
+/* the loops of the 6×6 solves fully unrolled (constant trip counts once k is known; the same operations
+ * in the same order) */
 #define UNROLL _Pragma("GCC unroll 8")
 
 /* LU with partial pivoting of a 6×6 (row-major, in place); 0 when singular */
@@ -663,20 +663,31 @@ static int refine(const double *P, const double rt[4], const double tt[3], const
 
 /* the margin (m) by which a nominally unreachable branch of θ1 root i1 must miss the nominal domain
  * to be unreachable on the calibrated model (see calibrated_kernel.py); INFINITY: no verdict */
+/* the first-order bounds of the early verdict (see calibrated_kernel.py) at the wrist point's in-plane
+ * distance sw: how far the wrist point (d5v), sw (dsw), θ1 (dth1) and a × z6 (eps) can move between a
+ * calibrated solution's pose and the nominal pose of its joints; 0 where sw ≤ 4 d5v (no bound used) */
+typedef struct { double d5v, dsw, dth1, eps; } moves_t;
+
+static int first_order_moves(const double *P, double sw, moves_t *m)
+{
+    double dq = P[P_DELTA_Q], d4 = P[P_D4];
+    m->d5v = P[P_DELTA_P] + 2.0 * dq * P[P_D6];                 /* the wrist point moves by at most this */
+    if (!(sw > 4.0 * m->d5v)) return 0;
+    double rho = sqrt(sw * sw + d4 * d4);
+    m->dsw = m->d5v * rho / sw;                                 /* sw = sqrt(rho^2 - d4^2) */
+    m->dth1 = m->d5v * (sw + d4) / (rho * sw);                  /* θ1 = atan2(p5y, p5x) + asin(d4 / rho) */
+    m->eps = m->dth1 + 2.0 * dq;                                /* a × z6, |a × z6| = |sin θ5| */
+    return 1;
+}
+
 static double verdict_margin(const double *P, const nominal_t *nom, int i1)
 {
-    double dp = P[P_DELTA_P], dq = P[P_DELTA_Q], d4 = P[P_D4], d5 = P[P_D5];
-    double d5v = dp + 2.0 * dq * P[P_D6];                  /* the wrist point moves by at most this */
-    double sw = nom->sw[i1];
-    if (!(sw > 4.0 * d5v)) return INFINITY;
-    double rho = sqrt(sw * sw + d4 * d4);
-    double dsw = d5v * rho / sw;                            /* sw = sqrt(rho^2 - d4^2) */
-    double dth1 = d5v * (sw + d4) / (rho * sw);             /* θ1 = atan2(p5y, p5x) + asin(d4 / rho) */
-    double eps = dth1 + 2.0 * dq;                           /* a × z6, |a × z6| = |sin θ5| */
+    moves_t m;
+    if (!first_order_moves(P, nom->sw[i1], &m)) return INFINITY;
     double s5 = nom->sin5[i1];
-    if (!(s5 > 4.0 * eps)) return INFINITY;
-    double du5 = asin(eps / s5) + dth1;                     /* the wrist-2 axis, in the turning arm plane */
-    double dl = dsw + d5v + d5 * du5;                       /* L = |(sw, vz) + d5 (in-plane axis 5)| */
+    if (!(s5 > 4.0 * m.eps)) return INFINITY;
+    double du5 = asin(m.eps / s5) + m.dth1;                   /* the wrist-2 axis, in the turning arm plane */
+    double dl = m.dsw + m.d5v + P[P_D5] * du5;                /* L = |(sw, vz) + d5 (in-plane axis 5)| */
     return P[P_VERDICT] * dl;
 }
 
@@ -754,13 +765,12 @@ static int elbow_verdict(const double *P, const double rt[4], const double tt[3]
         return 1;
     }
     if (nom->cylinder) return 0;
-    double dp = P[P_DELTA_P], dq = P[P_DELTA_Q], d4 = P[P_D4], f = P[P_VERDICT];
-    double d5v = dp + 2.0 * dq * P[P_D6], sw = nom->sw[0];
-    if (!(sw > 4.0 * d5v)) return 0;
-    double rho = sqrt(sw * sw + d4 * d4);
-    double dsw = d5v * rho / sw, dth1 = d5v * (sw + d4) / (rho * sw), eps = dth1 + 2.0 * dq;
-    if (!(sw - f * dsw > band * P[P_REACH])) return 0;      /* the shoulder label |v_x| is not near 0 */
-    double W1 = f * dth1;
+    double dq = P[P_DELTA_Q], f = P[P_VERDICT], sw = nom->sw[0];
+    moves_t mv;
+    if (!first_order_moves(P, sw, &mv)) return 0;
+    double eps = mv.eps;
+    if (!(sw - f * mv.dsw > band * P[P_REACH])) return 0;   /* the shoulder label |v_x| is not near 0 */
+    double W1 = f * mv.dth1;
     if (!(W1 < 1.5)) return 0;
     double ndx = sqrt(dot3(dx, dx));
     double E0 = dot3(dx, dx) + rho6 * rho6, EA = 2.0 * rho6 * dot3(dx, aw), EB = -2.0 * rho6 * dot3(dx, bw);
