@@ -1651,9 +1651,24 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
             if (!handoff && !now) place_exact(P, rt, tt, 8, stalled, first, refined, status, sols, res);
         }
     }
-    /* 6. the final check: a provisional branch (off its layout) is not a solution */
-    for (int b = 0; b < 8 && !handoff; b++)
-        if (prov[b]) { status[b] = ST_NONE; n.dropped++; }
+    /* 6. the final check: a provisional branch (off its layout) is not a solution; a pose left without one
+     * gets those exact results in the columns of their own configurations (numpy's final check) */
+    if (!handoff) {
+        double provq[8][6];
+        int any_prov = 0;
+        for (int b = 0; b < 8; b++)
+            if (prov[b]) {
+                memcpy(provq[b], sols + 6 * b, sizeof provq[b]);
+                status[b] = ST_NONE;
+                n.dropped++;
+                any_prov = 1;
+            }
+        if (any_prov) {
+            double provres[8];
+            memcpy(provres, res, sizeof provres);
+            place_exact(P, rt, tt, 8, provq, provres, prov, status, sols, res);
+        }
+    }
     if (handoff) {
         if (handoff == WHY_SPECIAL) stats->h_special++;
         else stats->h_singular++;

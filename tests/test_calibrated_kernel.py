@@ -435,6 +435,25 @@ def test_single_pose_kernel_agrees_with_the_numpy_path(monkeypatch):
             assert np.abs(g.solutions - w.solutions).max() < 1e-9  # the same order (by distance to the reference)
 
 
+def test_an_exact_result_off_its_layout_is_placed_when_the_pose_has_no_other():
+    # At the shoulder singularity (v_x = -7e-9) with a near-singular wrist (θ5 = 0.011): the branch of the
+    # generating joints is refined to them exactly, but off its column's layout (it stays "provisional", the
+    # seed of its wrist-flip partner, until the final check).  The final check used to drop it and leave the
+    # pose without a solution; it now puts it in the column of its own configuration, in both paths.  (The
+    # only such pose in 156,860 FK-made poses at and near the shoulder and wrist singularities, 7 models,
+    # calibrations 0-3.)
+    cal = physical("UR10e", 3)
+    q = np.array([[-0.15438249, 2.16778511, -1.04604441, -2.05509218, 0.01093262, -0.83782651]])
+    pose = fk_batch_calibrated(q, cal)
+    got, valid = ik_batch_calibrated(pose, cal)
+    ref, ref_valid, _ = cm._ik_batch_numpy(pose, cal, None, True)
+    assert np.array_equal(valid, ref_valid) and valid.sum() == 1 and valid[0, 5]
+    for s in (got[0, 5], ref[0, 5]):
+        assert np.abs((s - q[0] + PI) % (2 * PI) - PI).max() < 1e-9
+    dp, da = pose_error(fk_batch_calibrated(got[valid], cal), pose)
+    assert max(dp.max(), da.max()) <= 1e-12
+
+
 def test_the_single_pose_fast_path_returns_what_solve_calibrated_returns():
     # inverse_kinematics_calibrated without a reference or TCP calls the kernel straight (no IKResult):
     # the same solutions, in the same order, as solve_calibrated gives; an unreachable pose gives none

@@ -1513,6 +1513,11 @@ def _ik_batch_numpy(c, m, reference=None, residuals=False, stats=None):
         bad = ~(_layout_ok(got, vb) & (err <= ACCURACY))
         valid[vp[bad], vb[bad]] = False
         sols[vp[bad], vb[bad]] = np.nan
+        # a pose left without a solution whose dropped result is exact (a branch off its layout, kept until
+        # here as the seed of its wrist-flip partner): that result, in the column of its own configuration
+        off = bad & (err <= ACCURACY)
+        if off.any():
+            _place_exact(vp[off], got[off], err[off], rob, sols, valid, res)
     if residuals:
         return sols, valid, res
     return sols, valid
