@@ -749,6 +749,8 @@ static int elbow_verdict(const double *P, const double rt[4], const double tt[3]
     double p5[3], xc[3], aw[3], bw[3], d[3], dx[3];
     int any = 0;
     for (int b = 0; b < 8; b++) out[b] = 0;
+    for (int k = P_GEO_C1; k <= P_GEO_RHO6; k++)
+        if (!isfinite(P[k])) return 0;      /* a degenerate table (parallel axes): no exact verdict */
     rotv(rt, P[P_GEO_Z], P[P_GEO_Z + 1], P[P_GEO_Z + 2], p5);
     rotv(rt, P[P_GEO_XC], P[P_GEO_XC + 1], P[P_GEO_XC + 2], xc);
     rotv(rt, P[P_GEO_A], P[P_GEO_A + 1], P[P_GEO_A + 2], aw);
@@ -803,7 +805,7 @@ static int elbow_verdict(const double *P, const double rt[4], const double tt[3]
             int reach = window_set(A6, B6, C6, P[P_GEO_GLO] - kap, P[P_GEO_GHI] + kap, t6, W6, &lo6, &hi6);
             if (reach) {
                 cos_range(ephi, t6 + lo6, t6 + hi6, &cmin, &cmax);
-                reach = E0 + ER * cmax >= hlo2 && E0 + ER * cmin <= hhi2;
+                reach = !(E0 + ER * cmax < hlo2 || E0 + ER * cmin > hhi2);   /* (NaN: reachable) */
             }
             if (!reach) {
                 out[4 * i1 + 2 * i5] = out[4 * i1 + 2 * i5 + 1] = 1;

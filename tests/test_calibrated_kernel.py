@@ -268,6 +268,17 @@ def test_the_exact_elbow_geometry_holds_at_every_joint_vector(name, cal_seed, q)
     assert g["hlo"] - tol <= E[0] <= g["hhi"] + tol
 
 
+def test_the_nearest_points_of_two_axes():
+    # the feet of the common normal (perpendicular to both lines); parallel axes give NaN, and with a NaN
+    # constant the kernel makes no exact elbow verdict
+    p, q = ck._closest_points(np.array([0.0, 0, 0]), np.array([0.0, 0, 1]), np.array([1.0, 2, 3]),
+                              np.array([1.0, 0, 0]))
+    assert np.allclose(p, [0, 0, 3]) and np.allclose(q, [0, 2, 3])
+    p, q = ck._closest_points(np.array([0.0, 0, 0]), np.array([0.0, 0, 1]), np.array([1.0, 0, 0]),
+                              np.array([0.0, 0, 1]))
+    assert np.isnan(p).all() and np.isnan(q).all()
+
+
 @pytest.mark.parametrize("cal", [physical("UR3", 1), physical("UR10", 2), real_set()], ids=["UR3", "UR10", "real"])
 def test_the_exact_elbow_geometry_is_sharp(cal):
     # the elbow bound is within 0.2 mm of the reach random joints show (the first-order verdict's margin is

@@ -242,10 +242,13 @@ def deviation_bound(chain, nominal):
 
 
 def _closest_points(o1, w1, o2, w2):
-    """The points of two non-parallel lines (point o, unit direction w) nearest each other: (on line 1, on line 2)."""
+    """The points of two lines (point o, unit direction w) nearest each other: (on line 1, on line 2); NaN
+    when the lines are parallel (the kernel then makes no exact elbow verdict)."""
     r = o1 - o2
-    b, d, e = w1 @ w2, w1 @ r, w2 @ r
+    b, d, e = float(w1 @ w2), float(w1 @ r), float(w2 @ r)
     den = 1.0 - b * b
+    if not den > 1e-12:
+        return np.full(3, np.nan), np.full(3, np.nan)
     return o1 + (b * e - d) / den * w1, o2 + (e - b * d) / den * w2
 
 
@@ -272,6 +275,8 @@ def elbow_geometry(chain):
     >>> round(g["hhi"] - g["hlo"], 3), round(g["rho6"], 4)      # the elbow's range (m), about d5
     (0.357, 0.0856)
     """
+    from ur3dq.dualquat import quat_to_matrix
+
     om = np.asarray(chain.omega, dtype=float)
     s = np.vstack([np.zeros(3), np.cumsum(chain.link, axis=0)])
     axis = [(s[k], om[k]) for k in range(6)]
@@ -299,13 +304,10 @@ def elbow_geometry(chain):
     dg5 = r56 + 2.0 * s24 * (rho4 + r56) + 2.0 * s23 * (float(np.linalg.norm(o4 - o3)) + rho4 + r56)
     g50 = float((c56 - P) @ w2)
     m = np.asarray(chain.m_rot, dtype=float)
-    mw, mx, my, mz = m / np.linalg.norm(m)
-    Mt = np.array([[1 - 2 * (my * my + mz * mz), 2 * (mx * my - mw * mz), 2 * (mx * mz + mw * my)],
-                   [2 * (mx * my + mw * mz), 1 - 2 * (mx * mx + mz * mz), 2 * (my * mz - mw * mx)],
-                   [2 * (mx * mz - mw * my), 2 * (my * mz + mw * mx), 1 - 2 * (mx * mx + my * my)]]).T
+    Mt = quat_to_matrix(m / np.linalg.norm(m)).T        # flange frame <- base frame, at the zero pose
     o6 = _foot(c45, *axis[5])
     rho6 = float(np.linalg.norm(c45 - o6))
-    a = (c45 - o6) / rho6
+    a = (c45 - o6) / rho6 if rho6 > 0.0 else np.full(3, np.nan)
     return {"c1": c1, "w1": w1, "w2": w2, "w12": float(w1 @ w2), "w1x2": np.cross(w1, w2),
             "g5lo": g50 - dg5, "g5hi": g50 + dg5, "glo": g0 - rho3 * s23 - u_n1, "ghi": g0 + rho3 * s23 + u_n1,
             "hlo": max(0.0, hmin - r12 - r45), "hhi": hmax + r12 + r45,
