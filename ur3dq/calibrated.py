@@ -167,11 +167,12 @@ Status and known gaps (measured; see ``benchmarks/bench_kinematics.py --no-basel
   within 0.04 mm of the reach on a UR3, where the first-order bound's margin is ~30 mm).
   Measured 2026-12-18 on the shared 2-core machine (its speed varies by up to 2× within
   minutes: compare rows of one run), ``perturbed_calibration(seed=1)``, the benchmark's
-  20,000 poses, ``ik_batch_calibrated``: UR3 77,000–81,000 poses/s (0.15–0.16 × the
-  nominal ``ik_batch`` of the same run; 34,000–43,000 before the exact elbow verdict),
-  UR10 98,000, UR5e 91,000; no pose handed to numpy.  Single pose: mean 25–37 µs
-  (1.2–1.7 × nominal), median 21–29 µs; the slowest of 300 poses ~0.3 ms; a pose 2 mm
-  beyond reach (no solution, its valleys traced) 1–4 ms, the numpy path 0.6 s.
+  20,000 poses, ``ik_batch_calibrated``: UR3 77,000–92,000 poses/s (0.15–0.16 × the
+  nominal ``ik_batch`` of the same run; paired with the code before the exact elbow
+  verdict, alternating processes: 61,000–65,000 → 86,000–92,000), UR10 98,000–112,000,
+  UR5e 91,000–103,000; no pose handed to numpy.  Single pose: mean 23–37 µs (1.2–1.7 ×
+  nominal; paired: 38–42 → 23–28 µs), median 18–29 µs; the slowest of 300 poses ~0.25 ms;
+  a pose 2 mm beyond reach (no solution, its valleys traced) 1–4 ms, the numpy path 0.5 s.
   **Met**: the single-pose target (40 µs).  **Not met**: the batch target (200,000
   poses/s, 2–2.5 × away).  Where the time goes (UR3, one thread, ~24 µs a pose): the
   two thirds of the poses whose 8 branches all have solutions take ~16 µs each, nearly all
