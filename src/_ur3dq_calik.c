@@ -1040,6 +1040,7 @@ static void last_resort_pose(const double *P, const double rt[4], const double t
  * poses handed off by reason (WHY_SPECIAL, WHY_SINGULAR) */
 typedef struct {
     long rows, fast, verdict, fallback, robust, dropped, h_special, h_singular;
+    long exact;        /* of verdict: by the exact elbow geometry */
 } stats_t;
 
 #define BR_VERDICT 3   /* internal: declared unreachable early */
@@ -1476,6 +1477,7 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
         if (all) {   /* no θ1 reaches the wrist: no solution at all */
             for (int b = 0; b < 8; b++) status[b] = ST_VERDICT;
             stats->verdict += 8;
+            stats->exact += 8;
             return 0;
         }
     }
@@ -1497,6 +1499,7 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
         } else {
             if (geo[b] || (!nom.cylinder && nom.viol[b] > verdict_margin(P, &nom, b >> 2))) {
                 n.verdict++;
+                n.exact += geo[b];
                 kind[b] = BR_VERDICT;
                 status[b] = ST_VERDICT;
                 continue;  /* residual inf: unreachable on the calibrated model */
@@ -1686,6 +1689,7 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
     stats->rows += n.rows;
     stats->fast += n.fast;
     stats->verdict += n.verdict;
+    stats->exact += n.exact;
     stats->fallback += n.fallback;
     stats->robust += n.robust;
     stats->dropped += n.dropped;
@@ -1756,7 +1760,7 @@ static void solve_all(work_t *base, int threads, stats_t *st, Py_ssize_t *handed
         *handed += w[k].handed;
         st->rows += w[k].st.rows; st->fast += w[k].st.fast; st->verdict += w[k].st.verdict;
         st->fallback += w[k].st.fallback; st->robust += w[k].st.robust; st->dropped += w[k].st.dropped;
-        st->h_special += w[k].st.h_special; st->h_singular += w[k].st.h_singular;
+        st->h_special += w[k].st.h_special; st->h_singular += w[k].st.h_singular; st->exact += w[k].st.exact;
     }
 }
 
@@ -1863,8 +1867,8 @@ static PyObject *calik_solve(PyObject *self, PyObject *args)
     Py_END_ALLOW_THREADS
     PyBuffer_Release(&pv); PyBuffer_Release(&cv); PyBuffer_Release(&sv); PyBuffer_Release(&stv); PyBuffer_Release(&rv);
     if (refs) PyBuffer_Release(&fv);
-    return Py_BuildValue("n(llllllll)", handed, st.rows, st.fast, st.verdict, st.fallback, st.robust,
-                         st.dropped, st.h_special, st.h_singular);
+    return Py_BuildValue("n(lllllllll)", handed, st.rows, st.fast, st.verdict, st.fallback, st.robust,
+                         st.dropped, st.h_special, st.h_singular, st.exact);
 }
 
 PyDoc_STRVAR(solve_one_doc,

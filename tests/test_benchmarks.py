@@ -28,6 +28,8 @@ def test_bench_kinematics_runs_and_reports_its_calibrated_rows():
     assert re.search(r"slowest of them \d+ us", out) and re.search(r"a pose 2 mm beyond reach .*: [\d.]+ ms", out), out[-2000:]
     kernel = re.search(r"raw batch kernel [\d,]+ poses/s, ([\d,]+) of 100 poses", out)
     assert kernel and int(kernel.group(1).replace(",", "")) < 100, out[-2000:]
+    early = re.search(r"([\d,]+) declared unreachable early \(([\d,]+) by the exact elbow geometry\)", out)
+    assert early and int(early.group(2).replace(",", "")) <= int(early.group(1).replace(",", "")), out[-2000:]
     # the worst FK(IK) error of the calibrated row is within the 1e-12
     row = next(ln for ln in out.splitlines() if ln.startswith("│ ur3dq calibrated "))
     worst = float(re.findall(r"\d\.\de-\d\d", row)[0])

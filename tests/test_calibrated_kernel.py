@@ -298,7 +298,7 @@ def test_kernel_gives_the_numpy_path_solutions_at_a_stretched_elbow(name, cal_se
     q = np.random.default_rng(11).uniform(-PI, PI, (30, 6))
     q[:, 2] = np.random.default_rng(12).uniform(-0.1, 0.1, 30)
     stats = _compare(physical(name, cal_seed), q)
-    assert stats["verdict"] > 0 and stats["handoff"] == 0, stats
+    assert 0 < stats["verdict_exact"] <= stats["verdict"] and stats["handoff"] == 0, stats
 
 
 def test_early_verdict_drops_no_solution_the_numpy_path_finds():

@@ -1288,7 +1288,8 @@ def ik_batch_calibrated(poses, model, tcp=None, reference=None, residuals=False,
         Gauss–Newton steps), ``"slow"`` (refined again from their seeds by
         the robust damped path).  With the compiled kernel also
         ``"kernel"`` (True), ``"verdict"`` (branches declared unreachable
-        early), ``"fallback"`` (branches seeded by a fallback in the
+        early), ``"verdict_exact"`` (of them, by the calibrated chain's exact
+        elbow geometry), ``"fallback"`` (branches seeded by a fallback in the
         kernel), ``"robust"`` (branches the kernel finished by its damped
         path), ``"handoff"`` (poses handed to the numpy path) and
         ``"handoff_reasons"`` (:data:`ur3dq.calibrated_kernel.HANDOFF_REASONS`); ``"rows"`` and ``"fast"`` then count the

@@ -428,7 +428,7 @@ def ik_batch(c, p, residuals, stats, numpy_path, reference=None):
     if stats is not None:
         stats.update(rows=int(rows), fast=int(fast), slow=int(slow), kernel=True, verdict=int(verdict),
                      fallback=int(fallback), robust=int(robust), handoff=int(handed),
-                     handoff_reasons=dict(zip(HANDOFF_REASONS, counts[6:])))
+                     handoff_reasons=dict(zip(HANDOFF_REASONS, counts[6:8])), verdict_exact=int(counts[8]))
     if residuals:
         return sols, valid, res
     return sols, valid
