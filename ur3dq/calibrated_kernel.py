@@ -147,7 +147,8 @@ wrist are unreachable.  Measured (``perturbed_calibration`` 0–2, 10,000 random
 poses each of UR3, UR10, UR5e and UR16e): 32–44 % more branches declared
 unreachable at once, no distinct solution lost; the columns it empties held
 duplicates of another column's solution (the other shoulder, reached by a
-wrist flip).
+wrist flip).  On the benchmark's 20,000 UR3 poses it decides 20,650 of the
+20,682 branches declared unreachable early (``stats["verdict_exact"]``).
 """
 
 from __future__ import annotations
