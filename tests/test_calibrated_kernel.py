@@ -446,6 +446,29 @@ def test_single_pose_kernel_agrees_with_the_numpy_path(monkeypatch):
             assert np.abs(g.solutions - w.solutions).max() < 1e-9  # the same order (by distance to the reference)
 
 
+@pytest.mark.parametrize("name, cal_seed", [("UR3", 2), ("UR10", 0), ("UR5e", 2), ("UR16e", 1)])
+def test_the_early_verdicts_never_drop_the_generating_joints(name, cal_seed):
+    # 20,000 poses made by FK (a quarter of them at a nearly stretched elbow, where the exact elbow verdict
+    # decides most): every pose has a solution, and away from the singularities the generating joints are
+    # among the solutions (their branch was not declared unreachable).  (Within |sin θ3| < 0.1 of the fold,
+    # 1-6 of the 5,000 stretched poses miss the generating one of the two nearby elbow solutions, with the
+    # exact verdict and without it alike; tests/test_calibrated.py promises |sin θ3| > 0.2.)
+    cal = physical(name, cal_seed)
+    rng = np.random.default_rng(31 + cal_seed)
+    q = rng.uniform(-PI, PI, (20000, 6))
+    q[:5000, 2] = rng.uniform(-0.05, 0.05, 5000)
+    poses = fk_batch_calibrated(q, cal)
+    stats = {}
+    sols, valid = ik_batch_calibrated(poses, cal, stats=stats)
+    assert valid.any(axis=1).all() and stats["verdict_exact"] > 10000, stats
+    rob = cal.robot
+    vx = rob.a2 * np.cos(q[:, 1]) + rob.a3 * np.cos(q[:, 1] + q[:, 2]) + rob.d5 * np.sin(q[:, 1:4].sum(axis=1))
+    regular = (np.abs(np.sin(q[:, 4])) > 0.05) & (np.abs(np.sin(q[:, 2])) > 0.1) & (np.abs(vx) > 0.02)
+    gap = np.abs((sols - q[:, None, :] + PI) % (2 * PI) - PI).max(axis=2)
+    gap[~valid] = np.inf
+    assert regular.sum() > 12000 and np.all(gap[regular].min(axis=1) < 1e-6)
+
+
 def test_an_exact_result_off_its_layout_is_placed_when_the_pose_has_no_other():
     # At the shoulder singularity (v_x = -7e-9) with a near-singular wrist (θ5 = 0.011): the branch of the
     # generating joints is refined to them exactly, but off its column's layout (it stays "provisional", the
