@@ -269,8 +269,8 @@ def test_the_exact_elbow_geometry_holds_at_every_joint_vector(name, cal_seed, q)
 
 
 def test_the_nearest_points_of_two_axes():
-    # the feet of the common normal (perpendicular to both lines); parallel axes give NaN, and with a NaN
-    # constant the kernel makes no exact elbow verdict
+    # the feet of the common normal (perpendicular to both lines); parallel axes give NaN (the kernel makes
+    # no exact elbow verdict from NaN constants)
     p, q = ck._closest_points(np.array([0.0, 0, 0]), np.array([0.0, 0, 1]), np.array([1.0, 2, 3]),
                               np.array([1.0, 0, 0]))
     assert np.allclose(p, [0, 0, 3]) and np.allclose(q, [0, 2, 3])
@@ -450,9 +450,9 @@ def test_single_pose_kernel_agrees_with_the_numpy_path(monkeypatch):
 def test_the_early_verdicts_never_drop_the_generating_joints(name, cal_seed):
     # 20,000 poses made by FK (a quarter of them at a nearly stretched elbow, where the exact elbow verdict
     # decides most): every pose has a solution, and away from the singularities the generating joints are
-    # among the solutions (their branch was not declared unreachable).  (Within |sin θ3| < 0.1 of the fold,
-    # 1-6 of the 5,000 stretched poses miss the generating one of the two nearby elbow solutions, with the
-    # exact verdict and without it alike; tests/test_calibrated.py promises |sin θ3| > 0.2.)
+    # among the solutions (their branch was not declared unreachable).  (Within |sin θ3| < 0.1 of a stretched
+    # or folded elbow, 1-6 of these 20,000 poses miss the generating one of the two nearby elbow solutions,
+    # with the exact verdict and without it alike; tests/test_calibrated.py promises |sin θ3| > 0.2.)
     cal = physical(name, cal_seed)
     rng = np.random.default_rng(31 + cal_seed)
     q = rng.uniform(-PI, PI, (20000, 6))
