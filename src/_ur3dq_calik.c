@@ -928,6 +928,17 @@ static int robust(const double *P, const double rt[4], const double tt[3], const
     return accepted(P, rt, tt, q0, q, b, size, res);
 }
 
+/* calibrated._fold_mirror: joints q mirrored through the nominal arm's shoulder-wrist line (the other elbow
+ * solution of the nominal planar arm: θ3 → −θ3, θ2 + 2φ, θ4 − 2φ + 2θ3, φ = atan2(a3 sin θ3, a2 + a3 cos θ3)) */
+static void fold_mirror(const double *P, const double q[6], double out[6])
+{
+    double t3 = q[2], phi = atan2(P[P_A3] * sin(t3), P[P_A2] + P[P_A3] * cos(t3));
+    memcpy(out, q, 6 * sizeof(double));
+    out[1] = q[1] + 2.0 * phi;
+    out[2] = -t3;
+    out[3] = q[3] - 2.0 * phi + 2.0 * t3;
+}
+
 /* calibrated._polish from q0 (a stalled branch, seed the branch's seed): undamped Gauss–Newton steps that
  * may raise the error, the best iterate kept; 1 with the wrapped joints in q when they reproduce the pose
  * to ACCURACY on the seed's branch and layout, 0 when not, -1 when a Jacobian is singular (numpy's
@@ -1626,6 +1637,36 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
                 status[b] = ST_VALID;
                 memcpy(sols + 6 * b, q, sizeof q);
             }
+        }
+        /* calibrated._mirror_fold: a failed (or provisional) branch whose elbow partner is solved on its
+         * layout, from the partner's solution mirrored; a distinct exact result on this branch's layout
+         * takes it, one on the partner's side takes the partner's column, whose solution moves here */
+        int solved[8];
+        for (int b = 0; b < 8; b++) solved[b] = status[b] == ST_VALID && !prov[b];
+        for (int b = 0; b < 8 && !handoff; b++) {
+            if (solved[b] || !solved[b ^ 1] || kind[b] == BR_VERDICT) continue;
+            double src[6], start[6], q[6], rs;
+            memcpy(src, sols + 6 * (b ^ 1), sizeof src);
+            fold_mirror(P, src, start);
+            int ok = robust(P, rt, tt, start, b, q, &rs);
+            if (!ok) continue;
+            double apart = 0.0;
+            for (int k = 0; k < 6; k++) apart = fmax(apart, fabs(wrapa(q[k] - src[k])));
+            if (!(apart > 1e-9)) continue;
+            if (ok > 0) {
+                memcpy(sols + 6 * b, q, sizeof q);
+                res[b] = rs;
+            } else if (layout_ok(P, q, b ^ 1) && layout_ok(P, src, b)) {
+                memcpy(sols + 6 * b, src, sizeof src);
+                res[b] = res[b ^ 1];
+                memcpy(sols + 6 * (b ^ 1), q, sizeof q);
+                res[b ^ 1] = rs;
+            } else {
+                continue;
+            }
+            status[b] = ST_VALID;
+            prov[b] = 0;
+            n.robust++;
         }
         int now = 0, traceable = 0, rows[8], nt = 0;
         double start[8][6], seed[8][6];

@@ -450,9 +450,10 @@ def test_single_pose_kernel_agrees_with_the_numpy_path(monkeypatch):
 def test_the_early_verdicts_never_drop_the_generating_joints(name, cal_seed):
     # 20,000 poses made by FK (a quarter of them at a nearly stretched elbow, where the exact elbow verdict
     # decides most): every pose has a solution, and away from the singularities the generating joints are
-    # among the solutions (their branch was not declared unreachable).  (Within |sin θ3| < 0.1 of a stretched
-    # or folded elbow, 1-6 of these 20,000 poses miss the generating one of the two nearby elbow solutions,
-    # with the exact verdict and without it alike; tests/test_calibrated.py promises |sin θ3| > 0.2.)
+    # among the solutions (their branch was not declared unreachable).  (Within |sin θ3| < 0.05 of a
+    # stretched or folded elbow, 1-3 of these 20,000 poses miss the generating one of the two nearby elbow
+    # solutions, with the exact verdict and without it alike, and 2-6 did before the elbow-mirror stage;
+    # tests/test_calibrated.py promises |sin θ3| > 0.2.)
     cal = physical(name, cal_seed)
     rng = np.random.default_rng(31 + cal_seed)
     q = rng.uniform(-PI, PI, (20000, 6))
@@ -463,10 +464,36 @@ def test_the_early_verdicts_never_drop_the_generating_joints(name, cal_seed):
     assert valid.any(axis=1).all() and stats["verdict_exact"] > 10000, stats
     rob = cal.robot
     vx = rob.a2 * np.cos(q[:, 1]) + rob.a3 * np.cos(q[:, 1] + q[:, 2]) + rob.d5 * np.sin(q[:, 1:4].sum(axis=1))
-    regular = (np.abs(np.sin(q[:, 4])) > 0.05) & (np.abs(np.sin(q[:, 2])) > 0.1) & (np.abs(vx) > 0.02)
+    regular = (np.abs(np.sin(q[:, 4])) > 0.05) & (np.abs(np.sin(q[:, 2])) > 0.05) & (np.abs(vx) > 0.02)
     gap = np.abs((sols - q[:, None, :] + PI) % (2 * PI) - PI).max(axis=2)
     gap[~valid] = np.inf
     assert regular.sum() > 12000 and np.all(gap[regular].min(axis=1) < 1e-6)
+
+
+@pytest.mark.parametrize("row, col", [(852, 5), (3663, 7), (8029, 4), (18541, 4)])
+def test_the_other_elbow_solution_is_found_from_the_mirrored_one(row, col):
+    # Near a stretched (θ3 = -0.011, -0.019) or folded elbow the two elbow solutions of a branch are close:
+    # one column took its partner's solution within BRANCH_BAND of θ3 = 0, or both columns reached the same
+    # one, and the generating joints had no column.  The elbow-mirror stage seeds the failed column from the
+    # partner's solution mirrored through the arm's line, in both paths.  (Rows of UR3, calibration 2, as in
+    # test_the_early_verdicts_never_drop_the_generating_joints.)
+    cal = physical("UR3", 2)
+    rng = np.random.default_rng(33)
+    q = rng.uniform(-PI, PI, (20000, 6))
+    q[:5000, 2] = rng.uniform(-0.05, 0.05, 5000)
+    q = q[[row]]
+    pose = fk_batch_calibrated(q, cal)
+    got, valid = ik_batch_calibrated(pose, cal)
+    ref, ref_valid, _ = cm._ik_batch_numpy(pose, cal, None, True)
+    for s, v in ((got, valid), (ref, ref_valid)):
+        assert v[0, col] and np.abs((s[0, col] - q[0] + PI) % (2 * PI) - PI).max() < 1e-9
+        assert v[0, col ^ 1] and np.abs((s[0, col ^ 1] - q[0] + PI) % (2 * PI) - PI).max() > 1e-4
+    dp, da = pose_error(fk_batch_calibrated(got[valid], cal), np.repeat(pose, valid.sum(), axis=0))
+    assert max(dp.max(), da.max()) <= 1e-12
+    # the mirror of the nominal planar arm keeps the wrist: the same nominal FK, θ3 negated
+    m = cm._fold_mirror(q, cal.robot)
+    dp, da = pose_error(fk_batch(m, cal.robot), fk_batch(q, cal.robot))
+    assert max(dp.max(), da.max()) < 1e-12 and m[0, 2] == -q[0, 2]
 
 
 def test_an_exact_result_off_its_layout_is_placed_when_the_pose_has_no_other():

@@ -89,7 +89,11 @@ mrad by the calibration) lands in the right basin.  What still fails is **finish
 (:func:`_finish`): a branch that stalled close to a solution (error ≤ 1e-6) and every
 branch of a pose without any solution get non-monotone Gauss–Newton steps
 (:func:`_polish`: at a fold the first full step raises the error, which the damped path
-refuses, and it crawls).  A pose still without a solution is seeded once more from
+refuses, and it crawls).  The two elbow solutions of a branch exist together, and near a
+stretched or folded elbow the seeds of both can lead to one of them: a failed branch whose
+elbow partner is solved is refined from the partner's solution mirrored through the arm's
+line (:func:`_mirror_fold`; measured on 120,000 random poses of four models: 66 more distinct
+solutions, ~2 % of the time).  A pose still without a solution is seeded once more from
 compositions of the fallbacks (:data:`_LAST_RESORT`: at the shoulder cylinder *and* at full
 reach, or a near-singular wrist at full reach), refined and polished the same way.  Only the
 branches of a pose without a solution even then are **traced**
@@ -1208,6 +1212,43 @@ def _layout_ok(q, b):
     return ok5 & ok3
 
 
+def _fold_mirror(q, rob):
+    """Joints ``q (n, 6)`` mirrored through the nominal arm's shoulder–wrist line: the other elbow solution of
+    the nominal planar arm (θ3 → −θ3, θ2 + 2φ, θ4 − 2φ + 2θ3 with φ = atan2(a3 sin θ3, a2 + a3 cos θ3),
+    θ2 + θ3 + θ4 kept)."""
+    out = q.copy()
+    t3 = q[:, 2]
+    phi = np.arctan2(rob.a3 * np.sin(t3), rob.a2 + rob.a3 * np.cos(t3))
+    out[:, 1] = q[:, 1] + 2.0 * phi
+    out[:, 2] = -t3
+    out[:, 3] = q[:, 3] - 2.0 * phi + 2.0 * t3
+    return out
+
+
+def _mirror_fold(c, m, rob, sols, valid, res):
+    """The elbow-mirror stage of :func:`_ik_batch_numpy` (see its comment), on ``sols, valid, res`` in place."""
+    cols = np.broadcast_to(np.arange(8), valid.shape)
+    solved = valid.copy()
+    vp, vb = np.nonzero(valid)
+    solved[vp, vb] = _layout_ok(sols[vp, vb], vb)        # (a provisional result off its layout is not)
+    fp, fb = np.nonzero(~solved & solved[:, cols[0] ^ 1])
+    if fp.size == 0:
+        return
+    src = sols[fp, fb ^ 1]
+    rt, tt = _target_cols(c[fp])
+    start = _fold_mirror(src, rob)
+    q, size = _refine(start, rt, tt, m._chain)
+    q = nk._wrap_array(q)
+    exact = (size <= ACCURACY) & _branch_kept(start, q, rob) & (np.abs(nk._wrap_array(q - src)).max(axis=1) > 1e-9)
+    here = exact & _layout_ok(q, fb)
+    swap = exact & ~here & _layout_ok(q, fb ^ 1) & _layout_ok(src, fb)
+    a, b = fp[here], fb[here]
+    sols[a, b], valid[a, b], res[a, b] = q[here], True, size[here]
+    a, b = fp[swap], fb[swap]
+    sols[a, b], valid[a, b], res[a, b] = src[swap], True, res[a, b ^ 1]
+    sols[a, b ^ 1], res[a, b ^ 1] = q[swap], size[swap]
+
+
 def _pushed_poses(c, rob, delta):
     """Poses translated by ``delta`` (m) horizontally away from the base axis, along the nominal wrist point."""
     (rw, rx, ry, rz), (tx, ty, tz) = _target_cols(c)
@@ -1488,6 +1529,13 @@ def _ik_batch_numpy(c, m, reference=None, residuals=False, stats=None):
     keep = rows_f >= 0
     fp, fb, rows_f = fp[keep], fb[keep], rows_f[keep]
     _finish(c, fp, fb, q[rows_f], q0[rows_f], m._chain, rob, sols, valid, res, trace="none")
+    # The two elbow solutions of a branch exist together.  A failed branch whose elbow partner is solved
+    # (near a stretched or folded elbow the seeds of both can lead to one solution, or a column takes its
+    # partner's within BRANCH_BAND of θ3 = 0): the robust path from the partner's solution mirrored through
+    # the arm's line (θ3 → −θ3, θ2 and θ4 turned to keep the wrist).  A distinct exact result goes in the
+    # failed column, or, when it is on the partner's side of θ3 = 0, in the partner's column, whose solution
+    # moves to the failed one.
+    _mirror_fold(c, m, rob, sols, valid, res)
     traced = 0
     lost = np.nonzero(~valid.any(axis=1))[0]
     if lost.size and MAX_ITERATIONS > 0:
