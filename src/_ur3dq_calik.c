@@ -588,17 +588,23 @@ static void labels(const double *P, const double q[6], const double hc[6], const
     l[2] = P[P_A2] * c2 + P[P_A3] * c23 + P[P_D5] * s234;
 }
 
-static int branch_kept(const double *P, const double ls[3], const double lr[3])
+/* calibrated._branch_kept from label `first` on (1: the elbow left out) */
+static int labels_kept(const double *P, const double ls[3], const double lr[3], int first)
 {
     double band = P[P_BAND];
     double bands[3] = {band, band, band * P[P_REACH]};
-    for (int k = 0; k < 3; k++) {
+    for (int k = first; k < 3; k++) {
         int same = (ls[k] >= 0.0) == (lr[k] >= 0.0);
         int near = fabs(ls[k]) <= bands[k] || fabs(lr[k]) <= bands[k];
         if (k == 1) near = near || (PI_ - fabs(ls[1]) <= band) || (PI_ - fabs(lr[1]) <= band);
         if (!(same || near)) return 0;
     }
     return 1;
+}
+
+static int branch_kept(const double *P, const double ls[3], const double lr[3])
+{
+    return labels_kept(P, ls, lr, 0);
 }
 
 static int layout_ok(const double *P, const double q[6], int b)
@@ -1637,6 +1643,34 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
                 status[b] = ST_VALID;
                 memcpy(sols + 6 * b, q, sizeof q);
             }
+        }
+        /* calibrated._place_elbow: a branch whose first refinement reached an exact solution of its own arm
+         * and wrist but of the other elbow, when neither elbow column is solved: that solution in the other
+         * elbow's column */
+        int solved0[8], cross[8] = {0};
+        double crossres[8];
+        for (int b = 0; b < 8; b++) solved0[b] = status[b] == ST_VALID && !prov[b];
+        for (int b = 0; b < 8; b++) {
+            if (solved0[b] || solved0[b ^ 1] || !refined[b] || !(first[b] <= P[P_ACCURACY])) continue;
+            if (layout_ok(P, stalled[b], b) || !layout_ok(P, stalled[b], b ^ 1)) continue;
+            double hc[6], hs[6], ls[3], lr[3], r[4], t[3], e[6];
+            halves(seeds[b], hc, hs);
+            labels(P, seeds[b], hc, hs, ls);
+            halves(stalled[b], hc, hs);
+            labels(P, stalled[b], hc, hs, lr);
+            if (!labels_kept(P, ls, lr, 1)) continue;
+            poe_cs(P, hc, hs, r, t, NULL);
+            crossres[b] = pose_err(rt, tt, r, t, e);
+            cross[b] = crossres[b] <= P[P_ACCURACY];   /* (numpy's final check would drop it) */
+        }
+        for (int b = 0; b < 8; b++) {
+            if (!cross[b]) continue;
+            int t = b ^ 1;
+            memcpy(sols + 6 * t, stalled[b], 6 * sizeof(double));
+            res[t] = crossres[b];
+            status[t] = ST_VALID;
+            prov[t] = 0;
+            n.robust++;
         }
         /* calibrated._mirror_fold: a failed (or provisional) branch whose elbow partner is solved on its
          * layout, from the partner's solution mirrored; a distinct exact result on this branch's layout

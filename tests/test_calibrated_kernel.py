@@ -452,8 +452,8 @@ def test_the_early_verdicts_never_drop_the_generating_joints(name, cal_seed):
     # decides most): every pose has a solution, and away from the singularities the generating joints are
     # among the solutions (their branch was not declared unreachable).  (Within |sin θ3| < 0.05 of a
     # stretched or folded elbow, 1-3 of these 20,000 poses miss the generating one of the two nearby elbow
-    # solutions, with the exact verdict and without it alike, and 2-6 did before the elbow-mirror stage;
-    # tests/test_calibrated.py promises |sin θ3| > 0.2.)
+    # solutions, with the exact verdict and without it alike, and 1-6 did before the elbow stages (mirror
+    # and crossing); tests/test_calibrated.py promises |sin θ3| > 0.2.)
     cal = physical(name, cal_seed)
     rng = np.random.default_rng(31 + cal_seed)
     q = rng.uniform(-PI, PI, (20000, 6))
@@ -470,13 +470,14 @@ def test_the_early_verdicts_never_drop_the_generating_joints(name, cal_seed):
     assert regular.sum() > 12000 and np.all(gap[regular].min(axis=1) < 1e-6)
 
 
-@pytest.mark.parametrize("row, col", [(852, 5), (3663, 7), (8029, 4), (18541, 4)])
-def test_the_other_elbow_solution_is_found_from_the_mirrored_one(row, col):
-    # Near a stretched (θ3 = -0.011, -0.019) or folded elbow the two elbow solutions of a branch are close:
+@pytest.mark.parametrize("row, col", [(852, 5), (3663, 7), (8029, 4), (18541, 4), (3891, 5), (4691, 6)])
+def test_the_other_elbow_solution_is_found_near_a_fold(row, col):
+    # Near a stretched (θ3 = -0.011 … 0.017) or folded elbow the two elbow solutions of a branch are close:
     # one column took its partner's solution within BRANCH_BAND of θ3 = 0, or both columns reached the same
-    # one, and the generating joints had no column.  The elbow-mirror stage seeds the failed column from the
-    # partner's solution mirrored through the arm's line, in both paths.  (Rows of UR3, calibration 2, as in
-    # test_the_early_verdicts_never_drop_the_generating_joints.)
+    # one, and the generating joints had no column (the first four rows: the elbow-mirror stage seeds the
+    # failed column from the partner's solution mirrored through the arm's line); or the two seeds crossed,
+    # each reaching the other elbow's solution (the last two: each is placed in the other's column).  In
+    # both paths.  (Rows of UR3, calibration 2, as in test_the_early_verdicts_never_drop_the_generating_joints.)
     cal = physical("UR3", 2)
     rng = np.random.default_rng(33)
     q = rng.uniform(-PI, PI, (20000, 6))

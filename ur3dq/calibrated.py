@@ -90,10 +90,11 @@ mrad by the calibration) lands in the right basin.  What still fails is **finish
 branch of a pose without any solution get non-monotone Gauss–Newton steps
 (:func:`_polish`: at a fold the first full step raises the error, which the damped path
 refuses, and it crawls).  The two elbow solutions of a branch exist together, and near a
-stretched or folded elbow the seeds of both can lead to one of them: a failed branch whose
-elbow partner is solved is refined from the partner's solution mirrored through the arm's
-line (:func:`_mirror_fold`; measured on 120,000 random poses of four models: 66 more distinct
-solutions, ~2 % of the time).  A pose still without a solution is seeded once more from
+stretched or folded elbow the seeds of both can lead to one of them, or cross: an exact result
+of the branch's arm and wrist on the other elbow goes in the other elbow's column when neither
+is solved (:func:`_place_elbow`), and a failed branch whose elbow partner is solved is refined
+from the partner's solution mirrored through the arm's line (:func:`_mirror_fold`; measured on
+120,000 random poses of four models: 76 more distinct solutions, ~2 % of the time).  A pose still without a solution is seeded once more from
 compositions of the fallbacks (:data:`_LAST_RESORT`: at the shoulder cylinder *and* at full
 reach, or a near-singular wrist at full reach), refined and polished the same way.  Only the
 branches of a pose without a solution even then are **traced**
@@ -1192,14 +1193,16 @@ def _labels(q, rob):
     return np.stack([nk._wrap_array(t3), nk._wrap_array(q[:, 4]), vx], axis=1)
 
 
-def _branch_kept(seed, result, rob):
+def _branch_kept(seed, result, rob, first=0):
+    """Whether ``result`` keeps the configuration labels of ``seed`` (from label ``first`` on: 1 leaves the
+    elbow out), each of shape (n, 6)."""
     ls, lr = _labels(seed, rob), _labels(result, rob)
     band = np.array([BRANCH_BAND, BRANCH_BAND, BRANCH_BAND * rob.reach])
     same = (ls >= 0) == (lr >= 0)
     near = (np.abs(ls) <= band) | (np.abs(lr) <= band)
     # θ5 = ±π is the other wrist singularity
     near[:, 1] |= (PI - np.abs(ls[:, 1]) <= BRANCH_BAND) | (PI - np.abs(lr[:, 1]) <= BRANCH_BAND)
-    return np.all(same | near, axis=1)
+    return np.all((same | near)[:, first:], axis=1)
 
 
 def _layout_ok(q, b):
@@ -1225,13 +1228,29 @@ def _fold_mirror(q, rob):
     return out
 
 
-def _mirror_fold(c, m, rob, sols, valid, res):
-    """The elbow-mirror stage of :func:`_ik_batch_numpy` (see its comment), on ``sols, valid, res`` in place."""
-    cols = np.broadcast_to(np.arange(8), valid.shape)
+def _solved(sols, valid):
+    """valid, without the provisional results off their column's layout (N, 8)."""
     solved = valid.copy()
     vp, vb = np.nonzero(valid)
-    solved[vp, vb] = _layout_ok(sols[vp, vb], vb)        # (a provisional result off its layout is not)
-    fp, fb = np.nonzero(~solved & solved[:, cols[0] ^ 1])
+    solved[vp, vb] = _layout_ok(sols[vp, vb], vb)
+    return solved
+
+
+def _place_elbow(pi_, bi_, q, size, q0, rob, sols, valid, res):
+    """The elbow-crossing stage of :func:`_ik_batch_numpy` (see its comment): rows ``(pi_, bi_)`` of the first
+    refinement (results ``q``, errors ``size``, seeds ``q0``); ``sols, valid, res`` in place."""
+    solved = _solved(sols, valid)
+    other = bi_ ^ 1
+    move = (~solved[pi_, bi_] & ~solved[pi_, other] & (size <= ACCURACY) & _branch_kept(q0, q, rob, first=1)
+            & ~_layout_ok(q, bi_) & _layout_ok(q, other))
+    a, b = pi_[move], other[move]
+    sols[a, b], valid[a, b], res[a, b] = q[move], True, size[move]
+
+
+def _mirror_fold(c, m, rob, sols, valid, res):
+    """The elbow-mirror stage of :func:`_ik_batch_numpy` (see its comment), on ``sols, valid, res`` in place."""
+    solved = _solved(sols, valid)                       # (a provisional result off its layout is not)
+    fp, fb = np.nonzero(~solved & solved[:, np.arange(8) ^ 1])
     if fp.size == 0:
         return
     src = sols[fp, fb ^ 1]
@@ -1535,6 +1554,10 @@ def _ik_batch_numpy(c, m, reference=None, residuals=False, stats=None):
     # the arm's line (θ3 → −θ3, θ2 and θ4 turned to keep the wrist).  A distinct exact result goes in the
     # failed column, or, when it is on the partner's side of θ3 = 0, in the partner's column, whose solution
     # moves to the failed one.
+    # A branch whose first refinement reached an exact solution of its own arm and wrist but of the other
+    # elbow (the two seeds of a nearly stretched or folded elbow can cross): that solution in the other
+    # elbow's column, when that column has none.
+    _place_elbow(pi_, bi_, q, size, q0, rob, sols, valid, res)
     _mirror_fold(c, m, rob, sols, valid, res)
     traced = 0
     lost = np.nonzero(~valid.any(axis=1))[0]

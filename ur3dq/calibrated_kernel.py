@@ -34,8 +34,10 @@ without a compiler the numpy path is used) does, per pose and branch:
    (``θ4 + π, −θ5, θ6 + π``), as the numpy path does;
 5. the polish of a failed branch close to a solution (or of every branch of
    a pose without one): non-monotone Gauss–Newton steps
-   (:func:`ur3dq.calibrated._polish`); a failed branch whose elbow partner
-   is solved, from the partner's solution mirrored through the arm's line
+   (:func:`ur3dq.calibrated._polish`); an exact result on the other elbow
+   placed in that elbow's column (:func:`ur3dq.calibrated._place_elbow`);
+   a failed branch whose elbow partner is solved, from the partner's
+   solution mirrored through the arm's line
    (:func:`ur3dq.calibrated._mirror_fold`); for a pose still without any
    solution, the last-resort seeds (:data:`ur3dq.calibrated._LAST_RESORT`,
    refined and polished), then valley tracing of the stalled branches
