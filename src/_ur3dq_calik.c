@@ -1672,7 +1672,7 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
             prov[t] = 0;
             n.robust++;
         }
-        /* calibrated._mirror_fold: a failed (or provisional) branch whose elbow partner is solved on its
+        /* calibrated._refine_mirrored: a failed (or provisional) branch whose elbow partner is solved on its
          * layout, from the partner's solution mirrored; a distinct exact result on this branch's layout
          * takes it, one on the partner's side takes the partner's column, whose solution moves here */
         int solved[8];

@@ -93,7 +93,7 @@ refuses, and it crawls).  The two elbow solutions of a branch exist together, an
 stretched or folded elbow the seeds of both can lead to one of them, or cross: an exact result
 of the branch's arm and wrist on the other elbow goes in the other elbow's column when neither
 is solved (:func:`_place_elbow`), and a failed branch whose elbow partner is solved is refined
-from the partner's solution mirrored through the arm's line (:func:`_mirror_fold`; measured on
+from the partner's solution mirrored through the arm's line (:func:`_refine_mirrored`; measured on
 120,000 random poses of four models: 76 more distinct solutions, ~2 % of the time).  A pose still without a solution is seeded once more from
 compositions of the fallbacks (:data:`_LAST_RESORT`: at the shoulder cylinder *and* at full
 reach, or a near-singular wrist at full reach), refined and polished the same way.  Only the
@@ -1247,7 +1247,7 @@ def _place_elbow(pi_, bi_, q, size, q0, rob, sols, valid, res):
     sols[a, b], valid[a, b], res[a, b] = q[move], True, size[move]
 
 
-def _mirror_fold(c, m, rob, sols, valid, res):
+def _refine_mirrored(c, m, rob, sols, valid, res):
     """The elbow-mirror stage of :func:`_ik_batch_numpy` (see its comment), on ``sols, valid, res`` in place."""
     solved = _solved(sols, valid)                       # (a provisional result off its layout is not)
     fp, fb = np.nonzero(~solved & solved[:, np.arange(8) ^ 1])
@@ -1558,7 +1558,7 @@ def _ik_batch_numpy(c, m, reference=None, residuals=False, stats=None):
     # elbow (the two seeds of a nearly stretched or folded elbow can cross): that solution in the other
     # elbow's column, when that column has none.
     _place_elbow(pi_, bi_, q, size, q0, rob, sols, valid, res)
-    _mirror_fold(c, m, rob, sols, valid, res)
+    _refine_mirrored(c, m, rob, sols, valid, res)
     traced = 0
     lost = np.nonzero(~valid.any(axis=1))[0]
     if lost.size and MAX_ITERATIONS > 0:

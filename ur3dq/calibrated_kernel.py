@@ -38,7 +38,7 @@ without a compiler the numpy path is used) does, per pose and branch:
    placed in that elbow's column (:func:`ur3dq.calibrated._place_elbow`);
    a failed branch whose elbow partner is solved, from the partner's
    solution mirrored through the arm's line
-   (:func:`ur3dq.calibrated._mirror_fold`); for a pose still without any
+   (:func:`ur3dq.calibrated._refine_mirrored`); for a pose still without any
    solution, the last-resort seeds (:data:`ur3dq.calibrated._LAST_RESORT`,
    refined and polished), then valley tracing of the stalled branches
    (:func:`ur3dq.calibrated._traced`: the weak joint held and stepped, the
