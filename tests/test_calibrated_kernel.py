@@ -388,8 +388,10 @@ def test_an_unreachable_pose_near_the_reach_is_decided_by_the_kernel(monkeypatch
     assert want.reason.startswith("the inverse kinematics on the calibrated model did not converge")
     if beyond < 0.01:
         assert got.reason.startswith("the inverse kinematics on the calibrated model did not converge")
-    else:   # declared at once: the nominal model's reason (it misses the pose too, by about as much)
-        assert got.reason == solve(pose[0], cal.robot).reason and "reach" in got.reason, got.reason
+    else:   # declared at once: the nominal model's reason (it misses the pose too, by about as much), said so
+        nominal = solve(pose[0], cal.robot).reason
+        assert got.reason == f"{nominal} in the nominal model, and no branch of the calibrated model reaches it"
+        assert "reach" in nominal, got.reason
 
 
 def test_the_kernel_traces_a_valley_as_the_numpy_path_does():

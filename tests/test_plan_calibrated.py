@@ -121,6 +121,7 @@ def test_check_reports_the_calibrated_solutions(tmp_path):
 @settings(max_examples=15, deadline=None)
 @example([0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 1.0, False)   # elbow stretched: the nominal choice fails, the model's does not
 @example([0.0, 0.0, 0.0, 2.0, 0.0, 0.0], 1.0, False)   # (found by hypothesis: a nominal wrist-3 jump of 180°)
+@example([0.0, 0.0, 0.0, 3.0, 0.0, 0.0], 1.5, True)    # stretched, 3 mm beyond B's reach: decided at once, said so
 @given(st.lists(st.floats(-3.0, 3.0), min_size=6, max_size=6), st.floats(0.2, 2.9), st.booleans())
 def test_any_taught_pose_is_reached_on_another_calibration(q, q5, flip):
     q = np.array(q)

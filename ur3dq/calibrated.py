@@ -1640,10 +1640,12 @@ def solve_calibrated(pose, model, reference=None, tcp=None):
         any_singular = True
     if sol is None:
         if not finite:
-            # every branch declared unreachable at once (the early verdicts): the nominal model's reason,
-            # or, where only the calibrated model misses the pose, that
-            reason = nk.solve(c, m.robot, tcp=tcp).reason or (
-                "the pose is out of reach of the calibrated model (the nominal model reaches it)")
+            # every branch declared unreachable at once (the early verdicts): the nominal model's reason (its
+            # figures are the nominal model's, so it says so), or, where only the calibrated model misses
+            # the pose, that
+            nominal = nk.solve(c, m.robot, tcp=tcp).reason
+            reason = (f"{nominal} in the nominal model, and no branch of the calibrated model reaches it" if nominal
+                      else "the pose is out of reach of the calibrated model (the nominal model reaches it)")
         else:
             reason = (f"the inverse kinematics on the calibrated model did not converge "
                       f"(smallest residual {min(finite):.3g} m/rad after refinement)")
