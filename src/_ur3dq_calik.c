@@ -192,9 +192,10 @@ static inline void halves_step(const double dq[6], double hc[6], double hs[6])
         double x = 0.5 * dq[i], sx, cx;
         if (fabs(x) < 0.03) {
             double x2 = x * x;
-            /* errors below x^9 / 9! and x^10 / 10!: < 1e-19 */
-            sx = x * (1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0))));
-            cx = 1.0 - x2 / 2.0 * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0 * (1.0 - x2 / 56.0)));
+            /* Taylor to x^9 and x^8 (truncation below x^11 / 11! and x^10 / 10!: < 1e-22), Horner in x^2
+             * with the coefficients as constants (multiplications only: a division each costs as much) */
+            sx = x + x * x2 * (-1.0 / 6.0 + x2 * (1.0 / 120.0 + x2 * (-1.0 / 5040.0 + x2 * (1.0 / 362880.0))));
+            cx = 1.0 + x2 * (-0.5 + x2 * (1.0 / 24.0 + x2 * (-1.0 / 720.0 + x2 * (1.0 / 40320.0))));
         } else {
             sincos(x, &sx, &cx);
         }
@@ -216,10 +217,11 @@ static double pose_err(const double rt[4], const double tt[3], const double r[4]
     double sgn = ew < 0.0 ? -1.0 : 1.0;
     double vn = sqrt(ex * ex + ey * ey + ez * ez);
     double aw_ = fabs(ew), ang;
-    if (vn < 1e-4 * aw_) {
-        /* 2 atan(x) by its series: the error x^7 / 7 is below 1e-29 */
+    if (vn < 0.02 * aw_) {
+        /* 2 atan(x) by its series to x^11 (the seeds' errors are ~1e-3 rad): the error, below x^13 / 13,
+         * is below 1e-23 */
         double x = vn / aw_, x2 = x * x;
-        ang = 2.0 * x * (1.0 - x2 * (1.0 / 3.0 - x2 * 0.2));
+        ang = 2.0 * (x + x * x2 * (-1.0 / 3.0 + x2 * (0.2 + x2 * (-1.0 / 7.0 + x2 * (1.0 / 9.0 + x2 * (-1.0 / 11.0))))));
     } else {
         ang = 2.0 * atan2(vn, aw_);
     }
@@ -282,7 +284,7 @@ static void lu6_solve(const double *A, const int piv[6], double b[6])
  * pivot chosen and the rows swapped without branches; 0 when singular */
 static int solve6(const double *A, double b[6])
 {
-    double M[6][8];
+    double M[6][8], inv[6];
     UNROLL for (int i = 0; i < 6; i++) {
         UNROLL for (int j = 0; j < 6; j++) M[i][j] = A[i * 6 + j];
         M[i][6] = b[i];
@@ -298,16 +300,16 @@ static int solve6(const double *A, double b[6])
         }
         if (!(m > 1e-300)) return 0;
         UNROLL for (int j = k; j < 7; j++) { double t = M[k][j]; M[k][j] = M[p][j]; M[p][j] = t; }
-        double inv = 1.0 / M[k][k];
+        inv[k] = 1.0 / M[k][k];
         UNROLL for (int i = k + 1; i < 6; i++) {
-            double f = M[i][k] * inv;
+            double f = M[i][k] * inv[k];
             UNROLL for (int j = k + 1; j < 7; j++) M[i][j] -= f * M[k][j];
         }
     }
     UNROLL for (int i = 5; i >= 0; i--) {
         double s = M[i][6];
         UNROLL for (int k = i + 1; k < 6; k++) s -= M[i][k] * b[k];
-        b[i] = s / M[i][i];
+        b[i] = s * inv[i];   /* (the pivots' reciprocals of the elimination: no division on this serial path) */
     }
     return 1;
 }
@@ -839,9 +841,43 @@ static void normal_equations(const double *J, const double e[6], double A[36], d
     }
 }
 
+/* (A + λI) x = g for the symmetric A = JᵀJ by Cholesky (the lower triangle; half the work of solve6's
+ * pivoted LU, no pivot search): 1, or 0 when a pivot is not positive (the caller solves by LU then) */
+static int cholesky6(const double A0[36], double lam, const double g[6], double x[6])
+{
+    double L[6][6], inv[6], y[6];
+    UNROLL for (int j = 0; j < 6; j++) {
+        double s = A0[j * 6 + j] + lam;
+        UNROLL for (int k = 0; k < j; k++) s -= L[j][k] * L[j][k];
+        if (!(s > 0.0)) return 0;
+        inv[j] = 1.0 / sqrt(s);
+        UNROLL for (int i = j + 1; i < 6; i++) {
+            double t = A0[i * 6 + j];
+            UNROLL for (int k = 0; k < j; k++) t -= L[i][k] * L[j][k];
+            L[i][j] = t * inv[j];
+        }
+    }
+    UNROLL for (int i = 0; i < 6; i++) {
+        double t = g[i];
+        UNROLL for (int k = 0; k < i; k++) t -= L[i][k] * y[k];
+        y[i] = t * inv[i];
+    }
+    UNROLL for (int i = 5; i >= 0; i--) {
+        double t = y[i];
+        UNROLL for (int k = i + 1; k < 6; k++) t -= L[k][i] * x[k];
+        x[i] = t * inv[i];
+    }
+    return 1;
+}
+
 /* (A + λI) x = g; 0 when singular (the caller treats the step as rejected) */
 static int damped_step(const double A0[36], const double g[6], double lam, double x[6])
 {
+    if (cholesky6(A0, lam, g, x)) {
+        for (int i = 0; i < 6; i++)
+            if (!isfinite(x[i])) return 0;
+        return 1;
+    }
     double A[36];
     memcpy(A, A0, sizeof A);
     memcpy(x, g, 6 * sizeof(double));
@@ -861,7 +897,7 @@ static int damped_step(const double A0[36], const double g[6], double lam, doubl
  * it is accepted. */
 static double refine_lm(const double *P, const double rt[4], const double tt[3], const double q0[6], double q[6])
 {
-    double r[4], t[3], e[6], J[36], A[36], g[6], qn[6], rn[4], tn[3], en[6], x[6], hc[6], hs[6];
+    double r[4], t[3], e[6], J[36], A[36], g[6], qn[6], rn[4], tn[3], en[6], x[6], hc[6], hs[6], hcn[6], hsn[6];
     frames_t fn;
     int iters = (int)P[P_LM_ITER], every = (int)P[P_STALL_EVERY];
     double stop = P[P_STOP], lam = 0.0;
@@ -880,12 +916,16 @@ static double refine_lm(const double *P, const double rt[4], const double tt[3],
         double sn = INFINITY;
         if (damped_step(A, g, lam, x)) {
             for (int k = 0; k < 6; k++) qn[k] = q[k] + x[k];
-            halves(qn, hc, hs);
-            poe_fr(P, hc, hs, rn, tn, &fn);
+            memcpy(hcn, hc, sizeof hc);
+            memcpy(hsn, hs, sizeof hs);
+            halves_step(x, hcn, hsn);
+            poe_fr(P, hcn, hsn, rn, tn, &fn);
             sn = pose_err(rt, tt, rn, tn, en);
         }
         if (sn < size) {
             memcpy(q, qn, sizeof qn);
+            memcpy(hc, hcn, sizeof hc);
+            memcpy(hs, hsn, sizeof hs);
             memcpy(e, en, sizeof en);
             jacobian(P, &fn, tn, J);
             normal_equations(J, e, A, g);
