@@ -215,17 +215,21 @@ static double pose_err(const double rt[4], const double tt[3], const double r[4]
     double ey = -aw * by + ax * bz + ay * bw - az * bx;
     double ez = -aw * bz - ax * by + ay * bx + az * bw;
     double sgn = ew < 0.0 ? -1.0 : 1.0;
-    double vn = sqrt(ex * ex + ey * ey + ez * ez);
-    double aw_ = fabs(ew), ang;
-    if (vn < 0.02 * aw_) {
-        /* 2 atan(x) by its series to x^11 (the seeds' errors are ~1e-3 rad): the error, below x^13 / 13,
-         * is below 1e-23 */
-        double x = vn / aw_, x2 = x * x;
-        ang = 2.0 * (x + x * x2 * (-1.0 / 3.0 + x2 * (0.2 + x2 * (-1.0 / 7.0 + x2 * (1.0 / 9.0 + x2 * (-1.0 / 11.0))))));
+    double vn2 = ex * ex + ey * ey + ez * ez, vn = sqrt(vn2);
+    double aw_ = fabs(ew), ang, scale;
+    if (vn2 < 4e-4 * (aw_ * aw_)) {
+        /* (x < 0.02) 2 atan(x) = 2 x p(x²), x = vn / |ew|, by its series to x^11 (the seeds' errors are ~1e-3 rad; the
+         * error, below x^13 / 13, is below 1e-23): scale = ang / vn = 2 p(x²) / |ew| needs one division
+         * and not vn (its square root runs beside) */
+        double ia = 1.0 / aw_, x2 = vn2 * ia * ia;
+        double pz = 1.0 + x2 * (-1.0 / 3.0 + x2 * (0.2 + x2 * (-1.0 / 7.0 + x2 * (1.0 / 9.0 + x2 * (-1.0 / 11.0)))));
+        scale = 2.0 * pz * ia;
+        ang = scale * vn;
     } else {
         ang = 2.0 * atan2(vn, aw_);
+        scale = vn > 1e-300 ? ang / vn : 2.0;
     }
-    double scale = (vn > 1e-300 ? ang / vn : 2.0) * sgn;
+    scale *= sgn;
     e[0] = tt[0] - t[0];
     e[1] = tt[1] - t[1];
     e[2] = tt[2] - t[2];
