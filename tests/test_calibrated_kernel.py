@@ -72,6 +72,19 @@ def _distinct(sols_row, valid_row):
     return out
 
 
+def _covers(mine, theirs, tol=1e-9):
+    """``mine`` has at least as many distinct solutions as ``theirs``, and has every one of them (wrapped
+    joints within ``tol``) except near a fold (|sin θ3| < 0.05): there the two solutions of a stretched
+    or folded elbow lie mrad apart, and each path may find the other one of the pair (the near-fold gap
+    of both paths, tests below; e.g. UR3, cal seed 1, row 373 of the robust-path test: θ3 = 3.1391 here,
+    3.1408 there)."""
+    def found(t):
+        return any(np.abs((t - o + PI) % (2 * PI) - PI).max() < tol for o in mine)
+    # (nor within 0.01 of the wrist singularity: see _compare)
+    return len(mine) >= len(theirs) and all(found(t) or abs(math.sin(t[2])) < 0.05 or abs(math.sin(t[4])) < 0.01
+                                            for t in theirs)
+
+
 def _compare(cal, q):
     """Kernel (ik_batch_calibrated) against the numpy path on poses made by the calibrated FK at q."""
     poses = fk_batch_calibrated(q, cal)
@@ -85,15 +98,20 @@ def _compare(cal, q):
     assert np.all(cm._layout_ok(sols[vp, vb], vb))
     assert np.all(np.isnan(sols[~valid])) and np.all(res[valid] <= 1e-12)
     # where both solve a branch they give the same joints (the same seed, refined to 1e-13)
-    both = valid & ref_valid
+    # (not within 0.01 of the wrist singularity: there an FK error of 1e-13 moves the joints by ~1e-9
+    # along the near-null direction, and the calibrated chain, a general 6R chain with up to 16 solutions,
+    # has solutions mrad to a radian apart near the nominal singular family; either path may find any of
+    # them in a column, e.g. UR5, cal seed 0 and 2, hypothesis seed 25141, at |sin θ5| = 0.001)
+    both = valid & ref_valid & (np.abs(np.sin(ref_sols[..., 4])) >= 0.01)
     diff = np.abs((sols[both] - ref_sols[both] + PI) % (2 * PI) - PI)
     assert diff.max(initial=0.0) <= 1e-9
-    # the kernel finds a branch only where the numpy path does
-    assert not np.any(valid & ~ref_valid), np.nonzero(valid & ~ref_valid)
-    # and every distinct solution of the numpy path is found
-    for i in np.nonzero((ref_valid & ~valid).any(axis=1))[0]:
+    # every distinct solution of the numpy path is found.  The kernel may find more: near a singularity
+    # the last bits of a refinement decide whether a stalled branch still converges (e.g. UR3, cal seed 0,
+    # hypothesis seed 54192: the generating joints at θ5 = -0.005, which numpy's branch misses by 1e-4);
+    # what it returns is exact and on its column's layout (checked above)
+    for i in np.nonzero((ref_valid != valid).any(axis=1))[0]:
         mine, theirs = _distinct(sols[i], valid[i]), _distinct(ref_sols[i], ref_valid[i])
-        assert len(mine) == len(theirs), (i, q[i], np.nonzero(ref_valid[i] & ~valid[i]))
+        assert _covers(mine, theirs), (i, q[i], np.nonzero(ref_valid[i] & ~valid[i]))
     # the generating joints are among the solutions away from the singularities (the promise of
     # tests/test_calibrated.py: not within 2 cm of the shoulder singularity, |v_x| > 0.02 m, where a
     # stalled near-singular branch of a pose with other solutions is not traced; e.g. UR5, cal seed 0,
@@ -134,9 +152,12 @@ def test_branches_the_kernel_decides_by_its_robust_path_are_the_numpy_paths(name
     decided = np.nonzero(status[:, 0] != 2)[0]
     assert robust > 0 and gave_up[decided].sum() > 20 and handed < 0.2 * n, (counts, handed)
     ref_sols, ref_valid, _ = cm._ik_batch_numpy(poses[decided], cal, None, True)
+    vp, vb = np.nonzero(status == 0)
+    dp, da = pose_error(fk_batch_calibrated(sols[vp, vb], cal), poses[vp])
+    assert max(dp.max(initial=0.0), da.max(initial=0.0)) <= 1e-12
     for k, i in enumerate(decided):
         mine, theirs = _distinct(sols[i], status[i] == 0), _distinct(ref_sols[k], ref_valid[k])
-        assert len(mine) == len(theirs), (i, counts)
+        assert _covers(mine, theirs), (i, counts)
         for b in np.nonzero(gave_up[i] & ref_valid[k])[0]:       # numpy's "solution" there is another branch's
             assert any(np.abs((ref_sols[k, b] - o + PI) % (2 * PI) - PI).max() < 1e-9 for o in mine), (i, b)
 
@@ -219,6 +240,9 @@ def test_kernel_on_a_real_delta_set():
 @settings(max_examples=6, deadline=None)
 @given(st.sampled_from(list(ROBOTS)), st.integers(0, 5), st.integers(0, 2**32 - 1))
 @example("UR5", 0, 34998)      # v_x = 12 mm: a pose whose generating branch stalls near the shoulder (CI run)
+@example("UR3", 0, 54192)      # θ5 = -0.005: the kernel finds the generating joints, numpy's branch stalls
+@example("UR5", 0, 25141)      # |sin θ5| = 0.001: the two paths' joints 2e-9 apart
+@example("UR5", 2, 25141)      # |sin θ5| = 0.001: the two paths find different solutions 0.77 rad apart
 def test_kernel_gives_the_numpy_path_solutions_random(name, cal_seed, seed):
     _compare(physical(name, cal_seed), np.random.default_rng(seed).uniform(-PI, PI, (8, 6)))
 
@@ -584,6 +608,8 @@ def test_kernel_and_numpy_agree_on_arbitrary_poses(name, cal_seed):
     sols, valid = ik_batch_calibrated(poses, cal, stats=stats)
     ref_sols, ref_valid, _ = cm._ik_batch_numpy(poses, cal, None, True)
     assert stats["verdict"] > 80 and ref_valid.any(axis=1).sum() > 10
-    assert not np.any(valid & ~ref_valid)
+    vp, vb = np.nonzero(valid)
+    dp, da = pose_error(fk_batch_calibrated(sols[vp, vb], cal), poses[vp])
+    assert max(dp.max(initial=0.0), da.max(initial=0.0)) <= 1e-12
     for i in range(len(poses)):
-        assert len(_distinct(sols[i], valid[i])) == len(_distinct(ref_sols[i], ref_valid[i])), i
+        assert _covers(_distinct(sols[i], valid[i]), _distinct(ref_sols[i], ref_valid[i])), i
