@@ -845,31 +845,34 @@ static void normal_equations(const double *J, const double e[6], double A[36], d
     }
 }
 
-/* (A + λI) x = g for the symmetric A = JᵀJ by Cholesky (the lower triangle; half the work of solve6's
- * pivoted LU, no pivot search): 1, or 0 when a pivot is not positive (the caller solves by LU then) */
-static int cholesky6(const double A0[36], double lam, const double g[6], double x[6])
+/* (A + λI) x = g for the symmetric A = JᵀJ by its LDLᵀ factorisation (the lower triangle; half the work
+ * of solve6's pivoted LU, no pivot search, no square roots): 1, or 0 when a pivot is not positive (the
+ * caller solves by LU then) */
+static int ldlt6(const double A0[36], double lam, const double g[6], double x[6])
 {
-    double L[6][6], inv[6], y[6];
+    double L[6][6], D[6], inv[6], y[6];
     UNROLL for (int j = 0; j < 6; j++) {
+        double u[6];   /* L[j][k] D[k] */
         double s = A0[j * 6 + j] + lam;
-        UNROLL for (int k = 0; k < j; k++) s -= L[j][k] * L[j][k];
+        UNROLL for (int k = 0; k < j; k++) { u[k] = L[j][k] * D[k]; s -= u[k] * L[j][k]; }
         if (!(s > 0.0)) return 0;
-        inv[j] = 1.0 / sqrt(s);
+        D[j] = s;
+        inv[j] = 1.0 / s;
         UNROLL for (int i = j + 1; i < 6; i++) {
             double t = A0[i * 6 + j];
-            UNROLL for (int k = 0; k < j; k++) t -= L[i][k] * L[j][k];
+            UNROLL for (int k = 0; k < j; k++) t -= L[i][k] * u[k];
             L[i][j] = t * inv[j];
         }
     }
     UNROLL for (int i = 0; i < 6; i++) {
         double t = g[i];
         UNROLL for (int k = 0; k < i; k++) t -= L[i][k] * y[k];
-        y[i] = t * inv[i];
+        y[i] = t;
     }
     UNROLL for (int i = 5; i >= 0; i--) {
-        double t = y[i];
+        double t = y[i] * inv[i];
         UNROLL for (int k = i + 1; k < 6; k++) t -= L[k][i] * x[k];
-        x[i] = t * inv[i];
+        x[i] = t;
     }
     return 1;
 }
@@ -877,7 +880,7 @@ static int cholesky6(const double A0[36], double lam, const double g[6], double 
 /* (A + λI) x = g; 0 when singular (the caller treats the step as rejected) */
 static int damped_step(const double A0[36], const double g[6], double lam, double x[6])
 {
-    if (cholesky6(A0, lam, g, x)) {
+    if (ldlt6(A0, lam, g, x)) {
         for (int i = 0; i < 6; i++)
             if (!isfinite(x[i])) return 0;
         return 1;
