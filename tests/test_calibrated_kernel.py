@@ -536,8 +536,8 @@ def test_an_exact_result_off_its_layout_is_placed_when_the_pose_has_no_other():
     got, valid = ik_batch_calibrated(pose, cal)
     ref, ref_valid, _ = cm._ik_batch_numpy(pose, cal, None, True)
     assert np.array_equal(valid, ref_valid) and valid.sum() == 1 and valid[0, 5]
-    for s in (got[0, 5], ref[0, 5]):
-        assert np.abs((s - q[0] + PI) % (2 * PI) - PI).max() < 1e-9
+    for s in (got[0, 5], ref[0, 5]):   # (doubly singular: an FK error of 1e-13 is ~1e-8 rad of joints here)
+        assert np.abs((s - q[0] + PI) % (2 * PI) - PI).max() < 1e-6
     dp, da = pose_error(fk_batch_calibrated(got[valid], cal), pose)
     assert max(dp.max(), da.max()) <= 1e-12
 
