@@ -412,7 +412,8 @@ def _print(args, robot, rows, shoulder_q, wrist_q, m, ua_single, single_us, t_ik
         print(f"  compiled kernel: {k_decided} of {args.single_cal} single poses decided by it (median {k_single:.1f} us); "
               f"raw batch kernel {k_ps:,.0f} poses/s, {k_handed:,} of {k_n:,} poses ({k_handed / k_n:.1%}) handed to numpy")
         print(f"  kernel: {st['fast']:,} of {st['rows']:,} seeded branches accepted, {st['verdict']:,} declared unreachable "
-              f"early ({st['verdict_exact']:,} by the exact elbow geometry), {st['fallback']:,} fallback seeds; "
+              f"early ({st['verdict_exact']:,} by the exact elbow geometry), {st['fallback']:,} fallback seeds, "
+              f"{st['lanes']:,} refined four at a time; "
               f"hand-offs by reason {st['handoff_reasons']}; "
               f"{st['slow']:,} branches through the numpy robust path")
     else:

@@ -41,6 +41,7 @@ enum {
     P_STOP, P_ACCURACY, P_BAND,
     P_MAX_STEPS,       /* Newton steps at most */
     P_JAC_EVERY,       /* Jacobian refreshed every this many steps (1: Newton; more: chord) */
+    P_LANES,           /* 4: Newton on four seeds at once (refine_lanes); 1: one at a time (the same bits) */
     P_NEAR2,           /* (sin θ5 / 2)^2 below this: the special wrist cases of the nominal solver */
     /* the robust damped path (calibrated._refine) and the decisions after it (calibrated._ik_batch_numpy) */
     P_LM_ITER,         /* MAX_ITERATIONS */
@@ -673,6 +674,209 @@ static int refine(const double *P, const double rt[4], const double tt[3], const
     return 1;
 }
 
+/* ---- refine on four branches at once ----
+ *
+ * The same operations as refine, lane by lane and in the same order (so the same bits: no contraction
+ * into fused multiply-adds under -std=c99), on GCC vector types of four doubles: the product of
+ * exponentials, the Jacobian, the pose error and the half-angle steps of four seeds advance together; the
+ * 6×6 solves, the libm calls (sincos of a step of 0.06 rad or more, atan2 of an error of 0.04 rad or
+ * more) and the checks stay per lane.  A lane that has stopped is given a zero step, which leaves its
+ * half angles, and so its FK, bit for bit as they were.  Compiled for AVX2 and for the baseline, chosen
+ * at load time (target_clones). */
+
+typedef double v4 __attribute__((vector_size(32)));
+typedef long long v4i __attribute__((vector_size(32)));
+#define NL 4
+#define ALWAYS static inline __attribute__((always_inline))
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__) && defined(__linux__) && !defined(UR3DQ_NO_CLONES)
+#define LANES_TARGETS __attribute__((target_clones("avx2", "default")))
+#else
+#define LANES_TARGETS
+#endif
+
+/* rotv on four lanes of r, of one vector (vx, vy, vz) */
+ALWAYS void rotv4(const v4 r[4], double vx, double vy, double vz, v4 out[3])
+{
+    v4 cx = r[2] * vz - r[3] * vy, cy = r[3] * vx - r[1] * vz, cz = r[1] * vy - r[2] * vx;
+    v4 cx2 = r[2] * cz - r[3] * cy, cy2 = r[3] * cx - r[1] * cz, cz2 = r[1] * cy - r[2] * cx;
+    out[0] = vx + 2.0 * (r[0] * cx + cx2);
+    out[1] = vy + 2.0 * (r[0] * cy + cy2);
+    out[2] = vz + 2.0 * (r[0] * cz + cz2);
+}
+
+ALWAYS void qmul4(const v4 a[4], const v4 b[4], v4 o[4])
+{
+    v4 w = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3];
+    v4 x = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2];
+    v4 y = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1];
+    v4 z = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0];
+    o[0] = w; o[1] = x; o[2] = y; o[3] = z;
+}
+
+static const v4 ONES = {1.0, 1.0, 1.0, 1.0};
+#define SPLAT(x) (ONES * (x))      /* x in every lane (× 1: exact) */
+
+/* poe_fr on four lanes, with the frames (rr: the rotation before each joint, pt: the point on its axis) */
+ALWAYS void poe4(const double *P, const v4 hc[6], const v4 hs[6], v4 r[4], v4 t[3], v4 rr_[6][4], v4 pt[6][3])
+{
+    const double *om = P + P_OMEGA, *ln = P + P_LINK, *mr = P + P_MROT;
+    v4 s = hs[0], c = hc[0], u[3];
+    v4 rr[4] = {c, s * om[0], s * om[1], s * om[2]};
+    rotv4(rr, ln[0], ln[1], ln[2], t);
+    for (int i = 1; i < 6; i++) {
+        const double *w = om + 3 * i, *l = ln + 3 * i;
+        for (int k = 0; k < 4; k++) rr_[i][k] = rr[k];
+        pt[i][0] = t[0]; pt[i][1] = t[1]; pt[i][2] = t[2];
+        s = hs[i];
+        c = hc[i];
+        v4 b[4] = {c, s * w[0], s * w[1], s * w[2]};
+        qmul4(rr, b, rr);
+        if (l[0] != 0.0 || l[1] != 0.0 || l[2] != 0.0) {
+            rotv4(rr, l[0], l[1], l[2], u);
+            t[0] += u[0]; t[1] += u[1]; t[2] += u[2];
+        }
+    }
+    v4 m[4] = {SPLAT(mr[0]), SPLAT(mr[1]), SPLAT(mr[2]), SPLAT(mr[3])};
+    qmul4(rr, m, r);
+}
+
+ALWAYS void jacobian4(const double *P, const v4 rr[6][4], const v4 pt[6][3], const v4 t[3], v4 *J)
+{
+    const double *om = P + P_OMEGA;
+    /* joint 1: its axis is the same in every lane */
+    double wx0 = om[0], wy0 = om[1], wz0 = om[2];
+    v4 px0 = t[0] - 0.0, py0 = t[1] - 0.0, pz0 = t[2] - 0.0;
+    J[0 * 6] = wy0 * pz0 - wz0 * py0;
+    J[1 * 6] = wz0 * px0 - wx0 * pz0;
+    J[2 * 6] = wx0 * py0 - wy0 * px0;
+    for (int l = 0; l < NL; l++) { J[3 * 6][l] = wx0; J[4 * 6][l] = wy0; J[5 * 6][l] = wz0; }
+    for (int i = 1; i < 6; i++) {
+        v4 a[3];
+        rotv4(rr[i], om[3 * i], om[3 * i + 1], om[3 * i + 2], a);
+        v4 wx = a[0], wy = a[1], wz = a[2];
+        v4 px = t[0] - pt[i][0], py = t[1] - pt[i][1], pz = t[2] - pt[i][2];
+        J[0 * 6 + i] = wy * pz - wz * py;
+        J[1 * 6 + i] = wz * px - wx * pz;
+        J[2 * 6 + i] = wx * py - wy * px;
+        J[3 * 6 + i] = wx;
+        J[4 * 6 + i] = wy;
+        J[5 * 6 + i] = wz;
+    }
+}
+
+/* pose_err on four lanes: the series branch as a vector, a lane outside it by pose_err itself */
+ALWAYS void pose_err4(const double rt[4], const double tt[3], const v4 r[4], const v4 t[3], v4 e[6], double size[NL])
+{
+    double aw = rt[0], ax = rt[1], ay = rt[2], az = rt[3];
+    v4 bw = r[0], bx = r[1], by = r[2], bz = r[3];
+    v4 ew = aw * bw + ax * bx + ay * by + az * bz;
+    v4 ex = -aw * bx + ax * bw - ay * bz + az * by;
+    v4 ey = -aw * by + ax * bz + ay * bw - az * bx;
+    v4 ez = -aw * bz - ax * by + ay * bx + az * bw;
+    v4 vn2 = ex * ex + ey * ey + ez * ez, aw_, vn;
+    for (int l = 0; l < NL; l++) { aw_[l] = fabs(ew[l]); vn[l] = sqrt(vn2[l]); }
+    v4 ia = 1.0 / aw_, x2 = vn2 * ia * ia;
+    v4 pz = 1.0 + x2 * (-1.0 / 3.0 + x2 * (0.2 + x2 * (-1.0 / 7.0 + x2 * (1.0 / 9.0 + x2 * (-1.0 / 11.0)))));
+    v4 scale = 2.0 * pz * ia;
+    v4 ang = scale * vn;
+    for (int l = 0; l < NL; l++) if (ew[l] < 0.0) scale[l] = -scale[l];   /* (× sgn: exact) */
+    e[0] = tt[0] - t[0];
+    e[1] = tt[1] - t[1];
+    e[2] = tt[2] - t[2];
+    e[3] = scale * ex;
+    e[4] = scale * ey;
+    e[5] = scale * ez;
+    v4 dp2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
+    for (int l = 0; l < NL; l++) {
+        if (vn2[l] < 4e-4 * (aw_[l] * aw_[l])) {
+            double dp = sqrt(dp2[l]), sz = dp > ang[l] ? dp : ang[l];
+            size[l] = sz == sz ? sz : INFINITY;
+        } else {
+            double rl[4] = {r[0][l], r[1][l], r[2][l], r[3][l]}, tl[3] = {t[0][l], t[1][l], t[2][l]}, el[6];
+            size[l] = pose_err(rt, tt, rl, tl, el);
+            for (int k = 0; k < 6; k++) e[k][l] = el[k];
+        }
+    }
+}
+
+/* halves_step on four lanes (a lane with a step of 0.06 rad or more, or not finite, by sincos) */
+ALWAYS void halves_step4(const v4 dq[6], v4 hc[6], v4 hs[6])
+{
+    for (int i = 0; i < 6; i++) {
+        v4 x = 0.5 * dq[i], x2 = x * x;
+        v4 sx = x + x * x2 * (-1.0 / 6.0 + x2 * (1.0 / 120.0 + x2 * (-1.0 / 5040.0 + x2 * (1.0 / 362880.0))));
+        v4 cx = 1.0 + x2 * (-0.5 + x2 * (1.0 / 24.0 + x2 * (-1.0 / 720.0 + x2 * (1.0 / 40320.0))));
+        for (int l = 0; l < NL; l++)
+            if (!(fabs(x[l]) < 0.03)) { double s_, c_; sincos(x[l], &s_, &c_); sx[l] = s_; cx[l] = c_; }
+        v4 c = hc[i], s = hs[i];
+        hc[i] = c * cx - s * sx;
+        hs[i] = s * cx + c * sx;
+    }
+}
+
+/* refine of up to four seeds q0[0..m-1] (branches b[]): ok[l], q[l], res[l] as refine's return value,
+ * joints and error.  Only for P_JAC_EVERY = 1 (Newton; the caller uses refine otherwise). */
+LANES_TARGETS
+static void refine_lanes(const double *P, const double rt[4], const double tt[3], int m, const double *const *q0,
+                         const int *b, double (*q)[6], double *res, int *ok)
+{
+    v4 hc[6], hs[6], r[4], t[3], e[6], J[36], rr[6][4], pt[6][3];
+    double ls[NL][3], size[NL], sn[NL];
+    int state[NL];    /* 0 running, 1 stopped, -1 failed */
+    int max_steps = (int)P[P_MAX_STEPS];
+    double stop = P[P_STOP];
+    for (int l = 0; l < NL; l++) {
+        const double *src = q0[l < m ? l : 0];
+        double hcl[6], hsl[6];
+        memcpy(q[l], src, 6 * sizeof(double));
+        halves(src, hcl, hsl);
+        labels(P, src, hcl, hsl, ls[l]);
+        for (int k = 0; k < 6; k++) { hc[k][l] = hcl[k]; hs[k][l] = hsl[k]; }
+    }
+    poe4(P, hc, hs, r, t, rr, pt);
+    jacobian4(P, rr, pt, t, J);
+    pose_err4(rt, tt, r, t, e, size);
+    for (int l = 0; l < NL; l++) state[l] = l < m && size[l] > stop ? 0 : 1;
+    for (int it = 0; it < max_steps; it++) {
+        int any = 0;
+        v4 dq[6];
+        for (int k = 0; k < 6; k++) dq[k] = SPLAT(0.0);
+        for (int l = 0; l < NL; l++) {
+            if (state[l] != 0) continue;
+            double Jl[36], el[6];
+            for (int k = 0; k < 36; k++) Jl[k] = J[k][l];
+            for (int k = 0; k < 6; k++) el[k] = e[k][l];
+            if (!solve6(Jl, el)) { state[l] = -1; continue; }
+            for (int k = 0; k < 6; k++) { q[l][k] += el[k]; dq[k][l] = el[k]; }
+            any = 1;
+        }
+        if (!any) break;
+        halves_step4(dq, hc, hs);
+        poe4(P, hc, hs, r, t, rr, pt);
+        pose_err4(rt, tt, r, t, e, sn);
+        int more = 0;
+        for (int l = 0; l < NL; l++) {
+            if (state[l] != 0) continue;
+            if (!(sn[l] < INFINITY) || (it >= 2 && sn[l] > size[l])) { state[l] = -1; continue; }
+            size[l] = sn[l];
+            if (!(size[l] > stop)) state[l] = 1;
+            else more = 1;
+        }
+        if (!more) break;
+        if (it + 1 < max_steps) jacobian4(P, rr, pt, t, J);
+    }
+    for (int l = 0; l < m; l++) {
+        ok[l] = 0;
+        if (state[l] < 0 || !(size[l] <= stop)) continue;
+        double hcl[6], hsl[6], lr[3];
+        for (int k = 0; k < 6; k++) { q[l][k] = wrapa(q[l][k]); hcl[k] = hc[k][l]; hsl[k] = hs[k][l]; }
+        labels(P, q[l], hcl, hsl, lr);
+        if (!branch_kept(P, ls[l], lr) || !layout_ok(P, q[l], b[l])) continue;
+        res[l] = size[l];
+        ok[l] = 1;
+    }
+}
+
 /* the margin (m) by which a nominally unreachable branch of θ1 root i1 must miss the nominal domain
  * to be unreachable on the calibrated model (see calibrated_kernel.py); INFINITY: no verdict */
 /* the first-order bounds of the early verdict (see calibrated_kernel.py) at the wrist point's in-plane
@@ -1105,6 +1309,7 @@ static void last_resort_pose(const double *P, const double rt[4], const double t
 typedef struct {
     long rows, fast, verdict, fallback, robust, dropped, h_special, h_singular;
     long exact;        /* of verdict: by the exact elbow geometry */
+    long lanes;        /* of rows: refined by refine_lanes (four seeds at once) */
 } stats_t;
 
 #define BR_VERDICT 3   /* internal: declared unreachable early */
@@ -1586,8 +1791,32 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
         seeded[b] = 1;
         memcpy(seeds[b], seed, sizeof seeds[b]);
         n.rows++;
-        double q[6], rs;
-        if (refine(P, rt, tt, seed, b, q, &rs)) {
+    }
+    /* Newton on the seeded branches, four at a time (refine_lanes; refine alone for a single one, or for the
+     * chord variant), then the robust path where it fails */
+    int list[8], nl = 0, fok[8] = {0};
+    double fq[8][6], frs[8];
+    for (int b = 0; b < 8 && !handoff; b++)
+        if (seeded[b]) list[nl++] = b;
+    for (int g = 0; g < nl; g += NL) {
+        int m = nl - g < NL ? nl - g : NL;
+        if (m == 1 || (int)P[P_JAC_EVERY] != 1 || P[P_LANES] != NL) {
+            for (int k = g; k < g + m; k++) fok[k] = refine(P, rt, tt, seeds[list[k]], list[k], fq[k], &frs[k]);
+        } else {
+            const double *src[NL];
+            double lq[NL][6];
+            for (int k = 0; k < m; k++) src[k] = seeds[list[g + k]];
+            refine_lanes(P, rt, tt, m, src, list + g, lq, frs + g, fok + g);
+            n.lanes += m;
+            for (int k = 0; k < m; k++) memcpy(fq[g + k], lq[k], sizeof lq[k]);
+        }
+    }
+    for (int k = 0; k < nl; k++) {
+        int b = list[k];
+        const double *seed = seeds[b];
+        double q[6], rs = frs[k];
+        memcpy(q, fq[k], sizeof q);
+        if (fok[k]) {
             n.fast++;
         } else {
             int ok = robust(P, rt, tt, seed, b, q, &rs);
@@ -1812,6 +2041,7 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
     stats->fast += n.fast;
     stats->verdict += n.verdict;
     stats->exact += n.exact;
+    stats->lanes += n.lanes;
     stats->fallback += n.fallback;
     stats->robust += n.robust;
     stats->dropped += n.dropped;
@@ -1883,6 +2113,7 @@ static void solve_all(work_t *base, int threads, stats_t *st, Py_ssize_t *handed
         st->rows += w[k].st.rows; st->fast += w[k].st.fast; st->verdict += w[k].st.verdict;
         st->fallback += w[k].st.fallback; st->robust += w[k].st.robust; st->dropped += w[k].st.dropped;
         st->h_special += w[k].st.h_special; st->h_singular += w[k].st.h_singular; st->exact += w[k].st.exact;
+        st->lanes += w[k].st.lanes;
     }
 }
 
@@ -1989,8 +2220,8 @@ static PyObject *calik_solve(PyObject *self, PyObject *args)
     Py_END_ALLOW_THREADS
     PyBuffer_Release(&pv); PyBuffer_Release(&cv); PyBuffer_Release(&sv); PyBuffer_Release(&stv); PyBuffer_Release(&rv);
     if (refs) PyBuffer_Release(&fv);
-    return Py_BuildValue("n(lllllllll)", handed, st.rows, st.fast, st.verdict, st.fallback, st.robust,
-                         st.dropped, st.h_special, st.h_singular, st.exact);
+    return Py_BuildValue("n(llllllllll)", handed, st.rows, st.fast, st.verdict, st.fallback, st.robust,
+                         st.dropped, st.h_special, st.h_singular, st.exact, st.lanes);
 }
 
 PyDoc_STRVAR(solve_one_doc,
@@ -2129,7 +2360,7 @@ static struct PyModuleDef module = {
 PyMODINIT_FUNC PyInit__ur3dq_calik(void)
 {
     PyObject *m = PyModule_Create(&module);
-    if (m && (PyModule_AddIntConstant(m, "PARAMS_MIN", P_MIN) < 0 || PyModule_AddIntConstant(m, "ABI", 9) < 0)) {
+    if (m && (PyModule_AddIntConstant(m, "PARAMS_MIN", P_MIN) < 0 || PyModule_AddIntConstant(m, "ABI", 10) < 0)) {
         Py_DECREF(m);
         return NULL;
     }

@@ -223,6 +223,33 @@ def test_the_batch_gives_the_same_bits_on_any_number_of_threads():
     assert (out[0][1] == 0).sum() > 700      # (most poses solved: the comparison is not of empty arrays)
 
 
+@pytest.mark.parametrize("name, cal_seed", [("UR3", 1), ("UR10e", 4), ("UR16e", 2)])
+def test_newton_on_four_seeds_at_once_gives_the_bits_of_one_at_a_time(monkeypatch, name, cal_seed):
+    """refine_lanes runs the Newton steps of four seeds in four-double vectors (stopped lanes take zero
+    steps); it must give exactly what the seeds give one at a time (LANES = 1): solutions, statuses,
+    residuals and counts, on random poses and on the shoulder and wrist singularities, with and without
+    references."""
+    cal = physical(name, cal_seed)
+    rng = np.random.default_rng(cal_seed)
+    q = np.concatenate([rng.uniform(-PI, PI, (900, 6)), _singular_joints(name, 150, rng, "wrist"),
+                        _singular_joints(name, 150, rng, "shoulder")])
+    poses = fk_batch_calibrated(q, cal)
+    refs = rng.uniform(-PI, PI, (len(q), 6))
+    out = []
+    for lanes in (4, 1):
+        monkeypatch.setattr(ck, "LANES", lanes)
+        stats = {}
+        got = ik_batch_calibrated(poses, cal, residuals=True, stats=stats)
+        with_refs = ik_batch_calibrated(poses, cal, reference=refs, residuals=True)
+        out.append((got, with_refs, stats))
+    (a, ar, sa), (b, br, sb) = out
+    for x, y in ((a, b), (ar, br)):
+        assert np.array_equal(x[1], y[1])
+        assert np.array_equal(x[0], y[0], equal_nan=True) and np.array_equal(x[2], y[2])
+    assert sa.pop("lanes") > 0.9 * sa["rows"] and sb.pop("lanes") == 0   # (the two ran the two ways)
+    assert sa == sb and a[1].sum() > 900
+
+
 def test_threads_come_from_the_environment(monkeypatch):
     for value, want in (("3", 3), ("", 0), (" 2 ", 2), ("many", 0), ("-2", 0)):
         monkeypatch.setenv("UR3DQ_THREADS", value)

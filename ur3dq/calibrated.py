@@ -1349,7 +1349,8 @@ def ik_batch_calibrated(poses, model, tcp=None, reference=None, residuals=False,
         the robust damped path).  With the compiled kernel also
         ``"kernel"`` (True), ``"verdict"`` (branches declared unreachable
         early), ``"verdict_exact"`` (of them, by the calibrated chain's exact
-        elbow geometry), ``"fallback"`` (branches seeded by a fallback in the
+        elbow geometry), ``"lanes"`` (seeded branches whose Newton steps ran
+        four at a time, :data:`ur3dq.calibrated_kernel.LANES`), ``"fallback"`` (branches seeded by a fallback in the
         kernel), ``"robust"`` (branches the kernel finished by its damped
         path), ``"handoff"`` (poses handed to the numpy path) and
         ``"handoff_reasons"`` (:data:`ur3dq.calibrated_kernel.HANDOFF_REASONS`); ``"rows"`` and ``"fast"`` then count the

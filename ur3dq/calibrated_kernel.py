@@ -24,7 +24,11 @@ without a compiler the numpy path is used) does, per pose and branch:
    feasible arcs; near it, the half-angle solution or, verified by its
    nominal FK, the nearest family member);
 3. Newton steps (the analytic spatial Jacobian, LU of the 6×6, at most
-   :data:`KERNEL_STEPS`, stopping at :data:`~ur3dq.calibrated.STOP`);
+   :data:`KERNEL_STEPS`, stopping at :data:`~ur3dq.calibrated.STOP`), on
+   :data:`LANES` seeds at once (vectors of four doubles: the product of
+   exponentials, the Jacobian, the pose error and the half-angle steps of
+   the four advance together, the 6×6 solves stay per seed; the same
+   operations in the same order as one seed alone, so the same bits);
 4. where they fail, the **robust damped path** from the same seed (the
    port of :func:`ur3dq.calibrated._refine`: Levenberg–Marquardt with its
    constants and its stall rule); a branch still failing near the wrist
@@ -167,10 +171,15 @@ try:  # the optional C extension (setup.py builds it where a compiler exists)
 except ImportError:  # pragma: no cover - exercised only on installs without the build
     _calik = None
 
-__all__ = ["ENABLED", "KERNEL_STEPS", "THREADS", "VERDICT_FACTOR", "available", "deviation_bound", "enabled"]
+__all__ = ["ENABLED", "KERNEL_STEPS", "LANES", "THREADS", "VERDICT_FACTOR", "available", "deviation_bound", "enabled"]
 
 #: Newton steps per branch at most (the kernel stops at STOP; from the nominal seeds 3–4 usually suffice).
 KERNEL_STEPS = 8
+
+#: Seeds whose Newton steps run together (4: in four-double vectors, AVX2 where the CPU has it, chosen
+#: at load time; 1: one at a time).  The results are the same bits either way (tests compare them); on a
+#: UR3 four at a time takes ~0.83 of the time.
+LANES = 4
 
 #: The Jacobian is refreshed every this many steps (1: Newton; more: a chord method).  Measured on UR3,
 #: perturbed_calibration(seed=1), 3000 random FK-made poses, 8 steps: Newton 22.5 µs per pose and 650 poses
@@ -197,7 +206,7 @@ def _threads_from_environment():
 #: so the results do not depend on it; a single pose always runs on the caller's thread.
 THREADS = _threads_from_environment()
 
-_ABI = 9
+_ABI = 10
 
 #: Why the kernel hands a pose to the numpy path (the counts of ``stats["handoff_reasons"]``):
 #: ``"special"``, within ``REGULAR_MARGIN · reach`` of a nominal domain limit, or a seed inside it only by
@@ -366,7 +375,7 @@ def _build(model, nominal, key):
     head = list(ch.omega.reshape(-1)) + list(ch.link.reshape(-1)) + list(ch.m_rot)
     head += [d1, a2, a3, d4, d5, rob.d6, g.S, g.D, S2, D2, e0, sk, A2, a3s,
              nk.REGULAR_MARGIN * rob.reach, rob.reach, dp, dq, VERDICT_FACTOR, stop, accuracy, band,
-             float(KERNEL_STEPS), float(JACOBIAN_EVERY), (2.0 * nk.NEAR_SINGULAR) ** 2,
+             float(KERNEL_STEPS), float(JACOBIAN_EVERY), float(LANES), (2.0 * nk.NEAR_SINGULAR) ** 2,
              *map(float, robust[:10]), float(min(robust[10], robust[0])), *map(float, robust[11:15]),
              float(robust[10]), g.tol, g.merge, g.a2a3_2, nk.WRIST_SINGULAR, nk.NEAR_SINGULAR,
              nk.FALLBACK_TOLERANCE, *_geometry_values(ch),
@@ -394,7 +403,7 @@ def params(model, nominal, constants):
     _FAMILY_SAMPLES, _POLISH_STEPS, _TRACE_STEPS, _TRACE_INNER, _TRACE_ROOT, _WRIST_NEAR)``.
     :mod:`ur3dq.calibrated` passes both (this module does not import it).
     """
-    key = (tuple(constants), KERNEL_STEPS, JACOBIAN_EVERY, VERDICT_FACTOR)
+    key = (tuple(constants), KERNEL_STEPS, JACOBIAN_EVERY, LANES, VERDICT_FACTOR)
     cached = model.__dict__.get("_calik_params")
     if cached is not None and cached[0] == key:
         return cached[1]
@@ -433,7 +442,8 @@ def ik_batch(c, p, residuals, stats, numpy_path, reference=None):
     if stats is not None:
         stats.update(rows=int(rows), fast=int(fast), slow=int(slow), kernel=True, verdict=int(verdict),
                      fallback=int(fallback), robust=int(robust), handoff=int(handed),
-                     handoff_reasons=dict(zip(HANDOFF_REASONS, counts[6:8])), verdict_exact=int(counts[8]))
+                     handoff_reasons=dict(zip(HANDOFF_REASONS, counts[6:8])), verdict_exact=int(counts[8]),
+                     lanes=int(counts[9]))
     if residuals:
         return sols, valid, res
     return sols, valid
