@@ -679,20 +679,24 @@ static int refine(const double *P, const double rt[4], const double tt[3], const
  * The same operations as refine, lane by lane and in the same order (so the same bits: no contraction
  * into fused multiply-adds under -std=c99), on GCC vector types of four doubles: the product of
  * exponentials, the Jacobian, the pose error and the half-angle steps of four seeds advance together; the
- * 6×6 solves, the libm calls (sincos of a step of 0.06 rad or more, atan2 of an error of 0.04 rad or
- * more) and the checks stay per lane.  A lane that has stopped is given a zero step, which leaves its
- * half angles, and so its FK, bit for bit as they were.  Compiled for AVX2 and for the baseline, chosen
- * at load time (target_clones). */
+ * 6×6 solves too (pivoted lane by lane by selects), while the libm calls (sincos of a step of 0.06 rad or
+ * more, atan2 of an error of 0.04 rad or more) and the checks stay per lane.  A lane that has stopped is
+ * given a zero step, which leaves its half angles, and so its FK, bit for bit as they were.  Compiled for
+ * AVX2 on x86-64 and used where the CPU has it (on two-double SSE2 vectors the selects make it slower
+ * than one seed at a time, which is what runs elsewhere). */
 
+#if (defined(__GNUC__) || defined(__clang__)) && defined(__x86_64__) && !defined(UR3DQ_NO_LANES)
+#define HAVE_LANES 1
+#else
+#define HAVE_LANES 0
+#endif
+static int lanes_ok = 0;    /* set at import: HAVE_LANES and the CPU has AVX2 */
+
+#if HAVE_LANES
 typedef double v4 __attribute__((vector_size(32)));
 typedef long long v4i __attribute__((vector_size(32)));
 #define NL 4
 #define ALWAYS static inline __attribute__((always_inline))
-#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__) && defined(__linux__) && !defined(UR3DQ_NO_CLONES)
-#define LANES_TARGETS __attribute__((target_clones("avx2", "default")))
-#else
-#define LANES_TARGETS
-#endif
 
 /* rotv on four lanes of r, of one vector (vx, vy, vz) */
 ALWAYS void rotv4(const v4 r[4], double vx, double vy, double vz, v4 out[3])
@@ -814,9 +818,56 @@ ALWAYS void halves_step4(const v4 dq[6], v4 hc[6], v4 hs[6])
     }
 }
 
+/* lane by lane: mask ? a : b (mask lanes all ones or all zeros), and |x| (the sign bit cleared, as fabs) */
+#define SELECT4(mask, a, b) ((v4)(((v4i)(a) & (mask)) | ((v4i)(b) & ~(mask))))
+#define NOSIGN 0x7fffffffffffffffLL
+#define FABS4(x) ((v4)((v4i)(x) & (v4i){NOSIGN, NOSIGN, NOSIGN, NOSIGN}))
+
+/* solve6 on four lanes (A, b: J and e of each lane; x overwrites b): the same pivots (the first largest),
+ * the rows swapped lane by lane by selects, the same operations in the same order; ok[l] = 0 where a
+ * lane's pivot is not above 1e-300 (its x is then not used) */
+ALWAYS void solve6_4(const v4 *A, v4 b[6], int ok[NL])
+{
+    v4 M[6][7], inv[6];
+    UNROLL for (int i = 0; i < 6; i++) {
+        UNROLL for (int j = 0; j < 6; j++) M[i][j] = A[i * 6 + j];
+        M[i][6] = b[i];
+    }
+    for (int l = 0; l < NL; l++) ok[l] = 1;
+    UNROLL for (int k = 0; k < 6; k++) {
+        v4 m = FABS4(M[k][k]);
+        v4i p = {k, k, k, k};
+        UNROLL for (int i = k + 1; i < 6; i++) {
+            v4 v = FABS4(M[i][k]);
+            v4i gt = v > m;
+            m = SELECT4(gt, v, m);
+            p = (gt & (v4i){i, i, i, i}) | (~gt & p);
+        }
+        for (int l = 0; l < NL; l++) ok[l] &= m[l] > 1e-300;
+        UNROLL for (int j = k; j < 7; j++) {
+            v4 orig = M[k][j];
+            UNROLL for (int i = k + 1; i < 6; i++) {
+                v4i sel = p == (v4i){i, i, i, i};
+                M[k][j] = SELECT4(sel, M[i][j], M[k][j]);
+                M[i][j] = SELECT4(sel, orig, M[i][j]);
+            }
+        }
+        inv[k] = 1.0 / M[k][k];
+        UNROLL for (int i = k + 1; i < 6; i++) {
+            v4 f = M[i][k] * inv[k];
+            UNROLL for (int j = k + 1; j < 7; j++) M[i][j] -= f * M[k][j];
+        }
+    }
+    UNROLL for (int i = 5; i >= 0; i--) {
+        v4 s = M[i][6];
+        UNROLL for (int k = i + 1; k < 6; k++) s -= M[i][k] * b[k];
+        b[i] = s * inv[i];
+    }
+}
+
 /* refine of up to four seeds q0[0..m-1] (branches b[]): ok[l], q[l], res[l] as refine's return value,
  * joints and error.  Only for P_JAC_EVERY = 1 (Newton; the caller uses refine otherwise). */
-LANES_TARGETS
+__attribute__((target("avx2")))
 static void refine_lanes(const double *P, const double rt[4], const double tt[3], int m, const double *const *q0,
                          const int *b, double (*q)[6], double *res, int *ok)
 {
@@ -838,16 +889,17 @@ static void refine_lanes(const double *P, const double rt[4], const double tt[3]
     pose_err4(rt, tt, r, t, e, size);
     for (int l = 0; l < NL; l++) state[l] = l < m && size[l] > stop ? 0 : 1;
     for (int it = 0; it < max_steps; it++) {
-        int any = 0;
+        int any = 0, solved[NL];
         v4 dq[6];
-        for (int k = 0; k < 6; k++) dq[k] = SPLAT(0.0);
+        for (int k = 0; k < 6; k++) dq[k] = e[k];
+        solve6_4(J, dq, solved);
         for (int l = 0; l < NL; l++) {
-            if (state[l] != 0) continue;
-            double Jl[36], el[6];
-            for (int k = 0; k < 36; k++) Jl[k] = J[k][l];
-            for (int k = 0; k < 6; k++) el[k] = e[k][l];
-            if (!solve6(Jl, el)) { state[l] = -1; continue; }
-            for (int k = 0; k < 6; k++) { q[l][k] += el[k]; dq[k][l] = el[k]; }
+            if (state[l] == 0 && !solved[l]) state[l] = -1;
+            if (state[l] != 0) {
+                for (int k = 0; k < 6; k++) dq[k][l] = 0.0;    /* a stopped lane: a zero step */
+                continue;
+            }
+            for (int k = 0; k < 6; k++) q[l][k] += dq[k][l];
             any = 1;
         }
         if (!any) break;
@@ -876,6 +928,8 @@ static void refine_lanes(const double *P, const double rt[4], const double tt[3]
         ok[l] = 1;
     }
 }
+
+#endif /* HAVE_LANES */
 
 /* the margin (m) by which a nominally unreachable branch of θ1 root i1 must miss the nominal domain
  * to be unreachable on the calibrated model (see calibrated_kernel.py); INFINITY: no verdict */
@@ -1798,18 +1852,20 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
     double fq[8][6], frs[8];
     for (int b = 0; b < 8 && !handoff; b++)
         if (seeded[b]) list[nl++] = b;
-    for (int g = 0; g < nl; g += NL) {
-        int m = nl - g < NL ? nl - g : NL;
-        if (m == 1 || (int)P[P_JAC_EVERY] != 1 || P[P_LANES] != NL) {
-            for (int k = g; k < g + m; k++) fok[k] = refine(P, rt, tt, seeds[list[k]], list[k], fq[k], &frs[k]);
-        } else {
+    for (int g = 0; g < nl; g += 4) {
+        int m = nl - g < 4 ? nl - g : 4;
+#if HAVE_LANES
+        if (m > 1 && lanes_ok && (int)P[P_JAC_EVERY] == 1 && P[P_LANES] == NL) {
             const double *src[NL];
             double lq[NL][6];
             for (int k = 0; k < m; k++) src[k] = seeds[list[g + k]];
             refine_lanes(P, rt, tt, m, src, list + g, lq, frs + g, fok + g);
             n.lanes += m;
             for (int k = 0; k < m; k++) memcpy(fq[g + k], lq[k], sizeof lq[k]);
+            continue;
         }
+#endif
+        for (int k = g; k < g + m; k++) fok[k] = refine(P, rt, tt, seeds[list[k]], list[k], fq[k], &frs[k]);
     }
     for (int k = 0; k < nl; k++) {
         int b = list[k];
@@ -2359,8 +2415,12 @@ static struct PyModuleDef module = {
 
 PyMODINIT_FUNC PyInit__ur3dq_calik(void)
 {
+#if HAVE_LANES
+    lanes_ok = __builtin_cpu_supports("avx2") != 0;
+#endif
     PyObject *m = PyModule_Create(&module);
-    if (m && (PyModule_AddIntConstant(m, "PARAMS_MIN", P_MIN) < 0 || PyModule_AddIntConstant(m, "ABI", 10) < 0)) {
+    if (m && (PyModule_AddIntConstant(m, "PARAMS_MIN", P_MIN) < 0 || PyModule_AddIntConstant(m, "ABI", 10) < 0
+              || PyModule_AddIntConstant(m, "LANES_AVAILABLE", lanes_ok) < 0)) {
         Py_DECREF(m);
         return NULL;
     }

@@ -246,7 +246,16 @@ def test_newton_on_four_seeds_at_once_gives_the_bits_of_one_at_a_time(monkeypatc
     for x, y in ((a, b), (ar, br)):
         assert np.array_equal(x[1], y[1])
         assert np.array_equal(x[0], y[0], equal_nan=True) and np.array_equal(x[2], y[2])
-    assert sa.pop("lanes") > 0.9 * sa["rows"] and sb.pop("lanes") == 0   # (the two ran the two ways)
+    import _ur3dq_calik
+
+    # the two ran the two ways: where the kernel has the four-lane code (x86-64 with AVX2), every seed but
+    # a pose's lone one went four at a time; elsewhere none did
+    lanes_a, lanes_b = sa.pop("lanes"), sb.pop("lanes")
+    assert lanes_b == 0
+    if _ur3dq_calik.LANES_AVAILABLE:
+        assert 0.9 * sa["rows"] < lanes_a <= sa["rows"], (lanes_a, sa["rows"])
+    else:
+        assert lanes_a == 0
     assert sa == sb and a[1].sum() > 900
 
 

@@ -25,9 +25,9 @@ without a compiler the numpy path is used) does, per pose and branch:
    nominal FK, the nearest family member);
 3. Newton steps (the analytic spatial Jacobian, LU of the 6×6, at most
    :data:`KERNEL_STEPS`, stopping at :data:`~ur3dq.calibrated.STOP`), on
-   :data:`LANES` seeds at once (vectors of four doubles: the product of
-   exponentials, the Jacobian, the pose error and the half-angle steps of
-   the four advance together, the 6×6 solves stay per seed; the same
+   :data:`LANES` seeds at once (AVX2 vectors of four doubles: the product
+   of exponentials, the Jacobian, the pose error, the half-angle steps and
+   the pivoted 6×6 solves of the four advance together; the same
    operations in the same order as one seed alone, so the same bits);
 4. where they fail, the **robust damped path** from the same seed (the
    port of :func:`ur3dq.calibrated._refine`: Levenberg–Marquardt with its
@@ -176,9 +176,10 @@ __all__ = ["ENABLED", "KERNEL_STEPS", "LANES", "THREADS", "VERDICT_FACTOR", "ava
 #: Newton steps per branch at most (the kernel stops at STOP; from the nominal seeds 3–4 usually suffice).
 KERNEL_STEPS = 8
 
-#: Seeds whose Newton steps run together (4: in four-double vectors, AVX2 where the CPU has it, chosen
-#: at load time; 1: one at a time).  The results are the same bits either way (tests compare them); on a
-#: UR3 four at a time takes ~0.83 of the time.
+#: Seeds whose Newton steps run together (4: in vectors of four doubles, where the kernel was built for
+#: x86-64 and the CPU has AVX2, ``_ur3dq_calik.LANES_AVAILABLE``; elsewhere, and with 1, one at a time).
+#: The results are the same bits either way (tests compare them); on a UR3 the batch takes ~0.63 of the
+#: time of one at a time.
 LANES = 4
 
 #: The Jacobian is refreshed every this many steps (1: Newton; more: a chord method).  Measured on UR3,
