@@ -180,10 +180,34 @@ static void poe_cs(const double *P, const double hc[6], const double hs[6], doub
     jacobian(P, &f, t, J);
 }
 
+/* sin and cos of x by a reduction to |r| ≤ π/4 (x − k π/2, π/2 in two parts: exact for |k| < 2^20) and
+ * Taylor polynomials to r^15 and r^16 (truncation below 6e-17 relative), within ~2 ulp of libm's.  Pure
+ * arithmetic, so that sincos4 below, the same operations on four lanes, gives the same bits. */
+#define PIO2_1 1.57079632673412561417e+00    /* the first 33 bits of π/2 */
+#define PIO2_1T 6.07710050650619224932e-11   /* π/2 − PIO2_1 */
+#define ROUND_MAGIC 6755399441055744.0       /* 1.5 × 2^52: x + it − it rounds x to an integer (|x| < 2^51) */
+#define SIN_POLY(r, r2) ((r) + (r) * (r2) * (-1.0 / 6.0 + (r2) * (1.0 / 120.0 + (r2) * (-1.0 / 5040.0 + (r2) * (1.0 / 362880.0 \
+    + (r2) * (-1.0 / 39916800.0 + (r2) * (1.0 / 6227020800.0 + (r2) * (-1.0 / 1307674368000.0))))))))
+#define COS_POLY(r2) (1.0 + (r2) * (-0.5 + (r2) * (1.0 / 24.0 + (r2) * (-1.0 / 720.0 + (r2) * (1.0 / 40320.0 \
+    + (r2) * (-1.0 / 3628800.0 + (r2) * (1.0 / 479001600.0 + (r2) * (-1.0 / 87178291200.0 \
+    + (r2) * (1.0 / 20922789888000.0)))))))))
+
+static inline void sincos_poly(double x, double *s, double *c)
+{
+    if (!(fabs(x) < 1e6)) { sincos(x, s, c); return; }     /* (not finite, or far: libm) */
+    double kd = (x * (2.0 / PI_) + ROUND_MAGIC) - ROUND_MAGIC;
+    double r = (x - kd * PIO2_1) - kd * PIO2_1T, r2 = r * r;
+    double sr = SIN_POLY(r, r2), cr = COS_POLY(r2);
+    long long n = (long long)kd;
+    double so = (n & 1) ? cr : sr, co = (n & 1) ? sr : cr;
+    *s = (n & 2) ? -so : so;
+    *c = ((n + 1) & 2) ? -co : co;
+}
+
 /* the half-angle cosines and sines of q */
 static inline void halves(const double q[6], double hc[6], double hs[6])
 {
-    for (int i = 0; i < 6; i++) sincos(0.5 * q[i], &hs[i], &hc[i]);
+    for (int i = 0; i < 6; i++) sincos_poly(0.5 * q[i], &hs[i], &hc[i]);
 }
 
 /* the half angles turned on by dq/2 (angle addition; a short Taylor series for the small steps of Newton) */
@@ -698,6 +722,11 @@ typedef long long v4i __attribute__((vector_size(32)));
 #define NL 4
 #define ALWAYS static inline __attribute__((always_inline))
 
+/* lane by lane: mask ? a : b (mask lanes all ones or all zeros), and |x| (the sign bit cleared, as fabs) */
+#define SELECT4(mask, a, b) ((v4)(((v4i)(a) & (mask)) | ((v4i)(b) & ~(mask))))
+#define NOSIGN 0x7fffffffffffffffLL
+#define FABS4(x) ((v4)((v4i)(x) & (v4i){NOSIGN, NOSIGN, NOSIGN, NOSIGN}))
+
 /* rotv on four lanes of r, of one vector (vx, vy, vz) */
 ALWAYS void rotv4(const v4 r[4], double vx, double vy, double vz, v4 out[3])
 {
@@ -803,6 +832,21 @@ ALWAYS void pose_err4(const double rt[4], const double tt[3], const v4 r[4], con
     }
 }
 
+/* sincos_poly on four lanes (a lane at 1e6 or more, or not finite, by libm, as there) */
+ALWAYS void sincos4(const v4 *xp, v4 *s, v4 *c)
+{
+    v4 x = *xp, kd = (x * (2.0 / PI_) + ROUND_MAGIC) - ROUND_MAGIC;
+    v4 r = (x - kd * PIO2_1) - kd * PIO2_1T, r2 = r * r;
+    v4 sr = SIN_POLY(r, r2), cr = COS_POLY(r2);
+    v4i n = __builtin_convertvector(kd, v4i), one = {1, 1, 1, 1}, two = {2, 2, 2, 2};
+    v4i odd = (n & one) == one, neg_s = (n & two) == two, neg_c = ((n + one) & two) == two;
+    v4 so = SELECT4(odd, cr, sr), co = SELECT4(odd, sr, cr);
+    *s = SELECT4(neg_s, -so, so);
+    *c = SELECT4(neg_c, -co, co);
+    for (int l = 0; l < NL; l++)
+        if (!(fabs(x[l]) < 1e6)) { double s_, c_; sincos(x[l], &s_, &c_); (*s)[l] = s_; (*c)[l] = c_; }
+}
+
 /* halves_step on four lanes (a lane with a step of 0.06 rad or more, or not finite, by sincos) */
 ALWAYS void halves_step4(const v4 dq[6], v4 hc[6], v4 hs[6])
 {
@@ -818,10 +862,6 @@ ALWAYS void halves_step4(const v4 dq[6], v4 hc[6], v4 hs[6])
     }
 }
 
-/* lane by lane: mask ? a : b (mask lanes all ones or all zeros), and |x| (the sign bit cleared, as fabs) */
-#define SELECT4(mask, a, b) ((v4)(((v4i)(a) & (mask)) | ((v4i)(b) & ~(mask))))
-#define NOSIGN 0x7fffffffffffffffLL
-#define FABS4(x) ((v4)((v4i)(x) & (v4i){NOSIGN, NOSIGN, NOSIGN, NOSIGN}))
 
 /* solve6 on four lanes (A, b: J and e of each lane; x overwrites b): the same pivots (the first largest),
  * the rows swapped lane by lane by selects, the same operations in the same order; ok[l] = 0 where a
@@ -876,13 +916,16 @@ static void refine_lanes(const double *P, const double rt[4], const double tt[3]
     int state[NL];    /* 0 running, 1 stopped, -1 failed */
     int max_steps = (int)P[P_MAX_STEPS];
     double stop = P[P_STOP];
+    for (int l = 0; l < NL; l++) memcpy(q[l], q0[l < m ? l : 0], 6 * sizeof(double));
+    for (int k = 0; k < 6; k++) {          /* halves, four lanes at once */
+        v4 x;
+        for (int l = 0; l < NL; l++) x[l] = 0.5 * q[l][k];
+        sincos4(&x, &hs[k], &hc[k]);
+    }
     for (int l = 0; l < NL; l++) {
-        const double *src = q0[l < m ? l : 0];
         double hcl[6], hsl[6];
-        memcpy(q[l], src, 6 * sizeof(double));
-        halves(src, hcl, hsl);
-        labels(P, src, hcl, hsl, ls[l]);
-        for (int k = 0; k < 6; k++) { hc[k][l] = hcl[k]; hs[k][l] = hsl[k]; }
+        for (int k = 0; k < 6; k++) { hcl[k] = hc[k][l]; hsl[k] = hs[k][l]; }
+        labels(P, q[l], hcl, hsl, ls[l]);
     }
     poe4(P, hc, hs, r, t, rr, pt);
     jacobian4(P, rr, pt, t, J);
