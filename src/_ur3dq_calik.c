@@ -1282,6 +1282,180 @@ static int robust(const double *P, const double rt[4], const double tt[3], const
     return accepted(P, rt, tt, q0, q, b, size, res);
 }
 
+#if HAVE_LANES
+/* ---- the robust path on four starts at once ----
+ *
+ * refine_lm in lockstep on four lanes, the same operations in the same order lane by lane (so the same
+ * bits as one start at a time): the trial points' product of exponentials, pose errors and half-angle
+ * steps, the Jacobians and normal equations of accepted points, and the LDLᵀ solves of the damped steps
+ * run on the four; the accept/reject rule, the damping, the stall rule and the LU fallback of a solve
+ * whose pivot is not positive (damped_step) stay per lane.  A lane that has stopped takes zero steps. */
+
+/* ldlt6 on four lanes; ok[l] = 0 where a lane's pivot is not positive (the caller then uses damped_step) */
+ALWAYS void ldlt6_4(const v4 *A0, const v4 *lam, const v4 g[6], v4 x[6], int ok[NL])
+{
+    v4 L[6][6], D[6], inv[6], y[6];
+    for (int l = 0; l < NL; l++) ok[l] = 1;
+    UNROLL for (int j = 0; j < 6; j++) {
+        v4 u[6];
+        v4 s = A0[j * 6 + j] + *lam;
+        UNROLL for (int k = 0; k < j; k++) { u[k] = L[j][k] * D[k]; s -= u[k] * L[j][k]; }
+        for (int l = 0; l < NL; l++) ok[l] &= s[l] > 0.0;
+        D[j] = s;
+        inv[j] = 1.0 / s;
+        UNROLL for (int i = j + 1; i < 6; i++) {
+            v4 t = A0[i * 6 + j];
+            UNROLL for (int k = 0; k < j; k++) t -= L[i][k] * u[k];
+            L[i][j] = t * inv[j];
+        }
+    }
+    UNROLL for (int i = 0; i < 6; i++) {
+        v4 t = g[i];
+        UNROLL for (int k = 0; k < i; k++) t -= L[i][k] * y[k];
+        y[i] = t;
+    }
+    UNROLL for (int i = 5; i >= 0; i--) {
+        v4 t = y[i] * inv[i];
+        UNROLL for (int k = i + 1; k < 6; k++) t -= L[k][i] * x[k];
+        x[i] = t;
+    }
+}
+
+/* normal_equations on four lanes */
+ALWAYS void normal_equations4(const v4 *J, const v4 e[6], v4 A[36], v4 g[6])
+{
+    for (int i = 0; i < 6; i++) {
+        v4 bi = SPLAT(0.0);
+        for (int k = 0; k < 6; k++) bi += J[k * 6 + i] * e[k];
+        g[i] = bi;
+        for (int j = 0; j <= i; j++) {
+            v4 a = SPLAT(0.0);
+            for (int k = 0; k < 6; k++) a += J[k * 6 + i] * J[k * 6 + j];
+            A[i * 6 + j] = A[j * 6 + i] = a;
+        }
+    }
+}
+
+/* refine_lm from up to four starts q0[0..m-1]: q[l] and size[l] as refine_lm's joints and return value */
+__attribute__((target("avx2")))
+static void lm_lanes(const double *P, const double rt[4], const double tt[3], int m, const double *const *q0,
+                     double (*q)[6], double *size)
+{
+    v4 hc[6], hs[6], r[4], t[3], e[6], J[36], rr[6][4], pt[6][3], A[36], g[6];
+    v4 hcn[6], hsn[6], rn[4], tn[3], en[6], Jn[36], An[36], gn[6], x[6], lamv;
+    double lam[NL], snapshot[NL], sn[NL];
+    int run[NL];
+    int iters = (int)P[P_LM_ITER], every = (int)P[P_STALL_EVERY];
+    double stop = P[P_STOP];
+    if (every < 1) every = 1;
+    for (int l = 0; l < NL; l++) memcpy(q[l], q0[l < m ? l : 0], 6 * sizeof(double));
+    for (int k = 0; k < 6; k++) {
+        v4 h;
+        for (int l = 0; l < NL; l++) h[l] = 0.5 * q[l][k];
+        sincos4(&h, &hs[k], &hc[k]);
+    }
+    poe4(P, hc, hs, r, t, rr, pt);
+    jacobian4(P, rr, pt, t, J);
+    double sz[NL];
+    pose_err4(rt, tt, r, t, e, sz);
+    for (int l = 0; l < NL; l++) {
+        size[l] = sz[l];
+        snapshot[l] = sz[l];
+        lam[l] = 0.0;
+        run[l] = l < m && sz[l] > stop;
+    }
+    normal_equations4(J, e, A, g);
+    for (int it = 0; it < iters; it++) {
+        int any = 0;
+        for (int l = 0; l < NL; l++) {
+            if (run[l] && it && it % every == 0) {
+                if (!(size[l] <= P[P_STALL_RATIO] * snapshot[l])) run[l] = 0;
+                else snapshot[l] = size[l];
+            }
+            any |= run[l];
+        }
+        if (!any) break;
+        int okd[NL], step[NL];
+        for (int l = 0; l < NL; l++) lamv[l] = lam[l];
+        ldlt6_4(A, &lamv, g, x, okd);
+        for (int l = 0; l < NL; l++) {
+            step[l] = 0;
+            if (run[l]) {
+                if (okd[l]) {
+                    step[l] = 1;
+                    for (int i = 0; i < 6; i++) step[l] &= isfinite(x[i][l]) != 0;
+                } else {          /* damped_step: ldlt6 fails the same way, then LU */
+                    double Al[36], gl[6], xl[6];
+                    for (int k = 0; k < 36; k++) Al[k] = A[k][l];
+                    for (int k = 0; k < 6; k++) gl[k] = g[k][l];
+                    step[l] = damped_step(Al, gl, lam[l], xl);
+                    for (int k = 0; k < 6; k++) x[k][l] = xl[k];
+                }
+            }
+            if (!step[l]) for (int k = 0; k < 6; k++) x[k][l] = 0.0;
+        }
+        for (int k = 0; k < 6; k++) { hcn[k] = hc[k]; hsn[k] = hs[k]; }
+        halves_step4(x, hcn, hsn);
+        poe4(P, hcn, hsn, rn, tn, rr, pt);
+        pose_err4(rt, tt, rn, tn, en, sn);
+        int acc[NL], any_acc = 0;
+        for (int l = 0; l < NL; l++) {
+            acc[l] = 0;
+            if (!run[l]) continue;
+            double s_new = step[l] ? sn[l] : INFINITY;
+            if (s_new < size[l]) {
+                acc[l] = any_acc = 1;
+                for (int k = 0; k < 6; k++) {
+                    q[l][k] = q[l][k] + x[k][l];
+                    hc[k][l] = hcn[k][l];
+                    hs[k][l] = hsn[k][l];
+                    e[k][l] = en[k][l];
+                }
+                size[l] = s_new;
+                lam[l] = lam[l] > 1e-12 ? lam[l] * P[P_MU_DOWN] : 0.0;
+            } else {
+                lam[l] = lam[l] * P[P_MU_UP];
+                if (lam[l] < P[P_MU_FIRST]) lam[l] = P[P_MU_FIRST];
+            }
+        }
+        if (any_acc) {
+            jacobian4(P, rr, pt, tn, Jn);
+            normal_equations4(Jn, en, An, gn);
+            for (int l = 0; l < NL; l++) {
+                if (!acc[l]) continue;
+                for (int k = 0; k < 36; k++) A[k][l] = An[k][l];
+                for (int k = 0; k < 6; k++) g[k][l] = gn[k][l];
+            }
+        }
+        for (int l = 0; l < NL; l++)
+            if (run[l] && (!(size[l] > stop) || !(lam[l] < 1e3))) run[l] = 0;
+    }
+}
+#endif /* HAVE_LANES */
+
+/* robust for n starts (branches b[k]): ok[k], q[k], res[k] as robust's return value, joints and error; up
+ * to four at a time by lm_lanes (the same bits) */
+static void robust_many(const double *P, const double rt[4], const double tt[3], int n, const double *const *q0,
+                        const int *b, double (*q)[6], double *res, int *ok)
+{
+    for (int g = 0; g < n; g += 4) {
+        int m = n - g < 4 ? n - g : 4;
+        double size[4];
+#if HAVE_LANES
+        if (m > 1 && lanes_ok && P[P_LANES] == NL) {
+            double lq[NL][6];
+            lm_lanes(P, rt, tt, m, q0 + g, lq, size);
+            for (int k = 0; k < m; k++) memcpy(q[g + k], lq[k], sizeof lq[k]);
+        } else
+#endif
+        for (int k = 0; k < m; k++) size[k] = refine_lm(P, rt, tt, q0[g + k], q[g + k]);
+        for (int k = 0; k < m; k++) {
+            for (int i = 0; i < 6; i++) q[g + k][i] = wrapa(q[g + k][i]);
+            ok[g + k] = accepted(P, rt, tt, q0[g + k], q[g + k], b[g + k], size[k], &res[g + k]);
+        }
+    }
+}
+
 /* calibrated._fold_mirror: joints q mirrored through the nominal arm's shoulder-wrist line (the other elbow
  * solution of the nominal planar arm: θ3 → −θ3, θ2 + 2φ, θ4 − 2φ + 2θ3, φ = atan2(a3 sin θ3, a2 + a3 cos θ3)) */
 static void fold_mirror(const double *P, const double q[6], double out[6])
@@ -1910,15 +2084,23 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
 #endif
         for (int k = g; k < g + m; k++) fok[k] = refine(P, rt, tt, seeds[list[k]], list[k], fq[k], &frs[k]);
     }
+    /* the robust path for the seeds Newton did not finish (four at a time: robust_many) */
+    int nr = 0, rb[8], rok[8], rk[8] = {0};
+    const double *rseed[8];
+    double rq[8][6], rres[8];
+    for (int k = 0; k < nl; k++)
+        if (!fok[k]) { rk[k] = nr; rb[nr] = list[k]; rseed[nr] = seeds[list[k]]; nr++; }
+    robust_many(P, rt, tt, nr, rseed, rb, rq, rres, rok);
     for (int k = 0; k < nl; k++) {
         int b = list[k];
-        const double *seed = seeds[b];
         double q[6], rs = frs[k];
         memcpy(q, fq[k], sizeof q);
         if (fok[k]) {
             n.fast++;
         } else {
-            int ok = robust(P, rt, tt, seed, b, q, &rs);
+            int ok = rok[rk[k]];
+            rs = rres[rk[k]];
+            memcpy(q, rq[rk[k]], sizeof q);
             memcpy(stalled[b], q, sizeof q);
             first[b] = rs;
             refined[b] = 1;
@@ -1976,20 +2158,30 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
         int flip[8] = {0};
         for (int b = 0; b < 8; b++)
             flip[b] = status[b] != ST_VALID && kind[b] != BR_VERDICT && status[b ^ 2] == ST_VALID;
-        for (int b = 0; b < 8 && !handoff; b++) {
+        /* (independent: a flipped branch's partner is solved, so it is not flipped itself) */
+        int nf = 0, fb[8], fok2[8];
+        double fsrc[8][6], fq2[8][6], frs2[8];
+        const double *fptr[8];
+        for (int b = 0; b < 8; b++) {
             if (!flip[b]) continue;
-            double src[6], q[6], rs;
-            memcpy(src, sols + 6 * (b ^ 2), sizeof src);
+            double *src = fsrc[nf];
+            memcpy(src, sols + 6 * (b ^ 2), 6 * sizeof(double));
             src[3] = wrapa(src[3] + PI_);
             src[4] = -src[4];
             src[5] = wrapa(src[5] + PI_);
-            int ok = robust(P, rt, tt, src, b, q, &rs);
+            fptr[nf] = src;
+            fb[nf++] = b;
+        }
+        robust_many(P, rt, tt, nf, fptr, fb, fq2, frs2, fok2);
+        for (int k = 0; k < nf && !handoff; k++) {
+            int b = fb[k], ok = fok2[k];
+            double *q = fq2[k], rs = frs2[k];
             if (rs < res[b]) res[b] = rs;
             if (ok > 0) {
                 n.robust++;
                 status[b] = ST_VALID;
                 res[b] = rs;
-                memcpy(sols + 6 * b, q, sizeof q);
+                memcpy(sols + 6 * b, q, 6 * sizeof(double));
             }
         }
     }

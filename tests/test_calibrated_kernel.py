@@ -225,10 +225,11 @@ def test_the_batch_gives_the_same_bits_on_any_number_of_threads():
 
 @pytest.mark.parametrize("name, cal_seed", [("UR3", 1), ("UR10e", 4), ("UR16e", 2)])
 def test_newton_on_four_seeds_at_once_gives_the_bits_of_one_at_a_time(monkeypatch, name, cal_seed):
-    """refine_lanes runs the Newton steps of four seeds in four-double vectors (stopped lanes take zero
-    steps); it must give exactly what the seeds give one at a time (LANES = 1): solutions, statuses,
-    residuals and counts, on random poses and on the shoulder and wrist singularities, with and without
-    references."""
+    """refine_lanes runs the Newton steps of four seeds in four-double vectors, and lm_lanes the robust
+    path (Levenberg–Marquardt) of four starts, of the seeds Newton did not finish and of the wrist-flip
+    retries (stopped lanes take zero steps); they must give exactly what one at a time gives (LANES = 1):
+    solutions, statuses, residuals and counts, on random poses and on the shoulder and wrist
+    singularities (many branches there go through the robust path), with and without references."""
     cal = physical(name, cal_seed)
     rng = np.random.default_rng(cal_seed)
     q = np.concatenate([rng.uniform(-PI, PI, (900, 6)), _singular_joints(name, 150, rng, "wrist"),

@@ -31,7 +31,8 @@ without a compiler the numpy path is used) does, per pose and branch:
    operations in the same order as one seed alone, so the same bits);
 4. where they fail, the **robust damped path** from the same seed (the
    port of :func:`ur3dq.calibrated._refine`: Levenberg–Marquardt with its
-   constants and its stall rule); a branch still failing near the wrist
+   constants and its stall rule; :data:`LANES` starts at once, in lockstep,
+   the same bits as one at a time); a branch still failing near the wrist
    singularity (within ``BRANCH_BAND`` of its snapped pose) restarts from
    the best of ``_FAMILY_SAMPLES`` members of the nominal singular family,
    and one whose wrist-flipped partner is solved from the partner flipped
@@ -176,10 +177,10 @@ __all__ = ["ENABLED", "KERNEL_STEPS", "LANES", "THREADS", "VERDICT_FACTOR", "ava
 #: Newton steps per branch at most (the kernel stops at STOP; from the nominal seeds 3–4 usually suffice).
 KERNEL_STEPS = 8
 
-#: Seeds whose Newton steps run together (4: in vectors of four doubles, where the kernel was built for
-#: x86-64 and the CPU has AVX2, ``_ur3dq_calik.LANES_AVAILABLE``; elsewhere, and with 1, one at a time).
-#: The results are the same bits either way (tests compare them); on a UR3 the batch takes ~0.63 of the
-#: time of one at a time.
+#: Seeds whose Newton steps, and starts whose robust path, run together (4: in vectors of four doubles,
+#: where the kernel was built for x86-64 and the CPU has AVX2, ``_ur3dq_calik.LANES_AVAILABLE``;
+#: elsewhere, and with 1, one at a time).  The results are the same bits either way (tests compare them);
+#: on a UR3 the batch takes ~0.53 of the time of one at a time.
 LANES = 4
 
 #: The Jacobian is refreshed every this many steps (1: Newton; more: a chord method).  Measured on UR3,
