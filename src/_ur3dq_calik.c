@@ -222,7 +222,7 @@ static inline void halves_step(const double dq[6], double hc[6], double hs[6])
             sx = x + x * x2 * (-1.0 / 6.0 + x2 * (1.0 / 120.0 + x2 * (-1.0 / 5040.0 + x2 * (1.0 / 362880.0))));
             cx = 1.0 + x2 * (-0.5 + x2 * (1.0 / 24.0 + x2 * (-1.0 / 720.0 + x2 * (1.0 / 40320.0))));
         } else {
-            sincos(x, &sx, &cx);
+            sincos_poly(x, &sx, &cx);
         }
         double c = hc[i], s = hs[i];
         hc[i] = c * cx - s * sx;
@@ -847,15 +847,21 @@ ALWAYS void sincos4(const v4 *xp, v4 *s, v4 *c)
         if (!(fabs(x[l]) < 1e6)) { double s_, c_; sincos(x[l], &s_, &c_); (*s)[l] = s_; (*c)[l] = c_; }
 }
 
-/* halves_step on four lanes (a lane with a step of 0.06 rad or more, or not finite, by sincos) */
+/* halves_step on four lanes (a lane with a step of 0.06 rad or more, or not finite, by sincos4) */
 ALWAYS void halves_step4(const v4 dq[6], v4 hc[6], v4 hs[6])
 {
     for (int i = 0; i < 6; i++) {
         v4 x = 0.5 * dq[i], x2 = x * x;
         v4 sx = x + x * x2 * (-1.0 / 6.0 + x2 * (1.0 / 120.0 + x2 * (-1.0 / 5040.0 + x2 * (1.0 / 362880.0))));
         v4 cx = 1.0 + x2 * (-0.5 + x2 * (1.0 / 24.0 + x2 * (-1.0 / 720.0 + x2 * (1.0 / 40320.0))));
-        for (int l = 0; l < NL; l++)
-            if (!(fabs(x[l]) < 0.03)) { double s_, c_; sincos(x[l], &s_, &c_); sx[l] = s_; cx[l] = c_; }
+        v4i big = FABS4(x) < SPLAT(0.03);
+        big = ~big;     /* (NaN too) */
+        if (big[0] | big[1] | big[2] | big[3]) {
+            v4 s2, c2;
+            sincos4(&x, &s2, &c2);
+            sx = SELECT4(big, s2, sx);
+            cx = SELECT4(big, c2, cx);
+        }
         v4 c = hc[i], s = hs[i];
         hc[i] = c * cx - s * sx;
         hs[i] = s * cx + c * sx;
@@ -2085,8 +2091,8 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
         for (int k = g; k < g + m; k++) fok[k] = refine(P, rt, tt, seeds[list[k]], list[k], fq[k], &frs[k]);
     }
     /* the robust path for the seeds Newton did not finish (four at a time: robust_many) */
-    int nr = 0, rb[8], rok[8], rk[8] = {0};
-    const double *rseed[8];
+    int nr = 0, rb[8] = {0}, rok[8], rk[8] = {0};
+    const double *rseed[8] = {0};
     double rq[8][6], rres[8];
     for (int k = 0; k < nl; k++)
         if (!fok[k]) { rk[k] = nr; rb[nr] = list[k]; rseed[nr] = seeds[list[k]]; nr++; }
@@ -2159,9 +2165,9 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
         for (int b = 0; b < 8; b++)
             flip[b] = status[b] != ST_VALID && kind[b] != BR_VERDICT && status[b ^ 2] == ST_VALID;
         /* (independent: a flipped branch's partner is solved, so it is not flipped itself) */
-        int nf = 0, fb[8], fok2[8];
+        int nf = 0, fb[8] = {0}, fok2[8];
         double fsrc[8][6], fq2[8][6], frs2[8];
-        const double *fptr[8];
+        const double *fptr[8] = {0};
         for (int b = 0; b < 8; b++) {
             if (!flip[b]) continue;
             double *src = fsrc[nf];
