@@ -2090,12 +2090,31 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
 #endif
         for (int k = g; k < g + m; k++) fok[k] = refine(P, rt, tt, seeds[list[k]], list[k], fq[k], &frs[k]);
     }
-    /* the robust path for the seeds Newton did not finish (four at a time: robust_many) */
-    int nr = 0, rb[8] = {0}, rok[8], rk[8] = {0};
-    const double *rseed[8] = {0};
-    double rq[8][6], rres[8];
-    for (int k = 0; k < nl; k++)
+    /* the robust path for the seeds Newton did not finish, four at a time (robust_many); beside them the
+     * wrist-flip retries of stage 3 that such a branch gets if it is still failing then and its flip
+     * partner is one Newton solved (the same start: the partner's solution, flipped), so that they share
+     * the lanes: stage 3 uses such a result only where it would run the retry itself */
+    int nr = 0, rb[16] = {0}, rok[16], rk[8] = {0}, kof[8], spec[8];
+    const double *rseed[16] = {0};
+    double rq[16][6], rres[16], fstart[8][6];
+    for (int b = 0; b < 8; b++) kof[b] = spec[b] = -1;
+    for (int k = 0; k < nl; k++) {
+        kof[list[k]] = k;
         if (!fok[k]) { rk[k] = nr; rb[nr] = list[k]; rseed[nr] = seeds[list[k]]; nr++; }
+    }
+    for (int k = 0; k < nl && lanes_ok && P[P_LANES] == 4; k++) {   /* (one at a time: no sharing to gain) */
+        int b = list[k], kp = kof[b ^ 2];
+        if (fok[k] || kp < 0 || !fok[kp]) continue;
+        double *src = fstart[b];
+        memcpy(src, fq[kp], 6 * sizeof(double));
+        src[3] = wrapa(src[3] + PI_);
+        src[4] = -src[4];
+        src[5] = wrapa(src[5] + PI_);
+        spec[b] = nr;
+        rb[nr] = b;
+        rseed[nr] = src;
+        nr++;
+    }
     robust_many(P, rt, tt, nr, rseed, rb, rq, rres, rok);
     for (int k = 0; k < nl; k++) {
         int b = list[k];
@@ -2165,11 +2184,12 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
         for (int b = 0; b < 8; b++)
             flip[b] = status[b] != ST_VALID && kind[b] != BR_VERDICT && status[b ^ 2] == ST_VALID;
         /* (independent: a flipped branch's partner is solved, so it is not flipped itself) */
-        int nf = 0, fb[8] = {0}, fok2[8];
+        int nf = 0, fb[8] = {0}, fok2[8], fk[8];
         double fsrc[8][6], fq2[8][6], frs2[8];
         const double *fptr[8] = {0};
         for (int b = 0; b < 8; b++) {
-            if (!flip[b]) continue;
+            if (!flip[b] || spec[b] >= 0) continue;      /* (started in stage 1) */
+            fk[b] = nf;
             double *src = fsrc[nf];
             memcpy(src, sols + 6 * (b ^ 2), 6 * sizeof(double));
             src[3] = wrapa(src[3] + PI_);
@@ -2179,9 +2199,10 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
             fb[nf++] = b;
         }
         robust_many(P, rt, tt, nf, fptr, fb, fq2, frs2, fok2);
-        for (int k = 0; k < nf && !handoff; k++) {
-            int b = fb[k], ok = fok2[k];
-            double *q = fq2[k], rs = frs2[k];
+        for (int b = 0; b < 8 && !handoff; b++) {
+            if (!flip[b]) continue;
+            int i = spec[b], ok = i >= 0 ? rok[i] : fok2[fk[b]];
+            double *q = i >= 0 ? rq[i] : fq2[fk[b]], rs = i >= 0 ? rres[i] : frs2[fk[b]];
             if (rs < res[b]) res[b] = rs;
             if (ok > 0) {
                 n.robust++;
