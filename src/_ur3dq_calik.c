@@ -1090,7 +1090,10 @@ static int elbow_verdict(const double *P, const double rt[4], const double tt[3]
     moves_t mv;
     if (!first_order_moves(P, sw, &mv)) return 0;
     double eps = mv.eps;
-    if (!(sw - f * mv.dsw > band * P[P_REACH])) return 0;   /* the shoulder label |v_x| is not near 0 */
+    /* the shoulder label |v_x| near 0: a solution of one root may be accepted on the other's branches, so a
+     * wrist's branches are unreachable only when neither root has a solution of that wrist */
+    int ambiguous = !(sw - f * mv.dsw > band * P[P_REACH]);
+    int none[2][2] = {{0, 0}, {0, 0}};   /* no solution near root i1's wrist i5 */
     double W1 = f * mv.dth1;
     if (!(W1 < 1.5)) return 0;
     double ndx = sqrt(dot3(dx, dx));
@@ -1102,8 +1105,7 @@ static int elbow_verdict(const double *P, const double rt[4], const double tt[3]
         double s5 = nom->sin5[i1];
         double lo1, hi1;
         if (!window_set(A1, B1, C1, g5lo, g5hi, nom->t1[i1], W1, &lo1, &hi1)) {
-            for (int k = 0; k < 4; k++) out[4 * i1 + k] = 1;   /* no θ1 of this root */
-            any = 1;
+            none[i1][0] = none[i1][1] = 1;   /* no θ1 of this root */
             continue;
         }
         if (!(s5 > 4.0 * eps && s5 > band + f * eps)) continue;  /* the wrist label θ5 is not near 0 or π */
@@ -1126,12 +1128,15 @@ static int elbow_verdict(const double *P, const double rt[4], const double tt[3]
                 cos_range(ephi, t6 + lo6, t6 + hi6, &cmin, &cmax);
                 reach = !(E0 + ER * cmax < hlo2 || E0 + ER * cmin > hhi2);   /* (NaN: reachable) */
             }
-            if (!reach) {
+            if (!reach) none[i1][i5] = 1;
+        }
+    }
+    for (int i1 = 0; i1 < 2; i1++)
+        for (int i5 = 0; i5 < 2; i5++)
+            if (none[i1][i5] && (!ambiguous || none[1 - i1][i5])) {
                 out[4 * i1 + 2 * i5] = out[4 * i1 + 2 * i5 + 1] = 1;
                 any = 1;
             }
-        }
-    }
     return any;
 }
 

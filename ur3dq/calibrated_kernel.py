@@ -152,7 +152,9 @@ configuration labels of a solution are the root's and the wrist's), θ1 lies
 in the window's part of the wrist slab, θ6 where the plane condition holds
 for such θ1 (``n1`` turns by at most that interval's half-width), and when
 the elbow condition fails on all of those θ6 the root's two branches of that
-wrist are unreachable.  Measured (``perturbed_calibration`` 0–2, 10,000 random
+wrist are unreachable.  Where the shoulder label ``v_x`` may be near 0 (a
+solution of one root may then be accepted on the other root's branches), a
+wrist's branches are declared only when neither root has a solution of it.  Measured (``perturbed_calibration`` 0–2, 10,000 random
 poses each of UR3, UR10, UR5e and UR16e): 32–44 % more branches declared
 unreachable at once, no distinct solution lost; the columns it empties held
 duplicates of another column's solution (the other shoulder, reached by a
