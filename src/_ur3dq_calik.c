@@ -121,54 +121,71 @@ typedef struct {
     double rr[6][4], pt[6][3];
 } frames_t;
 
+/* The product of exponentials (calibrated._poe), written once for the scalar (T double) and the four-lane
+ * (T v4) types: from the half-angle cosines hc and sines hs of the joints the flange rotation r and
+ * translation t, and, when FRAMES, where the product passes each joint: the rotation before it (RR[i]) and
+ * the point on its axis (PT[i], the translation so far), what the Jacobian is made of.  QMUL multiplies two
+ * of the type's quaternions, QMULC one by a constant quaternion, ROTV turns a constant vector. */
+#define POE_BODY(T, QMUL, QMULC, ROTV, P, hc, hs, r, t, RR, PT, FRAMES) do {            \
+        const double *om_ = (P) + P_OMEGA, *ln_ = (P) + P_LINK;                         \
+        T s_ = (hs)[0], c_ = (hc)[0], u_[3];                                            \
+        T rr_[4] = {c_, s_ * om_[0], s_ * om_[1], s_ * om_[2]};                         \
+        ROTV(rr_, ln_[0], ln_[1], ln_[2], t);                                           \
+        for (int i_ = 1; i_ < 6; i_++) {                                                \
+            const double *w_ = om_ + 3 * i_, *l_ = ln_ + 3 * i_;                        \
+            if (FRAMES) {                                                               \
+                for (int k_ = 0; k_ < 4; k_++) (RR)[i_][k_] = rr_[k_];                  \
+                for (int k_ = 0; k_ < 3; k_++) (PT)[i_][k_] = (t)[k_];                  \
+            }                                                                           \
+            s_ = (hs)[i_];                                                              \
+            c_ = (hc)[i_];                                                              \
+            T b_[4] = {c_, s_ * w_[0], s_ * w_[1], s_ * w_[2]};                         \
+            QMUL(rr_, b_, rr_);                                                         \
+            if (l_[0] != 0.0 || l_[1] != 0.0 || l_[2] != 0.0) {                         \
+                ROTV(rr_, l_[0], l_[1], l_[2], u_);                                     \
+                (t)[0] += u_[0]; (t)[1] += u_[1]; (t)[2] += u_[2];                      \
+            }                                                                           \
+        }                                                                               \
+        QMULC(rr_, (P) + P_MROT, r);                                                    \
+    } while (0)
+
 /* product of exponentials (calibrated._poe) from the half-angle cosines hc and sines hs of the joints:
  * flange rotation r, translation t; with f, where it passes each joint (for jacobian()) */
 static void poe_fr(const double *P, const double hc[6], const double hs[6], double r[4], double t[3], frames_t *f)
 {
-    const double *om = P + P_OMEGA, *ln = P + P_LINK;
-    double s = hs[0], c = hc[0], u[3];
-    double rr[4] = {c, s * om[0], s * om[1], s * om[2]};
-    rotv(rr, ln[0], ln[1], ln[2], t);
-    for (int i = 1; i < 6; i++) {
-        const double *w = om + 3 * i, *l = ln + 3 * i;
-        if (f) {
-            memcpy(f->rr[i], rr, sizeof rr);
-            f->pt[i][0] = t[0]; f->pt[i][1] = t[1]; f->pt[i][2] = t[2];
-        }
-        s = hs[i];
-        c = hc[i];
-        double b[4] = {c, s * w[0], s * w[1], s * w[2]};
-        qmul(rr, b, rr);
-        if (l[0] != 0.0 || l[1] != 0.0 || l[2] != 0.0) {
-            rotv(rr, l[0], l[1], l[2], u);
-            t[0] += u[0]; t[1] += u[1]; t[2] += u[2];
-        }
-    }
-    qmul(rr, P + P_MROT, r);
+    POE_BODY(double, qmul, qmul, rotv, P, hc, hs, r, t, f->rr, f->pt, f != NULL);
 }
 
-/* the spatial Jacobian (rows position then rotation, J[row * 6 + joint]) at flange translation t from the
- * frames of poe_fr */
+/* The spatial Jacobian (rows position then rotation, J[row * 6 + joint]) at flange translation t from the
+ * frames of poe_fr (RR, PT), written once for the scalar (T double) and the four-lane (T v4) types: joint 1's
+ * axis is ω1 itself (AXIS1(k) its component k as a T); the others' ROTV(RR[i], ω_i).  (t − 0.0: the same
+ * operations as the rows of the other joints.) */
+#define JACOBIAN_BODY(T, ROTV, AXIS1, P, RR, PT, t, J) do {                             \
+        const double *om_ = (P) + P_OMEGA;                                              \
+        for (int i_ = 0; i_ < 6; i_++) {                                                \
+            T a_[3], px_, py_, pz_;                                                     \
+            if (i_ == 0) {                                                              \
+                a_[0] = AXIS1(0); a_[1] = AXIS1(1); a_[2] = AXIS1(2);                   \
+                px_ = (t)[0] - 0.0; py_ = (t)[1] - 0.0; pz_ = (t)[2] - 0.0;             \
+            } else {                                                                    \
+                ROTV((RR)[i_], om_[3 * i_], om_[3 * i_ + 1], om_[3 * i_ + 2], a_);      \
+                px_ = (t)[0] - (PT)[i_][0]; py_ = (t)[1] - (PT)[i_][1]; pz_ = (t)[2] - (PT)[i_][2]; \
+            }                                                                           \
+            T wx_ = a_[0], wy_ = a_[1], wz_ = a_[2];                                    \
+            (J)[0 * 6 + i_] = wy_ * pz_ - wz_ * py_;                                    \
+            (J)[1 * 6 + i_] = wz_ * px_ - wx_ * pz_;                                    \
+            (J)[2 * 6 + i_] = wx_ * py_ - wy_ * px_;                                    \
+            (J)[3 * 6 + i_] = wx_;                                                      \
+            (J)[4 * 6 + i_] = wy_;                                                      \
+            (J)[5 * 6 + i_] = wz_;                                                      \
+        }                                                                               \
+    } while (0)
+
+#define AXIS1_SCALAR(k) (om_[k])
+
 static void jacobian(const double *P, const frames_t *f, const double t[3], double *J)
 {
-    const double *om = P + P_OMEGA;
-    for (int i = 0; i < 6; i++) {
-        double a[3], px, py, pz;
-        if (i == 0) {
-            a[0] = om[0]; a[1] = om[1]; a[2] = om[2];
-            px = t[0] - 0.0; py = t[1] - 0.0; pz = t[2] - 0.0;
-        } else {
-            rotv(f->rr[i], om[3 * i], om[3 * i + 1], om[3 * i + 2], a);
-            px = t[0] - f->pt[i][0]; py = t[1] - f->pt[i][1]; pz = t[2] - f->pt[i][2];
-        }
-        double wx = a[0], wy = a[1], wz = a[2];
-        J[0 * 6 + i] = wy * pz - wz * py;
-        J[1 * 6 + i] = wz * px - wx * pz;
-        J[2 * 6 + i] = wx * py - wy * px;
-        J[3 * 6 + i] = wx;
-        J[4 * 6 + i] = wy;
-        J[5 * 6 + i] = wz;
-    }
+    JACOBIAN_BODY(double, rotv, AXIS1_SCALAR, P, f->rr, f->pt, t, J);
 }
 
 /* poe_fr, and with J the Jacobian */
@@ -230,24 +247,40 @@ static inline void halves_step(const double dq[6], double hc[6], double hs[6])
     }
 }
 
+/* The rotation error rt ⊗ r* (ew, ex, ey, ez, declared here) of the target rt and the rotation r (T[4]),
+ * and the 6-vector error e from it (position, rotation vector: scale × (ex, ey, ez)), written once for the
+ * scalar (T double) and the four-lane (T v4) types; and p(x²) of 2 atan(x) = 2 x p(x²)
+ * to x^11 (the seeds' errors are ~1e-3 rad; for x < 0.02 the error, below x^13 / 13, is below 1e-23). */
+#define ERROR_ROTATION(T, rt, r)                                                        \
+    double aw = (rt)[0], ax = (rt)[1], ay = (rt)[2], az = (rt)[3];                      \
+    T bw = (r)[0], bx = (r)[1], by = (r)[2], bz = (r)[3];                               \
+    T ew = aw * bw + ax * bx + ay * by + az * bz;                                       \
+    T ex = -aw * bx + ax * bw - ay * bz + az * by;                                      \
+    T ey = -aw * by + ax * bz + ay * bw - az * bx;                                      \
+    T ez = -aw * bz - ax * by + ay * bx + az * bw
+#define ERROR_VECTOR(e, tt, t, scale) do {                                              \
+        (e)[0] = (tt)[0] - (t)[0];                                                      \
+        (e)[1] = (tt)[1] - (t)[1];                                                      \
+        (e)[2] = (tt)[2] - (t)[2];                                                      \
+        (e)[3] = (scale) * ex;                                                          \
+        (e)[4] = (scale) * ey;                                                          \
+        (e)[5] = (scale) * ez;                                                          \
+    } while (0)
+#define ATAN_SERIES(x2) (1.0 + (x2) * (-1.0 / 3.0 + (x2) * (0.2 + (x2) * (-1.0 / 7.0 + (x2) * (1.0 / 9.0 \
+    + (x2) * (-1.0 / 11.0))))))
+
 /* calibrated._error: the 6-vector error (position, rotation vector of rt ⊗ r*) and its size */
 static double pose_err(const double rt[4], const double tt[3], const double r[4], const double t[3], double e[6])
 {
-    double aw = rt[0], ax = rt[1], ay = rt[2], az = rt[3];
-    double bw = r[0], bx = r[1], by = r[2], bz = r[3];
-    double ew = aw * bw + ax * bx + ay * by + az * bz;
-    double ex = -aw * bx + ax * bw - ay * bz + az * by;
-    double ey = -aw * by + ax * bz + ay * bw - az * bx;
-    double ez = -aw * bz - ax * by + ay * bx + az * bw;
+    ERROR_ROTATION(double, rt, r);
     double sgn = ew < 0.0 ? -1.0 : 1.0;
     double vn2 = ex * ex + ey * ey + ez * ez, vn = sqrt(vn2);
     double aw_ = fabs(ew), ang, scale;
     if (vn2 < 4e-4 * (aw_ * aw_)) {
-        /* (x < 0.02) 2 atan(x) = 2 x p(x²), x = vn / |ew|, by its series to x^11 (the seeds' errors are ~1e-3 rad; the
-         * error, below x^13 / 13, is below 1e-23): scale = ang / vn = 2 p(x²) / |ew| needs one division
-         * and not vn (its square root runs beside) */
+        /* (x = vn / |ew| < 0.02) scale = ang / vn = 2 p(x²) / |ew| needs one division and not vn (its
+         * square root runs beside) */
         double ia = 1.0 / aw_, x2 = vn2 * ia * ia;
-        double pz = 1.0 + x2 * (-1.0 / 3.0 + x2 * (0.2 + x2 * (-1.0 / 7.0 + x2 * (1.0 / 9.0 + x2 * (-1.0 / 11.0)))));
+        double pz = ATAN_SERIES(x2);
         scale = 2.0 * pz * ia;
         ang = scale * vn;
     } else {
@@ -255,12 +288,7 @@ static double pose_err(const double rt[4], const double tt[3], const double r[4]
         scale = vn > 1e-300 ? ang / vn : 2.0;
     }
     scale *= sgn;
-    e[0] = tt[0] - t[0];
-    e[1] = tt[1] - t[1];
-    e[2] = tt[2] - t[2];
-    e[3] = scale * ex;
-    e[4] = scale * ey;
-    e[5] = scale * ez;
+    ERROR_VECTOR(e, tt, t, scale);
     double dp = sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]);
     double sz = dp > ang ? dp : ang;
     return sz == sz ? sz : INFINITY;
@@ -308,6 +336,26 @@ static void lu6_solve(const double *A, const int piv[6], double b[6])
     }
 }
 
+/* The steps of solve6 that do not depend on the pivot's row, written once for the scalar (T double) and
+ * the four-lane (T v4) types: below pivot k of the augmented M (6 × 7, the right-hand side appended), the
+ * rows eliminated (inv[k] the pivot's reciprocal); and the back-substitution into b, by those reciprocals
+ * (no division on this serial path). */
+#define ELIMINATE_BELOW(T, M, inv, k) do {                                          \
+        (inv)[k] = 1.0 / (M)[k][k];                                                 \
+        UNROLL for (int i_ = (k) + 1; i_ < 6; i_++) {                               \
+            T f_ = (M)[i_][k] * (inv)[k];                                           \
+            UNROLL for (int j_ = (k) + 1; j_ < 7; j_++) (M)[i_][j_] -= f_ * (M)[k][j_]; \
+        }                                                                           \
+    } while (0)
+
+#define BACK_SUBSTITUTE(T, M, inv, b) do {                                          \
+        UNROLL for (int i_ = 5; i_ >= 0; i_--) {                                    \
+            T s_ = (M)[i_][6];                                                      \
+            UNROLL for (int k_ = i_ + 1; k_ < 6; k_++) s_ -= (M)[i_][k_] * (b)[k_];  \
+            (b)[i_] = s_ * (inv)[i_];                                               \
+        }                                                                           \
+    } while (0)
+
 /* A x = b for one right-hand side (b overwritten with x; A kept): lu6 and lu6_solve in one pass over the
  * rows with b appended, the same operations in the same order (the same pivots: the first largest), the
  * pivot chosen and the rows swapped without branches; 0 when singular */
@@ -329,17 +377,9 @@ static int solve6(const double *A, double b[6])
         }
         if (!(m > 1e-300)) return 0;
         UNROLL for (int j = k; j < 7; j++) { double t = M[k][j]; M[k][j] = M[p][j]; M[p][j] = t; }
-        inv[k] = 1.0 / M[k][k];
-        UNROLL for (int i = k + 1; i < 6; i++) {
-            double f = M[i][k] * inv[k];
-            UNROLL for (int j = k + 1; j < 7; j++) M[i][j] -= f * M[k][j];
-        }
+        ELIMINATE_BELOW(double, M, inv, k);
     }
-    UNROLL for (int i = 5; i >= 0; i--) {
-        double s = M[i][6];
-        UNROLL for (int k = i + 1; k < 6; k++) s -= M[i][k] * b[k];
-        b[i] = s * inv[i];   /* (the pivots' reciprocals of the elimination: no division on this serial path) */
-    }
+    BACK_SUBSTITUTE(double, M, inv, b);
     return 1;
 }
 
@@ -717,6 +757,10 @@ static int refine(const double *P, const double rt[4], const double tt[3], const
 static int lanes_ok = 0;    /* set at import: HAVE_LANES and the CPU has AVX2 */
 
 #if HAVE_LANES
+#if defined(__GNUC__) && !defined(__clang__)
+/* (GCC 12 takes a write to one lane of a vector for a use of the others: its warnings here are false) */
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
 typedef double v4 __attribute__((vector_size(32)));
 typedef long long v4i __attribute__((vector_size(32)));
 #define NL 4
@@ -749,76 +793,41 @@ ALWAYS void qmul4(const v4 a[4], const v4 b[4], v4 o[4])
 static const v4 ONES = {1.0, 1.0, 1.0, 1.0};
 #define SPLAT(x) (ONES * (x))      /* x in every lane (× 1: exact) */
 
-/* poe_fr on four lanes, with the frames (rr: the rotation before each joint, pt: the point on its axis) */
-ALWAYS void poe4(const double *P, const v4 hc[6], const v4 hs[6], v4 r[4], v4 t[3], v4 rr_[6][4], v4 pt[6][3])
+/* a four-lane quaternion by a constant one */
+ALWAYS void qmul4c(const v4 a[4], const double *b, v4 o[4])
 {
-    const double *om = P + P_OMEGA, *ln = P + P_LINK, *mr = P + P_MROT;
-    v4 s = hs[0], c = hc[0], u[3];
-    v4 rr[4] = {c, s * om[0], s * om[1], s * om[2]};
-    rotv4(rr, ln[0], ln[1], ln[2], t);
-    for (int i = 1; i < 6; i++) {
-        const double *w = om + 3 * i, *l = ln + 3 * i;
-        for (int k = 0; k < 4; k++) rr_[i][k] = rr[k];
-        pt[i][0] = t[0]; pt[i][1] = t[1]; pt[i][2] = t[2];
-        s = hs[i];
-        c = hc[i];
-        v4 b[4] = {c, s * w[0], s * w[1], s * w[2]};
-        qmul4(rr, b, rr);
-        if (l[0] != 0.0 || l[1] != 0.0 || l[2] != 0.0) {
-            rotv4(rr, l[0], l[1], l[2], u);
-            t[0] += u[0]; t[1] += u[1]; t[2] += u[2];
-        }
-    }
-    v4 m[4] = {SPLAT(mr[0]), SPLAT(mr[1]), SPLAT(mr[2]), SPLAT(mr[3])};
-    qmul4(rr, m, r);
+    v4 bb[4] = {SPLAT(b[0]), SPLAT(b[1]), SPLAT(b[2]), SPLAT(b[3])};
+    qmul4(a, bb, o);
 }
+
+/* poe_fr on four lanes, with the frames (rr: the rotation before each joint, pt: the point on its axis) */
+ALWAYS void poe4(const double *P, const v4 hc[6], const v4 hs[6], v4 r[4], v4 t[3], v4 rr[6][4], v4 pt[6][3])
+{
+    POE_BODY(v4, qmul4, qmul4c, rotv4, P, hc, hs, r, t, rr, pt, 1);
+}
+
+#define AXIS1_LANES(k) (axis1[k])
 
 ALWAYS void jacobian4(const double *P, const v4 rr[6][4], const v4 pt[6][3], const v4 t[3], v4 *J)
 {
-    const double *om = P + P_OMEGA;
-    /* joint 1: its axis is the same in every lane */
-    double wx0 = om[0], wy0 = om[1], wz0 = om[2];
-    v4 px0 = t[0] - 0.0, py0 = t[1] - 0.0, pz0 = t[2] - 0.0;
-    J[0 * 6] = wy0 * pz0 - wz0 * py0;
-    J[1 * 6] = wz0 * px0 - wx0 * pz0;
-    J[2 * 6] = wx0 * py0 - wy0 * px0;
-    for (int l = 0; l < NL; l++) { J[3 * 6][l] = wx0; J[4 * 6][l] = wy0; J[5 * 6][l] = wz0; }
-    for (int i = 1; i < 6; i++) {
-        v4 a[3];
-        rotv4(rr[i], om[3 * i], om[3 * i + 1], om[3 * i + 2], a);
-        v4 wx = a[0], wy = a[1], wz = a[2];
-        v4 px = t[0] - pt[i][0], py = t[1] - pt[i][1], pz = t[2] - pt[i][2];
-        J[0 * 6 + i] = wy * pz - wz * py;
-        J[1 * 6 + i] = wz * px - wx * pz;
-        J[2 * 6 + i] = wx * py - wy * px;
-        J[3 * 6 + i] = wx;
-        J[4 * 6 + i] = wy;
-        J[5 * 6 + i] = wz;
-    }
+    v4 axis1[3];     /* ω1 in every lane */
+    for (int k = 0; k < 3; k++)
+        for (int l = 0; l < NL; l++) axis1[k][l] = P[P_OMEGA + k];
+    JACOBIAN_BODY(v4, rotv4, AXIS1_LANES, P, rr, pt, t, J);
 }
 
 /* pose_err on four lanes: the series branch as a vector, a lane outside it by pose_err itself */
 ALWAYS void pose_err4(const double rt[4], const double tt[3], const v4 r[4], const v4 t[3], v4 e[6], double size[NL])
 {
-    double aw = rt[0], ax = rt[1], ay = rt[2], az = rt[3];
-    v4 bw = r[0], bx = r[1], by = r[2], bz = r[3];
-    v4 ew = aw * bw + ax * bx + ay * by + az * bz;
-    v4 ex = -aw * bx + ax * bw - ay * bz + az * by;
-    v4 ey = -aw * by + ax * bz + ay * bw - az * bx;
-    v4 ez = -aw * bz - ax * by + ay * bx + az * bw;
+    ERROR_ROTATION(v4, rt, r);
     v4 vn2 = ex * ex + ey * ey + ez * ez, aw_, vn;
     for (int l = 0; l < NL; l++) { aw_[l] = fabs(ew[l]); vn[l] = sqrt(vn2[l]); }
     v4 ia = 1.0 / aw_, x2 = vn2 * ia * ia;
-    v4 pz = 1.0 + x2 * (-1.0 / 3.0 + x2 * (0.2 + x2 * (-1.0 / 7.0 + x2 * (1.0 / 9.0 + x2 * (-1.0 / 11.0)))));
+    v4 pz = ATAN_SERIES(x2);
     v4 scale = 2.0 * pz * ia;
     v4 ang = scale * vn;
     for (int l = 0; l < NL; l++) if (ew[l] < 0.0) scale[l] = -scale[l];   /* (× sgn: exact) */
-    e[0] = tt[0] - t[0];
-    e[1] = tt[1] - t[1];
-    e[2] = tt[2] - t[2];
-    e[3] = scale * ex;
-    e[4] = scale * ey;
-    e[5] = scale * ez;
+    ERROR_VECTOR(e, tt, t, scale);
     v4 dp2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
     for (int l = 0; l < NL; l++) {
         if (vn2[l] < 4e-4 * (aw_[l] * aw_[l])) {
@@ -898,17 +907,9 @@ ALWAYS void solve6_4(const v4 *A, v4 b[6], int ok[NL])
                 M[i][j] = SELECT4(sel, orig, M[i][j]);
             }
         }
-        inv[k] = 1.0 / M[k][k];
-        UNROLL for (int i = k + 1; i < 6; i++) {
-            v4 f = M[i][k] * inv[k];
-            UNROLL for (int j = k + 1; j < 7; j++) M[i][j] -= f * M[k][j];
-        }
+        ELIMINATE_BELOW(v4, M, inv, k);
     }
-    UNROLL for (int i = 5; i >= 0; i--) {
-        v4 s = M[i][6];
-        UNROLL for (int k = i + 1; k < 6; k++) s -= M[i][k] * b[k];
-        b[i] = s * inv[i];
-    }
+    BACK_SUBSTITUTE(v4, M, inv, b);
 }
 
 /* refine of up to four seeds q0[0..m-1] (branches b[]): ok[l], q[l], res[l] as refine's return value,
@@ -1157,35 +1158,42 @@ static void normal_equations(const double *J, const double e[6], double A[36], d
     }
 }
 
-/* (A + λI) x = g for the symmetric A = JᵀJ by its LDLᵀ factorisation (the lower triangle; half the work
- * of solve6's pivoted LU, no pivot search, no square roots): 1, or 0 when a pivot is not positive (the
- * caller solves by LU then) */
+/* (A0 + lam I) x = g for the symmetric A0 = JᵀJ by its LDLᵀ factorisation (the lower triangle; half the
+ * work of solve6's pivoted LU, no pivot search, no square roots), written once for the scalar (T double)
+ * and the four-lane (T v4) types: PIVOT(s) is run on each pivot s (the scalar version returns 0 there when
+ * it is not positive: the caller solves by LU then). */
+#define LDLT6_SOLVE(T, A0, lam, g, x, PIVOT) do {                                   \
+        T L_[6][6], D_[6], inv_[6], y_[6];                                          \
+        UNROLL for (int j = 0; j < 6; j++) {                                        \
+            T u_[6];   /* L[j][k] D[k] */                                           \
+            T s_ = (A0)[j * 6 + j] + (lam);                                         \
+            UNROLL for (int k = 0; k < j; k++) { u_[k] = L_[j][k] * D_[k]; s_ -= u_[k] * L_[j][k]; } \
+            PIVOT(s_);                                                              \
+            D_[j] = s_;                                                             \
+            inv_[j] = 1.0 / s_;                                                     \
+            UNROLL for (int i = j + 1; i < 6; i++) {                                \
+                T t_ = (A0)[i * 6 + j];                                             \
+                UNROLL for (int k = 0; k < j; k++) t_ -= L_[i][k] * u_[k];          \
+                L_[i][j] = t_ * inv_[j];                                            \
+            }                                                                       \
+        }                                                                           \
+        UNROLL for (int i = 0; i < 6; i++) {                                        \
+            T t_ = (g)[i];                                                          \
+            UNROLL for (int k = 0; k < i; k++) t_ -= L_[i][k] * y_[k];              \
+            y_[i] = t_;                                                             \
+        }                                                                           \
+        UNROLL for (int i = 5; i >= 0; i--) {                                       \
+            T t_ = y_[i] * inv_[i];                                                 \
+            UNROLL for (int k = i + 1; k < 6; k++) t_ -= L_[k][i] * (x)[k];         \
+            (x)[i] = t_;                                                            \
+        }                                                                           \
+    } while (0)
+
+#define PIVOT_POSITIVE(s) if (!((s) > 0.0)) return 0
+
 static int ldlt6(const double A0[36], double lam, const double g[6], double x[6])
 {
-    double L[6][6], D[6], inv[6], y[6];
-    UNROLL for (int j = 0; j < 6; j++) {
-        double u[6];   /* L[j][k] D[k] */
-        double s = A0[j * 6 + j] + lam;
-        UNROLL for (int k = 0; k < j; k++) { u[k] = L[j][k] * D[k]; s -= u[k] * L[j][k]; }
-        if (!(s > 0.0)) return 0;
-        D[j] = s;
-        inv[j] = 1.0 / s;
-        UNROLL for (int i = j + 1; i < 6; i++) {
-            double t = A0[i * 6 + j];
-            UNROLL for (int k = 0; k < j; k++) t -= L[i][k] * u[k];
-            L[i][j] = t * inv[j];
-        }
-    }
-    UNROLL for (int i = 0; i < 6; i++) {
-        double t = g[i];
-        UNROLL for (int k = 0; k < i; k++) t -= L[i][k] * y[k];
-        y[i] = t;
-    }
-    UNROLL for (int i = 5; i >= 0; i--) {
-        double t = y[i] * inv[i];
-        UNROLL for (int k = i + 1; k < 6; k++) t -= L[k][i] * x[k];
-        x[i] = t;
-    }
+    LDLT6_SOLVE(double, A0, lam, g, x, PIVOT_POSITIVE);
     return 1;
 }
 
@@ -1303,33 +1311,12 @@ static int robust(const double *P, const double rt[4], const double tt[3], const
  * whose pivot is not positive (damped_step) stay per lane.  A lane that has stopped takes zero steps. */
 
 /* ldlt6 on four lanes; ok[l] = 0 where a lane's pivot is not positive (the caller then uses damped_step) */
+#define PIVOT_LANES(s) for (int l = 0; l < NL; l++) ok[l] &= (s)[l] > 0.0
+
 ALWAYS void ldlt6_4(const v4 *A0, const v4 *lam, const v4 g[6], v4 x[6], int ok[NL])
 {
-    v4 L[6][6], D[6], inv[6], y[6];
     for (int l = 0; l < NL; l++) ok[l] = 1;
-    UNROLL for (int j = 0; j < 6; j++) {
-        v4 u[6];
-        v4 s = A0[j * 6 + j] + *lam;
-        UNROLL for (int k = 0; k < j; k++) { u[k] = L[j][k] * D[k]; s -= u[k] * L[j][k]; }
-        for (int l = 0; l < NL; l++) ok[l] &= s[l] > 0.0;
-        D[j] = s;
-        inv[j] = 1.0 / s;
-        UNROLL for (int i = j + 1; i < 6; i++) {
-            v4 t = A0[i * 6 + j];
-            UNROLL for (int k = 0; k < j; k++) t -= L[i][k] * u[k];
-            L[i][j] = t * inv[j];
-        }
-    }
-    UNROLL for (int i = 0; i < 6; i++) {
-        v4 t = g[i];
-        UNROLL for (int k = 0; k < i; k++) t -= L[i][k] * y[k];
-        y[i] = t;
-    }
-    UNROLL for (int i = 5; i >= 0; i--) {
-        v4 t = y[i] * inv[i];
-        UNROLL for (int k = i + 1; k < 6; k++) t -= L[k][i] * x[k];
-        x[i] = t;
-    }
+    LDLT6_SOLVE(v4, A0, *lam, g, x, PIVOT_LANES);
 }
 
 /* normal_equations on four lanes */
