@@ -41,7 +41,7 @@ enum {
     P_STOP, P_ACCURACY, P_BAND,
     P_MAX_STEPS,       /* Newton steps at most */
     P_JAC_EVERY,       /* Jacobian refreshed every this many steps (1: Newton; more: chord) */
-    P_LANES,           /* 4: Newton on four seeds at once (refine_lanes); 1: one at a time (the same bits) */
+    P_LANES,           /* 4: Newton and the robust path on four at once (refine_lanes, lm_lanes); 1: one at a time */
     P_NEAR2,           /* (sin θ5 / 2)^2 below this: the special wrist cases of the nominal solver */
     /* the robust damped path (calibrated._refine) and the decisions after it (calibrated._ik_batch_numpy) */
     P_LM_ITER,         /* MAX_ITERATIONS */
@@ -198,13 +198,19 @@ static void poe_cs(const double *P, const double hc[6], const double hs[6], doub
 }
 
 /* sin and cos of x by a reduction to |r| ≤ π/4 (x − k π/2, π/2 in two parts: exact for |k| < 2^20) and
- * Taylor polynomials to r^15 and r^16 (truncation below 6e-17 relative), within ~2 ulp of libm's.  Pure
- * arithmetic, so that sincos4 below, the same operations on four lanes, gives the same bits. */
+ * Taylor polynomials to r^15 and r^16 (truncation below 6e-17 relative): within 1 ulp of libm's (20
+ * million arguments in [−20, 20], a seventh of them scaled by 1e-6).  Pure arithmetic, so that sincos4
+ * below, the same operations on four lanes, gives the same bits.  STEP_SIN, STEP_COS: the short series of
+ * a Newton step's half angle |x| < 0.03 (to x^9 and x^8: truncation below 1e-22), Horner in x² with the
+ * coefficients as constants (multiplications only: a division each costs as much). */
 #define PIO2_1 1.57079632673412561417e+00    /* the first 33 bits of π/2 */
 #define PIO2_1T 6.07710050650619224932e-11   /* π/2 − PIO2_1 */
 #define ROUND_MAGIC 6755399441055744.0       /* 1.5 × 2^52: x + it − it rounds x to an integer (|x| < 2^51) */
 #define SIN_POLY(r, r2) ((r) + (r) * (r2) * (-1.0 / 6.0 + (r2) * (1.0 / 120.0 + (r2) * (-1.0 / 5040.0 + (r2) * (1.0 / 362880.0 \
     + (r2) * (-1.0 / 39916800.0 + (r2) * (1.0 / 6227020800.0 + (r2) * (-1.0 / 1307674368000.0))))))))
+#define STEP_SIN(x, x2) ((x) + (x) * (x2) * (-1.0 / 6.0 + (x2) * (1.0 / 120.0 + (x2) * (-1.0 / 5040.0 \
+    + (x2) * (1.0 / 362880.0)))))
+#define STEP_COS(x2) (1.0 + (x2) * (-0.5 + (x2) * (1.0 / 24.0 + (x2) * (-1.0 / 720.0 + (x2) * (1.0 / 40320.0)))))
 #define COS_POLY(r2) (1.0 + (r2) * (-0.5 + (r2) * (1.0 / 24.0 + (r2) * (-1.0 / 720.0 + (r2) * (1.0 / 40320.0 \
     + (r2) * (-1.0 / 3628800.0 + (r2) * (1.0 / 479001600.0 + (r2) * (-1.0 / 87178291200.0 \
     + (r2) * (1.0 / 20922789888000.0)))))))))
@@ -234,10 +240,8 @@ static inline void halves_step(const double dq[6], double hc[6], double hs[6])
         double x = 0.5 * dq[i], sx, cx;
         if (fabs(x) < 0.03) {
             double x2 = x * x;
-            /* Taylor to x^9 and x^8 (truncation below x^11 / 11! and x^10 / 10!: < 1e-22), Horner in x^2
-             * with the coefficients as constants (multiplications only: a division each costs as much) */
-            sx = x + x * x2 * (-1.0 / 6.0 + x2 * (1.0 / 120.0 + x2 * (-1.0 / 5040.0 + x2 * (1.0 / 362880.0))));
-            cx = 1.0 + x2 * (-0.5 + x2 * (1.0 / 24.0 + x2 * (-1.0 / 720.0 + x2 * (1.0 / 40320.0))));
+            sx = STEP_SIN(x, x2);
+            cx = STEP_COS(x2);
         } else {
             sincos_poly(x, &sx, &cx);
         }
@@ -742,9 +746,9 @@ static int refine(const double *P, const double rt[4], const double tt[3], const
  *
  * The same operations as refine, lane by lane and in the same order (so the same bits: no contraction
  * into fused multiply-adds under -std=c99), on GCC vector types of four doubles: the product of
- * exponentials, the Jacobian, the pose error and the half-angle steps of four seeds advance together; the
- * 6×6 solves too (pivoted lane by lane by selects), while the libm calls (sincos of a step of 0.06 rad or
- * more, atan2 of an error of 0.04 rad or more) and the checks stay per lane.  A lane that has stopped is
+ * exponentials, the Jacobian, the pose error, the half angles (sincos_poly) and their steps of four seeds
+ * advance together; the 6×6 solves too (pivoted lane by lane by selects), while a pose error of 0.04 rad
+ * or more (pose_err itself, by atan2) and the checks stay per lane.  A lane that has stopped is
  * given a zero step, which leaves its half angles, and so its FK, bit for bit as they were.  Compiled for
  * AVX2 on x86-64 and used where the CPU has it (on two-double SSE2 vectors the selects make it slower
  * than one seed at a time, which is what runs elsewhere). */
@@ -861,8 +865,7 @@ ALWAYS void halves_step4(const v4 dq[6], v4 hc[6], v4 hs[6])
 {
     for (int i = 0; i < 6; i++) {
         v4 x = 0.5 * dq[i], x2 = x * x;
-        v4 sx = x + x * x2 * (-1.0 / 6.0 + x2 * (1.0 / 120.0 + x2 * (-1.0 / 5040.0 + x2 * (1.0 / 362880.0))));
-        v4 cx = 1.0 + x2 * (-0.5 + x2 * (1.0 / 24.0 + x2 * (-1.0 / 720.0 + x2 * (1.0 / 40320.0))));
+        v4 sx = STEP_SIN(x, x2), cx = STEP_COS(x2);
         v4i big = FABS4(x) < SPLAT(0.03);
         big = ~big;     /* (NaN too) */
         if (big[0] | big[1] | big[2] | big[3]) {
@@ -876,7 +879,6 @@ ALWAYS void halves_step4(const v4 dq[6], v4 hc[6], v4 hs[6])
         hs[i] = s * cx + c * sx;
     }
 }
-
 
 /* solve6 on four lanes (A, b: J and e of each lane; x overwrites b): the same pivots (the first largest),
  * the rows swapped lane by lane by selects, the same operations in the same order; ok[l] = 0 where a
@@ -1452,6 +1454,15 @@ static void robust_many(const double *P, const double rt[4], const double tt[3],
             ok[g + k] = accepted(P, rt, tt, q0[g + k], q[g + k], b[g + k], size[k], &res[g + k]);
         }
     }
+}
+
+/* the wrist-flip retry's start from a solved partner's joints q: θ4 + π, −θ5, θ6 + π */
+static void wrist_flip(const double q[6], double out[6])
+{
+    memcpy(out, q, 6 * sizeof(double));
+    out[3] = wrapa(q[3] + PI_);
+    out[4] = -q[4];
+    out[5] = wrapa(q[5] + PI_);
 }
 
 /* calibrated._fold_mirror: joints q mirrored through the nominal arm's shoulder-wrist line (the other elbow
@@ -2098,10 +2109,7 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
         int b = list[k], kp = kof[b ^ 2];
         if (fok[k] || kp < 0 || !fok[kp]) continue;
         double *src = fstart[b];
-        memcpy(src, fq[kp], 6 * sizeof(double));
-        src[3] = wrapa(src[3] + PI_);
-        src[4] = -src[4];
-        src[5] = wrapa(src[5] + PI_);
+        wrist_flip(fq[kp], src);
         spec[b] = nr;
         rb[nr] = b;
         rseed[nr] = src;
@@ -2183,10 +2191,7 @@ static int solve_pose(const double *P, const double c[8], const double *ref, dou
             if (!flip[b] || spec[b] >= 0) continue;      /* (started in stage 1) */
             fk[b] = nf;
             double *src = fsrc[nf];
-            memcpy(src, sols + 6 * (b ^ 2), 6 * sizeof(double));
-            src[3] = wrapa(src[3] + PI_);
-            src[4] = -src[4];
-            src[5] = wrapa(src[5] + PI_);
+            wrist_flip(sols + 6 * (b ^ 2), src);
             fptr[nf] = src;
             fb[nf++] = b;
         }
