@@ -1063,7 +1063,9 @@ static void cos_range(double phi, double a, double b, double *cmin, double *cmax
  * labels cannot be the other root's or wrist's), θ1 is in the window's part of that set, θ6 where the
  * plane condition (X(θ6) - c1)·n1 in [glo, ghi] holds for some such θ1 (n1 turns by at most the θ1
  * interval's half-width), and the elbow |X(θ6) - c1| must be in [hlo, hhi] there: when it is not, the
- * root's branches of that wrist are unreachable (both elbows).  Returns 1 when some branch is marked. */
+ * root's branches of that wrist are unreachable (both elbows).  Where the shoulder label may be near 0, a
+ * solution of one root may be accepted on the other's branches: a wrist's branches are then marked only
+ * when neither root has a solution of it.  Returns 1 when some branch is marked. */
 static int elbow_verdict(const double *P, const double rt[4], const double tt[3], const nominal_t *nom, int out[8])
 {
     const double *c1 = P + P_GEO_C1, *w1 = P + P_GEO_W1, *w2 = P + P_GEO_W2, *w1x2 = P + P_GEO_W1X2;

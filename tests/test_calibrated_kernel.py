@@ -230,6 +230,8 @@ def test_newton_on_four_seeds_at_once_gives_the_bits_of_one_at_a_time(monkeypatc
     retries (stopped lanes take zero steps); they must give exactly what one at a time gives (LANES = 1):
     solutions, statuses, residuals and counts, on random poses and on the shoulder and wrist
     singularities (many branches there go through the robust path), with and without references."""
+    import _ur3dq_calik
+
     cal = physical(name, cal_seed)
     rng = np.random.default_rng(cal_seed)
     q = np.concatenate([rng.uniform(-PI, PI, (900, 6)), _singular_joints(name, 150, rng, "wrist"),
@@ -247,8 +249,6 @@ def test_newton_on_four_seeds_at_once_gives_the_bits_of_one_at_a_time(monkeypatc
     for x, y in ((a, b), (ar, br)):
         assert np.array_equal(x[1], y[1])
         assert np.array_equal(x[0], y[0], equal_nan=True) and np.array_equal(x[2], y[2])
-    import _ur3dq_calik
-
     # the two ran the two ways: where the kernel has the four-lane code (x86-64 with AVX2), every seed but
     # a pose's lone one went four at a time; elsewhere none did
     lanes_a, lanes_b = sa.pop("lanes"), sb.pop("lanes")

@@ -170,28 +170,24 @@ Status and known gaps (measured; see ``benchmarks/bench_kinematics.py --no-basel
   Before any refinement, a branch the nominal model misses is declared unreachable where
   the calibrated chain's exact elbow geometry shows it (:func:`calibrated_kernel.elbow_geometry`:
   within 0.04 mm of the reach on a UR3, where the first-order bound's margin is ~30 mm).
-  Measured 2026-12-18 on the shared 2-core machine (its speed varies by up to 2× within
-  minutes: compare rows of one run), ``perturbed_calibration(seed=1)``, the benchmark's
-  20,000 poses, ``ik_batch_calibrated``: UR3 77,000–92,000 poses/s (0.15–0.16 × the
-  nominal ``ik_batch`` of the same run; paired with the code before the exact elbow
-  verdict, alternating processes: 61,000–65,000 → 86,000–92,000), UR10 98,000–112,000,
-  UR5e 91,000–103,000; no pose handed to numpy.  Single pose: mean 23–37 µs (1.2–1.7 ×
-  nominal; paired: 38–42 → 23–28 µs), median 18–29 µs; the slowest of 300 poses ~0.25 ms;
-  a pose 2 mm beyond reach (no solution, its valleys traced) 1–4 ms, the numpy path 0.5 s.
-  **Met**: the single-pose target (40 µs).  **Not met**: the batch target (200,000
-  poses/s, 2–2.5 × away).  Where the time goes (UR3, one thread, ~24 µs a pose): the
-  two thirds of the poses whose 8 branches all have solutions take ~16 µs each, nearly all
-  Newton (3 steps a branch from the nominal seeds' ~1e-3 error: 1e-3 → 6e-6 → 2e-10 →
-  5e-16; the 6×6 solve is a quarter of the time); the others ~41 µs, a third of it in the
-  damped path on branches near the shoulder cylinder, the shoulder or the wrist
-  singularity (where no verdict can tell the branches apart) that end without a solution,
-  and on their wrist-flip retries.  Tried and measured without gain: a UR-shaped model
-  fitted to the calibration as the seed (joint offsets, link lengths, base and tool
-  frames: the seeds' error only drops from 1.3e-3 to 1.0e-3, the rest is the axes'
-  tilts); a chord step (the previous Jacobian) below 1e-8 (≤ 3 %, and more branches
-  need the damped path); two branches' Newton steps interleaved (1 %, the same bits).
-  What would close it: fewer Newton steps (a seed of ~2e-4 error makes it 2 steps) or a
-  cheaper step than a 6×6 solve, and a verdict for the near-singular branches.
+  Newton and the damped path run on four branches at a time in AVX2 vectors where the CPU
+  has them (:data:`calibrated_kernel.LANES`; the same bits as one at a time).  Measured
+  2026-12-18 on the shared 2-core machine (its speed varies by up to 2× within minutes:
+  compare rows of one run), ``python benchmarks/bench_kinematics.py``, the benchmark's
+  20,000 poses of ``perturbed_calibration(seed=1)``, ``ik_batch_calibrated``: UR3
+  300,000–319,000 poses/s (0.40–0.46 × the nominal ``ik_batch`` of the same run; one
+  unlucky run of the session 150,000), UR10 401,000, UR5e 346,000; no pose handed to
+  numpy.  Single pose: mean 8.3–8.9 µs, median 6.2–6.6 µs, the slowest of 300 poses
+  ~0.07 ms; a pose 2 mm beyond reach (no solution, its valleys traced) 1.2 ms, the numpy
+  path 0.28 s.  **Met**: both targets (40 µs a pose, 200,000 poses/s).  Where the time
+  goes (UR3, one thread, 6.2 µs a pose): the poses whose branches are all solved or
+  declared unreachable at once take ~4 µs each; the 7 % with branches that end unsolved
+  near the shoulder cylinder, the shoulder or the wrist singularity (where no verdict can
+  tell the branches apart) take ~34 µs each, 40 % of the time, nearly all in the damped
+  path and its wrist-flip retries.  Tried and measured without gain: a UR-shaped model
+  fitted to the calibration as the seed (the seeds' error only drops from 1.3e-3 to
+  1.0e-3, the rest is the axes' tilts); a chord step (the previous Jacobian); Newton on
+  the SE(3) log error (the same convergence).
 """
 
 from __future__ import annotations
@@ -1549,16 +1545,15 @@ def _ik_batch_numpy(c, m, reference=None, residuals=False, stats=None):
     keep = rows_f >= 0
     fp, fb, rows_f = fp[keep], fb[keep], rows_f[keep]
     _finish(c, fp, fb, q[rows_f], q0[rows_f], m._chain, rob, sols, valid, res, trace="none")
-    # The two elbow solutions of a branch exist together.  A failed branch whose elbow partner is solved
-    # (near a stretched or folded elbow the seeds of both can lead to one solution, or a column takes its
-    # partner's within BRANCH_BAND of θ3 = 0): the robust path from the partner's solution mirrored through
-    # the arm's line (θ3 → −θ3, θ2 and θ4 turned to keep the wrist).  A distinct exact result goes in the
-    # failed column, or, when it is on the partner's side of θ3 = 0, in the partner's column, whose solution
-    # moves to the failed one.
-    # A branch whose first refinement reached an exact solution of its own arm and wrist but of the other
-    # elbow (the two seeds of a nearly stretched or folded elbow can cross): that solution in the other
-    # elbow's column, when that column has none.
+    # The two elbow solutions of a branch exist together.  A branch whose first refinement reached an
+    # exact solution of its own arm and wrist but of the other elbow (the two seeds of a nearly stretched
+    # or folded elbow can cross): that solution in the other elbow's column, when that column has none.
     _place_elbow(pi_, bi_, q, size, q0, rob, sols, valid, res)
+    # A failed branch whose elbow partner is solved (near a stretched or folded elbow the seeds of both can
+    # lead to one solution, or a column takes its partner's within BRANCH_BAND of θ3 = 0): the robust path
+    # from the partner's solution mirrored through the arm's line (θ3 → −θ3, θ2 and θ4 turned to keep the
+    # wrist).  A distinct exact result goes in the failed column, or, when it is on the partner's side of
+    # θ3 = 0, in the partner's column, whose solution moves to the failed one.
     _refine_mirrored(c, m, rob, sols, valid, res)
     traced = 0
     lost = np.nonzero(~valid.any(axis=1))[0]
@@ -1664,6 +1659,6 @@ def inverse_kinematics_calibrated(pose, model, near=None, tcp=None):
             and model._chain is not None and _use_kernel():
         # the fast path (what solve_calibrated returns without a reference): the kernel straight on the pose
         kernel = calibrated_kernel.solve_one(pose._c, _kernel_params(model))
-        if kernel is not None and len(kernel[0]):
+        if kernel is not None:     # (k may be 0: what solve_calibrated would return, without its reason)
             return kernel[0]
     return solve_calibrated(pose, model, reference=near, tcp=tcp).solutions

@@ -154,12 +154,13 @@ for such θ1 (``n1`` turns by at most that interval's half-width), and when
 the elbow condition fails on all of those θ6 the root's two branches of that
 wrist are unreachable.  Where the shoulder label ``v_x`` may be near 0 (a
 solution of one root may then be accepted on the other root's branches), a
-wrist's branches are declared only when neither root has a solution of it.  Measured (``perturbed_calibration`` 0–2, 10,000 random
-poses each of UR3, UR10, UR5e and UR16e): 32–44 % more branches declared
-unreachable at once, no distinct solution lost; the columns it empties held
-duplicates of another column's solution (the other shoulder, reached by a
-wrist flip).  On the benchmark's 20,000 UR3 poses it decides 20,650 of the
-20,682 branches declared unreachable early (``stats["verdict_exact"]``).
+wrist's branches are declared only when neither root has a solution of it.
+Measured (``perturbed_calibration`` 0–2, 10,000 random poses each of UR3,
+UR10, UR5e and UR16e): 32–44 % more branches declared unreachable at once, no
+distinct solution lost; the columns it empties held duplicates of another
+column's solution (the other shoulder, reached by a wrist flip).  On the
+benchmark's 20,000 UR3 poses it decides 20,706 of the 20,720 branches
+declared unreachable early (``stats["verdict_exact"]``).
 """
 
 from __future__ import annotations
